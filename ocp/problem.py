@@ -1,0 +1,148 @@
+"""The rocket-landing problem data as an immutable value, built from `configs/rocket.toml`."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, choice, config_path, load_toml, number, vector
+
+# State layout x = [m, r_I(3), v_I(3), q(4), omega_B(3)], control u = T_B(3).
+NX, NU = 14, 3
+IM, IR, IV, IQ, IW = 0, slice(1, 4), slice(4, 7), slice(7, 11), slice(11, 14)
+STATE_NAMES = ("m", "rx", "ry", "rz", "vx", "vy", "vz", "q1", "q2", "q3", "q4", "wx", "wy", "wz")
+
+
+@dataclass(frozen=True)
+class Problem:
+    nodes: int
+    m_wet: float
+    m_dry: float
+    J_B: tuple
+    r_TB: tuple
+    r_cpB: tuple
+    alpha_mdt: float
+    beta_mdt: float
+    g_I: tuple
+    rho: float
+    S_A: float
+    C_A: tuple
+    T_min: float
+    T_max: float
+    gimbal_max_deg: float
+    tilt_max_deg: float
+    glide_slope_deg: float
+    omega_max: float
+    V_max: float
+    s_min: float
+    s_max: float
+    x_init: tuple
+    r_final: tuple
+    v_final: tuple
+    q_final: tuple
+    omega_final: tuple
+    terminal_attitude: str
+    bdf4_startup: str
+    bdf6_startup: str
+
+    @property
+    def h(self) -> float:
+        """Interval length on the normalized horizon tau in [0, 1]."""
+        return 1.0 / (self.nodes - 1)
+
+    @property
+    def intervals(self) -> int:
+        return self.nodes - 1
+
+    def fixed_terminal(self) -> dict[int, float]:
+        """State index -> value fixed at the last node."""
+        fixed = {}
+        for sl, vals in ((IR, self.r_final), (IV, self.v_final), (IW, self.omega_final)):
+            for i, v in zip(range(sl.start, sl.stop), vals):
+                fixed[i] = v
+        nq = 3 if self.terminal_attitude == "vector" else 4
+        for i in range(nq):
+            fixed[IQ.start + i] = self.q_final[i]
+        return fixed
+
+    def fixed_initial(self) -> dict[int, float]:
+        return {i: v for i, v in enumerate(self.x_init)}
+
+    def with_target(self, r_final) -> "Problem":
+        """The same problem with another landing site (used by the divert benchmark)."""
+        return replace(self, r_final=tuple(float(v) for v in r_final))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+SCHEMES_FOR_STARTUP = ("rk4", "rk38", "dopri5", "rk6", "dop853")
+
+
+def load_problem(path: str | Path = "rocket.toml") -> Problem:
+    d = load_toml(config_path(path))
+    pos = dict(lo=0.0, lo_open=True)
+    m_wet = number(d, "vehicle.m_wet", **pos)
+    m_dry = number(d, "vehicle.m_dry", 0.0, m_wet, lo_open=True, hi_open=True)
+    T_min = number(d, "constraints.T_min", 0.0, lo_open=True)
+    T_max = number(d, "constraints.T_max", T_min, lo_open=True)
+    s_min = number(d, "constraints.s_min", 0.0, lo_open=True)
+    s_max = number(d, "constraints.s_max", s_min, lo_open=True)
+    r_init = vector(d, "boundary.r_init", 3)
+    v_init = vector(d, "boundary.v_init", 3)
+    q_init = vector(d, "boundary.q_init", 4, -1.0, 1.0)
+    w_init = vector(d, "boundary.omega_init", 3)
+    m_init = number(d, "boundary.m_init", m_dry, m_wet, lo_open=True)
+    for key, q in (("boundary.q_init", q_init), ("boundary.q_final", vector(d, "boundary.q_final", 4))):
+        if abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 1e-12:
+            raise ConfigError(f"config key '{key}' must be a unit quaternion (scalar last), got {q}")
+    p = Problem(
+        nodes=number(d, "grid.nodes", 3, 1000, integer=True),
+        m_wet=m_wet, m_dry=m_dry,
+        J_B=vector(d, "vehicle.J_B", 3, 0.0, math.inf),
+        r_TB=vector(d, "vehicle.r_TB", 3), r_cpB=vector(d, "vehicle.r_cpB", 3),
+        alpha_mdt=number(d, "vehicle.alpha_mdt", 0.0),
+        beta_mdt=number(d, "vehicle.beta_mdt", 0.0),
+        g_I=vector(d, "vehicle.g_I", 3),
+        rho=number(d, "aero.rho", 0.0), S_A=number(d, "aero.S_A", 0.0),
+        C_A=vector(d, "aero.C_A", 3, 0.0, math.inf),
+        T_min=T_min, T_max=T_max,
+        gimbal_max_deg=number(d, "constraints.gimbal_max_deg", 0.0, 90.0, lo_open=True, hi_open=True),
+        tilt_max_deg=number(d, "constraints.tilt_max_deg", 0.0, 180.0, lo_open=True),
+        glide_slope_deg=number(d, "constraints.glide_slope_deg", 0.0, 90.0, lo_open=True, hi_open=True),
+        omega_max=number(d, "constraints.omega_max", 0.0, lo_open=True),
+        V_max=number(d, "constraints.V_max", 0.0, lo_open=True),
+        s_min=s_min, s_max=s_max,
+        x_init=(m_init, *r_init, *v_init, *q_init, *w_init),
+        r_final=vector(d, "boundary.r_final", 3), v_final=vector(d, "boundary.v_final", 3),
+        q_final=vector(d, "boundary.q_final", 4, -1.0, 1.0),
+        omega_final=vector(d, "boundary.omega_final", 3),
+        terminal_attitude=choice(d, "boundary.terminal_attitude", ("vector", "full")),
+        bdf4_startup=choice(d, "transcription.bdf4_startup", SCHEMES_FOR_STARTUP),
+        bdf6_startup=choice(d, "transcription.bdf6_startup", SCHEMES_FOR_STARTUP),
+    )
+    if any(v <= 0 for v in p.J_B):
+        raise ConfigError("config key 'vehicle.J_B' must have positive entries (0, inf)")
+    return p
+
+
+def straight_line_guess(p: Problem, s: float, thrust_scale: float = 1.0):
+    """X (N x 14), U (N-1 x 3): linear r, v, m between the boundary values, upright attitude,
+    thrust along the body x-axis balancing gravity (never zero, so no norm derivative is NaN)."""
+    N = p.nodes
+    t = np.linspace(0.0, 1.0, N)[:, None]
+    x0 = np.array(p.x_init)
+    X = np.zeros((N, NX))
+    m_end = p.m_wet - 0.5 * (p.m_wet - p.m_dry)
+    X[:, IM] = (1 - t[:, 0]) * x0[IM] + t[:, 0] * m_end
+    X[:, IR] = (1 - t) * x0[IR] + t * np.array(p.r_final)
+    X[:, IV] = (1 - t) * x0[IV] + t * np.array(p.v_final)
+    X[:, IQ] = np.array([0.0, 0.0, 0.0, 1.0])
+    X[:, IW] = 0.0
+    g = np.linalg.norm(p.g_I)
+    T = np.clip(thrust_scale * X[:-1, IM] * g, p.T_min, p.T_max)
+    U = np.zeros((N - 1, NU))
+    U[:, 0] = T
+    return X, U, float(s)

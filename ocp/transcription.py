@@ -1,0 +1,340 @@
+"""The shared contract: one discrete problem, handed as it is to Ipopt and linearized by SCvx.
+
+Decision vector z = [X (N x 14, row-major), U (N-1 x 3), s, Y (lifted vectors, interval by interval)].
+Dynamics equations are grouped per interval (defect plus the stage equations of that interval), so SCvx
+can linearize one interval at a time; path constraints follow; boundary conditions and simple bounds are
+variable bounds (fixed variables), which keeps redundant equality rows out of both solvers.
+
+Stage handling for a Runge-Kutta tableau (A, b, c); `x_end` is the end node x_{k+1}:
+* explicit (A strictly lower triangular): stages computed in order, nothing lifted;
+* A = c b^T (trapezoidal, midpoint, AVF): Y_i = x_k + c_i (x_end - x_k), nothing lifted;
+* otherwise each stage is x_k (zero row of A), x_end (row equal to b) or lifted (a 14-vector variable
+  with its stage equation). The paper's lifting of Lobatto IIIA lifts all three stages ("all").
+* `lifting="minimal"` also eliminates the last lifted stage through the b-row,
+  K_e = ((x_end - x_k)/h - sum_{j!=e} b_j K_j)/b_e, giving the smallest lifting with the same map
+  (TR-BDF2 and Lobatto IIIA 253 variables, GL2 449, GL3 645).
+With `project_quaternion`, the map is P o Psi with P(q) = q/||q||. Where Psi is implicit in its own end
+value, that unprojected end value is lifted as one more 14-vector per interval.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from . import methods as M
+from .constraints import INF, PATH_CONSTRAINTS
+from .model import vector_field_sx
+from .problem import IQ, NU, NX, Problem
+
+OBJECTIVES = ("min-fuel", "max-fuel", "feasibility")
+LIFTINGS = ("paper", "minimal")
+
+
+def _project(x):
+    q = x[IQ.start:IQ.stop]
+    qn = q / ca.sqrt(ca.sumsqr(q))
+    return ca.vertcat(x[:IQ.start], qn, x[IQ.stop:])
+
+
+class _StagePlan:
+    """How each stage of a tableau is represented (see module docstring)."""
+
+    def __init__(self, m: M.RungeKutta, lifting: str):
+        A, b, c = m.A_float, m.b_float, m.c_float
+        self.A, self.b, self.c = A, b, c
+        s = m.s
+        self.kind = []  # per stage: "explicit" | "affine" | "start" | "end" | "lifted" | "eliminated"
+        if m.explicit:
+            self.kind = ["explicit"] * s
+        elif np.allclose(A, np.outer(c, b), atol=1e-15, rtol=0):
+            self.kind = ["affine"] * s
+        else:
+            all_lifted = lifting == "paper" and m.paper_lifting == "all"
+            for i in range(s):
+                if all_lifted:
+                    self.kind.append("lifted")
+                elif np.all(A[i] == 0.0):
+                    self.kind.append("start")
+                elif np.allclose(A[i], b, atol=1e-15, rtol=0):
+                    self.kind.append("end")
+                else:
+                    self.kind.append("lifted")
+            if lifting == "minimal":
+                lifted = [i for i, k in enumerate(self.kind) if k == "lifted"]
+                if lifted and b[lifted[-1]] != 0.0:
+                    self.kind[lifted[-1]] = "eliminated"
+        self.n_lifted = self.kind.count("lifted")
+
+    @property
+    def uses_end(self) -> bool:
+        return any(k in ("affine", "end", "eliminated") for k in self.kind)
+
+
+class Transcription:
+    def __init__(self, problem: Problem, method, lifting: str = "paper", project_quaternion: bool = False,
+                 objective: str = "min-fuel"):
+        if lifting not in LIFTINGS:
+            raise ValueError(f"lifting must be one of {LIFTINGS}, got {lifting!r}")
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        self.problem = problem
+        self.method = M.get(method) if isinstance(method, str) else method
+        self.lifting = lifting
+        self.project_quaternion = bool(project_quaternion)
+        self.objective_name = objective
+        p = problem
+        N, K = p.nodes, p.intervals
+        self.N, self.K = N, K
+
+        # --- per-interval plans and the lifted-variable count ------------------------------------
+        if isinstance(self.method, M.BDF):
+            startup = getattr(p, f"{self.method.id}_startup", "rk4")
+            self._startup = M.get(startup)
+            self.plans = [("startup" if k < self.method.k - 1 else "bdf") for k in range(K)]
+            lift_per = [NX if (project_quaternion and pl == "bdf") else 0 for pl in self.plans]
+        else:
+            self._stage = _StagePlan(self.method, lifting)
+            extra = NX if (project_quaternion and self._stage.uses_end) else 0
+            lift_per = [self._stage.n_lifted * NX + extra] * K
+        self.lift_per_interval = lift_per
+
+        # --- layout -----------------------------------------------------------------------------
+        self.ix_X = 0
+        self.ix_U = N * NX
+        self.ix_s = self.ix_U + K * NU
+        self.ix_Y = self.ix_s + 1
+        self.n_z = self.ix_Y + sum(lift_per)
+        z = ca.SX.sym("z", self.n_z)
+        self.z = z
+        X = [z[self.ix_X + k * NX: self.ix_X + (k + 1) * NX] for k in range(N)]
+        U = [z[self.ix_U + k * NU: self.ix_U + (k + 1) * NU] for k in range(K)]
+        s = z[self.ix_s]
+        Yv, off = [], self.ix_Y
+        for k in range(K):
+            Yv.append(z[off: off + lift_per[k]])
+            off += lift_per[k]
+        self._X, self._U, self._s, self._Yv = X, U, s, Yv
+
+        # --- dynamics equations, interval by interval --------------------------------------------
+        blocks = [self._interval_equations(k) for k in range(K)]
+        self.dyn_slices, g_dyn, row = [], [], 0
+        for blk in blocks:
+            self.dyn_slices.append(slice(row, row + blk.shape[0]))
+            g_dyn.append(blk)
+            row += blk.shape[0]
+        self.n_dyn = row
+        g_dyn = ca.vertcat(*g_dyn)
+
+        # --- bounds: boundary conditions (fixed), dry mass, r_x >= 0 etc. --------------------------
+        lbz = -np.inf * np.ones(self.n_z)
+        ubz = np.inf * np.ones(self.n_z)
+        fixed0, fixedN = p.fixed_initial(), p.fixed_terminal()
+        for i, v in fixed0.items():
+            lbz[i] = ubz[i] = v
+        for i, v in fixedN.items():
+            lbz[(N - 1) * NX + i] = ubz[(N - 1) * NX + i] = v
+        self.fixed_state = [set(fixed0), *[set() for _ in range(N - 2)], set(fixedN)]
+
+        # --- path constraints ------------------------------------------------------------------
+        g_path, lbg_path, ubg_path = [], [], []
+        self.path_sites = []  # (constraint, site index) in order; site = node, interval or 0
+        for con in PATH_CONSTRAINTS:
+            if con.where == "node":
+                sites = [k for k in range(N) if not set(con.uses) <= self.fixed_state[k]]
+            elif con.where == "control":
+                sites = list(range(K))
+            else:
+                sites = [0]
+            for k in sites:
+                self.path_sites.append((con, k))
+                xk = X[k] if con.where == "node" else None
+                uk = U[k] if con.where == "control" else None
+                if con.bound_index is not None:
+                    idx = (k * NX + con.bound_index) if con.where == "node" else self.ix_s
+                    for _expr, lo, hi in con.casadi(xk, uk, s, p):
+                        lbz[idx] = max(lbz[idx], lo)
+                        ubz[idx] = min(ubz[idx], hi)
+                    continue
+                for expr, lo, hi in con.casadi(xk, uk, s, p):
+                    g_path.append(expr)
+                    lbg_path.append(lo)
+                    ubg_path.append(hi)
+        # A path constraint whose variables are all fixed must hold at the fixed values.
+        for con in PATH_CONSTRAINTS:
+            if con.where != "node":
+                continue
+            for k in (0, N - 1):
+                if set(con.uses) <= self.fixed_state[k]:
+                    x = np.full(NX, np.nan)
+                    for i, v in (fixed0 if k == 0 else fixedN).items():
+                        x[i] = v
+                    if not con.residual(np.nan_to_num(x), None, 1.0, p) <= 1e-12:
+                        raise ValueError(f"boundary values violate path constraint '{con.name}' at node {k}")
+        self.lbz, self.ubz = lbz, ubz
+        self.n_path = len(g_path)
+        self.g = ca.vertcat(g_dyn, *g_path)
+        self.lbg = np.concatenate([np.zeros(self.n_dyn), np.array(lbg_path)])
+        self.ubg = np.concatenate([np.zeros(self.n_dyn), np.array(ubg_path)])
+
+        # --- objective -------------------------------------------------------------------------
+        m_N = X[N - 1][0]
+        self.f = {"min-fuel": -m_N, "max-fuel": m_N, "feasibility": ca.SX(0)}[objective]
+        self._functions = {}
+
+    # ------------------------------------------------------------------------------------------
+    def _f(self, x, u):
+        return self._s * vector_field_sx(x, u, self.problem)
+
+    def _rk_end(self, m: M.RungeKutta, xk, u, h):
+        """Explicit RK: x_k + h sum b_i K_i with stages in order."""
+        A, b = m.A_float, m.b_float
+        Ks = []
+        for i in range(m.s):
+            if b[i] == 0.0 and not np.any(A[i + 1:, i] != 0.0):
+                Ks.append(None)  # unused stage (DoPri5's FSAL stage 7): never evaluated
+                continue
+            Yi = xk
+            for j in range(i):
+                if A[i, j] != 0.0:
+                    Yi = Yi + h * A[i, j] * Ks[j]
+            Ks.append(self._f(Yi, u))
+        out = xk
+        for i in range(m.s):
+            if b[i] != 0.0:
+                out = out + h * b[i] * Ks[i]
+        return out
+
+    def _interval_equations(self, k):
+        p, h = self.problem, self.problem.h
+        xk, x1, u, yv = self._X[k], self._X[k + 1], self._U[k], self._Yv[k]
+        P = _project if self.project_quaternion else (lambda v: v)
+        if isinstance(self.method, M.BDF):
+            if self.plans[k] == "startup":
+                return x1 - P(self._rk_end(self._startup, xk, u, h))
+            bdf = self.method
+            alpha, beta = bdf.alpha_float, bdf.beta_float
+            n = k + 1 - bdf.k
+            end = yv if self.project_quaternion else x1
+            # f at the new node with the control held on the interval that ends there (left limit)
+            res = alpha[bdf.k] * end + sum(alpha[j] * self._X[n + j] for j in range(bdf.k)) \
+                - h * beta * self._f(end, u)
+            return ca.vertcat(res, x1 - _project(yv)) if self.project_quaternion else res
+
+        m, plan = self.method, self._stage
+        if plan.kind[0] == "explicit":
+            return x1 - P(self._rk_end(m, xk, u, h))
+        A, b, c = plan.A, plan.b, plan.c
+        lifted_end = self.project_quaternion and plan.uses_end
+        end = yv[plan.n_lifted * NX:] if lifted_end else x1
+        Y, li = [None] * m.s, 0
+        for i, kind in enumerate(plan.kind):
+            if kind == "affine":
+                Y[i] = xk + c[i] * (end - xk)
+            elif kind == "start":
+                Y[i] = xk
+            elif kind == "end":
+                Y[i] = end
+            elif kind == "lifted":
+                Y[i] = yv[li * NX:(li + 1) * NX]
+                li += 1
+        Kf = [None if Y[i] is None else self._f(Y[i], u) for i in range(m.s)]
+        if "eliminated" in plan.kind:
+            e = plan.kind.index("eliminated")
+            Ye = xk + (A[e, e] / b[e]) * (end - xk)
+            for j in range(m.s):
+                if j != e:
+                    coef = A[e, j] - A[e, e] * b[j] / b[e]
+                    if coef != 0.0:
+                        Ye = Ye + h * coef * Kf[j]
+            Y[e], Kf[e] = Ye, self._f(Ye, u)
+        eqs = []
+        for i, kind in enumerate(plan.kind):
+            if kind == "lifted":
+                rhs = xk
+                for j in range(m.s):
+                    if A[i, j] != 0.0:
+                        rhs = rhs + h * A[i, j] * Kf[j]
+                eqs.append(Y[i] - rhs)
+        step = xk
+        for i in range(m.s):
+            if b[i] != 0.0:
+                step = step + h * b[i] * Kf[i]
+        if lifted_end:
+            eqs += [end - step, x1 - _project(end)]
+        else:
+            eqs.append(x1 - P(step))
+        return ca.vertcat(*eqs)
+
+    # --- packing -------------------------------------------------------------------------------
+    def unpack(self, z) -> dict:
+        z = np.asarray(z, float).ravel()
+        X = z[: self.ix_U].reshape(self.N, NX)
+        U = z[self.ix_U: self.ix_s].reshape(self.K, NU)
+        return {"X": X, "U": U, "s": float(z[self.ix_s]), "Y": z[self.ix_Y:].copy()}
+
+    def pack(self, X, U, s, Y=None) -> np.ndarray:
+        X, U = np.asarray(X, float), np.asarray(U, float)
+        if X.shape != (self.N, NX) or U.shape != (self.K, NU):
+            raise ValueError(f"expected X {(self.N, NX)} and U {(self.K, NU)}, got {X.shape} and {U.shape}")
+        if Y is None:
+            Y = self.stage_guess(X)
+        z = np.concatenate([X.ravel(), U.ravel(), [float(s)], np.asarray(Y, float).ravel()])
+        if z.size != self.n_z:
+            raise ValueError(f"packed vector has {z.size} entries, transcription needs {self.n_z}")
+        return z
+
+    def stage_guess(self, X) -> np.ndarray:
+        """Lifted vectors from the nodes: stage i at (1-c_i) x_k + c_i x_{k+1}; unprojected ends at x_{k+1}."""
+        out = []
+        for k in range(self.K):
+            xk, x1 = X[k], X[k + 1]
+            if isinstance(self.method, M.BDF):
+                if self.lift_per_interval[k]:
+                    out.append(x1)
+                continue
+            plan = self._stage
+            for i, kind in enumerate(plan.kind):
+                if kind == "lifted":
+                    out.append((1 - plan.c[i]) * xk + plan.c[i] * x1)
+            if self.project_quaternion and plan.uses_end:
+                out.append(x1)
+        return np.concatenate(out) if out else np.zeros(0)
+
+    # --- compiled functions ------------------------------------------------------------------
+    def function(self, name: str) -> ca.Function:
+        """Cached CasADi Functions of z: 'g', 'f', 'jac_g', 'grad_f', 'g_dyn', 'jac_g_dyn'."""
+        if name not in self._functions:
+            z = self.z
+            g_dyn = self.g[: self.n_dyn]
+            exprs = {
+                "g": self.g, "f": self.f, "jac_g": ca.jacobian(self.g, z), "grad_f": ca.gradient(self.f, z),
+                "g_dyn": g_dyn, "jac_g_dyn": ca.jacobian(g_dyn, z),
+            }
+            self._functions[name] = ca.Function(name, [z], [exprs[name]])
+        return self._functions[name]
+
+    def footprint(self) -> dict:
+        """Variables, constraint-Jacobian and Hessian-of-Lagrangian non-zeros (structural, all of z)."""
+        lam = ca.SX.sym("lam", self.g.shape[0])
+        jac = ca.jacobian(self.g, self.z)
+        hess = ca.hessian(self.f + ca.dot(lam, self.g), self.z)[0]
+        lower = ca.tril(hess)
+        # Free variables only (what the solver sees once fixed variables are removed)
+        free = np.where(self.lbz != self.ubz)[0]
+        jac_free = jac[:, list(free)]
+        hess_free = ca.tril(hess[list(free), list(free)])
+        return {
+            "vars": int(self.n_z),
+            "free_vars": int(free.size),
+            "constraints": int(self.g.shape[0]),
+            "jac_nnz": int(jac.nnz()),
+            "hess_nnz_lower": int(lower.nnz()),
+            "hess_nnz_full": int(hess.nnz()),
+            "nnz": int(jac.nnz() + lower.nnz()),
+            "jac_nnz_free": int(jac_free.nnz()),
+            "hess_nnz_lower_free": int(hess_free.nnz()),
+        }
+
+    def describe(self) -> dict:
+        return {"method": self.method.id, "lifting": self.lifting, "project_quaternion": self.project_quaternion,
+                "objective": self.objective_name, "vars": self.n_z}
