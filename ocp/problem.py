@@ -62,10 +62,21 @@ class Problem:
         for sl, vals in ((IR, self.r_final), (IV, self.v_final), (IW, self.omega_final)):
             for i, v in zip(range(sl.start, sl.stop), vals):
                 fixed[i] = v
+        if self.roll_uncontrolled and self.omega_final[0] == self.x_init[IW.start]:
+            # omega_x has identically zero dynamics here, so every scheme's map keeps it at its initial
+            # value; fixing it again at touchdown would be one redundant equation (LICQ fails).
+            del fixed[IW.start]
         nq = 3 if self.terminal_attitude == "vector" else 4
         for i in range(nq):
             fixed[IQ.start + i] = self.q_final[i]
         return fixed
+
+    @property
+    def roll_uncontrolled(self) -> bool:
+        """No roll authority: thrust point and centre of pressure on the body x-axis and J_y = J_z,
+        so d(omega_x)/dt = 0 identically."""
+        return (self.r_TB[1] == self.r_TB[2] == 0.0 and self.r_cpB[1] == self.r_cpB[2] == 0.0
+                and self.J_B[1] == self.J_B[2])
 
     def fixed_initial(self) -> dict[int, float]:
         return {i: v for i, v in enumerate(self.x_init)}

@@ -96,7 +96,11 @@ def _stage_weights(t, A, c, memo):
     exact = _is_sympy(A)
     g = sympy.ones(A.shape[0], 1) if exact else np.ones(A.shape[0])
     for ch in t:
-        v = c if not ch else A * _stage_weights(ch, A, c, memo) if exact else A @ _stage_weights(ch, A, c, memo)
+        if not ch:
+            v = c
+        else:
+            w = _stage_weights(ch, A, c, memo)
+            v = A * w if exact else A @ w
         g = g.multiply_elementwise(v).applyfunc(sympy.expand) if exact else g * v
     memo[t] = g
     return g
@@ -104,8 +108,11 @@ def _stage_weights(t, A, c, memo):
 
 def elementary_weight(t, A, b, c, memo=None):
     """Phi(t) = sum_i b_i Phi_i(t); sympy Matrices (b, c columns) give exact values, numpy arrays floats."""
-    g = _stage_weights(t, A, c, {} if memo is None else memo)
-    return sympy.expand((b.T * g)[0]) if _is_sympy(A) else float(b @ g)
+    if _is_sympy(A):
+        c = sympy.Matrix(list(c))  # accept rows or columns
+        g = _stage_weights(t, A, c, {} if memo is None else memo)
+        return sympy.expand(sum(bi * gi for bi, gi in zip(b, g)))
+    return float(np.asarray(b) @ _stage_weights(t, A, np.asarray(c), {} if memo is None else memo))
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -265,15 +272,20 @@ def e_polynomial(method: RungeKutta) -> sympy.Poly:
 
 
 def _nonnegative_on_reals(E: sympy.Poly) -> bool:
-    coeffs = [sympy.nsimplify(cf) if isinstance(cf, sympy.Float) else cf for cf in E.all_coeffs()]
-    if all(_is_zero(cf) or _num(cf) > 0 for cf in coeffs):
+    if E.is_zero:
+        return True
+    c = _float_coeffs(E)
+    scale = np.max(np.abs(c))
+
+    def zero(cf):  # exact coefficients are tested exactly, float ones relative to the largest
+        return abs(_num(cf)) < 1e-12 * scale if cf.atoms(sympy.Float) else _is_zero(cf)
+
+    if all(zero(cf) or _num(cf) > 0 for cf in E.all_coeffs()):
         return True  # only even powers appear, so nonnegative coefficients are sufficient
     if _num(E.LC()) < 0:
         return False
     # Otherwise: the minimum of a polynomial with positive leading coefficient sits at a real critical point.
-    c = _float_coeffs(E)
     crit = [r.real for r in np.roots(np.polyder(c)) if abs(r.imag) < 1e-9 * max(1.0, abs(r))] + [0.0]
-    scale = np.max(np.abs(c))
     return min(np.polyval(c, x) for x in crit) >= -1e-12 * scale
 
 
@@ -291,8 +303,10 @@ def is_a_stable(method) -> bool:
 
 
 def is_l_stable(method) -> bool:
+    """A-stable and R(inf) = 0. For BDF, sigma = beta zeta^k has only zero roots, so the roots of
+    rho - z sigma tend to 0 as z -> inf (stiff decay) and L-stability reduces to A-stability."""
     if isinstance(method, BDF):
-        return False
+        return is_a_stable(method)
     return is_a_stable(method) and stability_at_infinity(method) == 0
 
 
@@ -368,7 +382,8 @@ def lmm_error_coefficients(method: BDF, q_max: int) -> list:
 
 @lru_cache(maxsize=None)
 def lmm_order(method: BDF) -> int:
-    C = lmm_error_coefficients(method, method.k + 3)  # an implicit k-step method has order <= 2k... k+2 suffices here
+    # Dahlquist's barrier bounds a zero-stable k-step order by k+2, so C_0..C_(k+3) decide it.
+    C = lmm_error_coefficients(method, method.k + 3)
     p = -1
     while p + 1 < len(C) and _is_zero(C[p + 1]):
         p += 1
@@ -422,13 +437,17 @@ def a_alpha_angle(method: BDF) -> float:
 
 # ---------------------------------------------------------------------------------------------------------
 
-@lru_cache(maxsize=None)
 def properties(method) -> dict:
     """One row of the property table. Not-applicable entries are None (BDF has no tableau)."""
+    return dict(_properties(method))  # a copy: callers may edit it without poisoning the cache
+
+
+@lru_cache(maxsize=None)
+def _properties(method) -> dict:
     if isinstance(method, BDF):
         return dict(id=method.id, name=method.name, type="multistep", order=lmm_order(method), stages=1,
                     symplectic=False, a_stable=is_a_stable(method), a_alpha_deg=a_alpha_angle(method),
-                    l_stable=False, stiffly_accurate=None, quadratic_invariants=False,
+                    l_stable=is_l_stable(method), stiffly_accurate=None, quadratic_invariants=False,
                     symplecticity_residual=None, stability_function=None, real_stability_interval=None)
     a_stable = is_a_stable(method)
     return dict(id=method.id, name=method.name, type=method_type(method), order=rk_order(method),
