@@ -1,0 +1,154 @@
+"""The NLP family: a transcription handed as it is to Ipopt (CasADi nlpsol, SX, exact Hessian).
+
+`solve` runs one start (phase 1 limited-memory, phase 2 exact Hessian warm-started) or, with no guess,
+the deterministic multi-start set of `configs/ipopt.toml`, and returns the best. A failed start never
+raises: it is a Solution with Ipopt's status.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from ocp.problem import straight_line_guess
+from ocp.solution import Solution
+
+from .options import load_options
+
+_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+# Function/derivative evaluation timers that CasADi reports for nlpsol.
+_EVAL_KEYS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
+
+
+def _ipopt_opts(common: dict, phase: dict) -> dict:
+    o = {"print_time": False, "ipopt.sb": "yes"}
+    for k, v in {**common, **phase}.items():
+        if k in ("enabled",):
+            continue
+        o[f"ipopt.{k}"] = v
+    return o
+
+
+def _solver(tr, name: str, opts: dict) -> ca.Function:
+    cache = tr.__dict__.setdefault("_nlp_cache", {})
+    key = (name, tuple(sorted((k, str(v)) for k, v in opts.items())))
+    if key not in cache:
+        t0 = time.perf_counter()
+        S = ca.nlpsol(name, "ipopt", {"x": tr.z, "f": tr.f, "g": tr.g}, opts)
+        cache[key] = (S, time.perf_counter() - t0)
+    return cache[key]
+
+
+def _eval_time(stats: dict) -> float:
+    return float(sum(stats.get(f"t_wall_{k}", 0.0) for k in _EVAL_KEYS))
+
+
+def guesses(tr, options: dict) -> list:
+    """The multi-start set: (label, z0) pairs."""
+    out = []
+    for s in options["multistart"]["s"]:
+        for tz in options["multistart"]["lateral_thrust"]:
+            X, U, s0 = straight_line_guess(tr.problem, s)
+            U[:, 2] = tz
+            out.append((f"line(s={s:g}, Tz={tz:g})", tr.pack(X, U, s0)))
+    return out
+
+
+def _as_z(tr, guess) -> np.ndarray:
+    if isinstance(guess, Solution):
+        return tr.pack(guess.X, guess.U, guess.s, guess.Y if guess.Y.size == tr.n_z - tr.ix_Y else None)
+    if isinstance(guess, tuple):
+        return tr.pack(*guess)
+    z = np.asarray(guess, float).ravel()
+    if z.size != tr.n_z:
+        raise ValueError(f"guess has {z.size} entries, the transcription has {tr.n_z} variables")
+    return z
+
+
+def solve_from(tr, z0, options: dict, label: str = "") -> Solution:
+    """One start, both phases. Never raises on solver failure."""
+    z0 = np.asarray(z0, float)
+    if not np.all(np.isfinite(z0)):
+        return _failed(tr, "nonfinite_guess", options, label)
+    common = options["ipopt"]
+    t_start = time.perf_counter()
+    phases, build_s, iters, eval_s, solver_s = [], 0.0, 0, 0.0, 0.0
+    z, lam_x, lam_g = z0, None, None
+    bounds = dict(lbx=tr.lbz, ubx=tr.ubz, lbg=tr.lbg, ubg=tr.ubg)
+    for name in ("phase1", "phase2"):
+        ph = options[name]
+        if name == "phase1" and not ph.get("enabled", True):
+            continue
+        S, b = _solver(tr, f"{tr.method.id}_{name}", _ipopt_opts(common, ph))
+        build_s += b
+        args = dict(x0=z, **bounds)
+        if lam_x is not None and name == "phase2":
+            args.update(lam_x0=lam_x, lam_g0=lam_g)
+        try:
+            r = S(**args)
+            st = S.stats()
+        except RuntimeError as exc:  # evaluation error inside Ipopt (should not happen: no NaN forms)
+            phases.append({"phase": name, "status": f"error: {exc}"})
+            break
+        status = st["return_status"]
+        phases.append({"phase": name, "status": status, "iterations": int(st["iter_count"]),
+                       "wall_s": float(st.get("t_wall_total", 0.0)), "eval_s": _eval_time(st),
+                       "objective": float(r["f"])})
+        iters += int(st["iter_count"])
+        eval_s += _eval_time(st)
+        solver_s += float(st.get("t_wall_total", 0.0))
+        zr = r["x"].full().ravel()
+        if np.all(np.isfinite(zr)):
+            z, lam_x, lam_g = zr, r["lam_x"].full().ravel(), r["lam_g"].full().ravel()
+    wall = time.perf_counter() - t_start
+    final = phases[-1]["status"] if phases else "not_run"
+    viol = max_violation(tr, z)
+    success = final in _SUCCESS and viol <= 10 * options["ipopt"]["constr_viol_tol"]
+    d = tr.unpack(z)
+    return Solution(
+        method=tr.method.id, solver="ipopt", objective_name=tr.objective_name, status=final,
+        success=bool(success), X=d["X"], U=d["U"], s=d["s"], Y=d["Y"], objective=float(tr.function("f")(z)),
+        stats={"status": final, "iterations": iters, "wall_s": wall, "solver_wall_s": solver_s,
+               "eval_s": eval_s, "other_s": max(solver_s - eval_s, 0.0), "build_s": build_s,
+               "max_violation": viol, "phases": phases},
+        options=options, transcription=tr.describe(), guess=label)
+
+
+def max_violation(tr, z) -> float:
+    """Largest violation of the constraint rows and variable bounds at z."""
+    g = tr.function("g")(z).full().ravel()
+    v = np.concatenate([tr.lbg - g, g - tr.ubg, tr.lbz - z, z - tr.ubz])
+    v = v[np.isfinite(v)]
+    return float(max(0.0, v.max())) if v.size else 0.0
+
+
+def _failed(tr, status, options, label) -> Solution:
+    nan = np.full
+    return Solution(method=tr.method.id, solver="ipopt", objective_name=tr.objective_name, status=status,
+                    success=False, X=nan((tr.N, 14), np.nan), U=nan((tr.K, 3), np.nan), s=math.nan,
+                    Y=np.zeros(0), objective=math.nan, stats={"status": status, "iterations": 0},
+                    options=options, transcription=tr.describe(), guess=label)
+
+
+def solve(transcription, guess=None, options=None) -> Solution:
+    """Solve with Ipopt. guess: None (the configured multi-start set), a Solution, a flat z, or (X, U, s)."""
+    options = options if options is not None else load_options()
+    if guess is not None:
+        return solve_from(transcription, _as_z(transcription, guess), options, label="given")
+    runs = [solve_from(transcription, z0, options, label) for label, z0 in guesses(transcription, options)]
+    best = pick_best(runs)
+    best.stats["starts"] = [{"guess": r.guess, "status": r.status, "objective": r.objective,
+                             "iterations": r.stats.get("iterations"), "wall_s": r.stats.get("wall_s")}
+                            for r in runs]
+    best.stats["multistart_wall_s"] = float(sum(r.stats.get("wall_s", 0.0) for r in runs))
+    return best
+
+
+def pick_best(runs: list) -> Solution:
+    ok = [r for r in runs if r.success]
+    if ok:
+        return min(ok, key=lambda r: r.objective)
+    finite = [r for r in runs if math.isfinite(r.objective)]
+    return min(finite, key=lambda r: r.stats.get("max_violation", math.inf)) if finite else runs[0]
