@@ -23,7 +23,8 @@ _EVAL_KEYS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_gr
 
 
 def _ipopt_opts(common: dict, phase: dict) -> dict:
-    o = {"print_time": False, "ipopt.sb": "yes"}
+    # Trial points far outside the flight envelope can overflow; Ipopt backtracks from them by itself.
+    o = {"print_time": False, "ipopt.sb": "yes", "show_eval_warnings": False}
     for k, v in {**common, **phase}.items():
         if k in ("enabled",):
             continue

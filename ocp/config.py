@@ -46,13 +46,16 @@ def number(data: dict, key: str, lo: float = -math.inf, hi: float = math.inf,
            *, lo_open: bool = False, hi_open: bool = False, integer: bool = False) -> float:
     """Fetch a finite number and check it lies in [lo, hi] (or an open end)."""
     val = _lookup(data, key)
-    rng = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+    # an infinite end is never attained (values must be finite), so it is shown open
+    rng = (f"{'(' if lo_open or lo == -math.inf else '['}{lo}, {hi}"
+           f"{')' if hi_open or hi == math.inf else ']'}")
     if isinstance(val, bool) or not isinstance(val, (int, float)):
         raise ConfigError(f"config key '{key}' must be a number in {rng}, got {val!r}")
+    # finiteness first: int(inf) raises OverflowError and int(nan) a plain ValueError
+    if not math.isfinite(val):
+        raise ConfigError(f"config key '{key}' must be a finite number in {rng}, got {val!r}")
     if integer and int(val) != val:
         raise ConfigError(f"config key '{key}' must be an integer in {rng}, got {val!r}")
-    if not math.isfinite(val):
-        raise ConfigError(f"config key '{key}' must be finite, got {val!r}")
     bad_lo = val <= lo if lo_open else val < lo
     bad_hi = val >= hi if hi_open else val > hi
     if bad_lo or bad_hi:

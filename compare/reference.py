@@ -1,0 +1,80 @@
+"""Best-known minimizers (paper Sec. IV): solved with two high-fidelity transcriptions from the same
+multi-start set, accepted only when both agree. Stored in `results/reference/<objective>.json`.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ocp.config import config_path, load_toml, number
+from ocp.transcription import Transcription
+
+from .validate import state_distance
+
+
+def reference_config(path: str = "study.toml") -> dict:
+    d = load_toml(config_path(path))
+    r = d["reference"]
+    return {"methods": list(r["methods"]), "primary": r["primary"],
+            "agree_objective_rtol": number(d, "reference.agree_objective_rtol", 0.0, 1.0, lo_open=True),
+            "agree_state_tol": number(d, "reference.agree_state_tol", 0.0, 1.0, lo_open=True)}
+
+
+def compute_reference(problem, objective: str, solve, solver_name: str, cfg: dict | None = None,
+                      progress=print) -> dict:
+    """Solve `objective` with each reference method; return the record (agreement checked)."""
+    cfg = cfg or reference_config()
+    sols = {}
+    for mid in cfg["methods"]:
+        t0 = time.perf_counter()
+        tr = Transcription(problem, mid, objective=objective)
+        sol = solve(tr)
+        progress(f"  reference {objective} {mid}: {sol.status}, m_N = {sol.m_final:.7f}, "
+                 f"t_f = {sol.t_final:.4f} ({time.perf_counter() - t0:.1f} s)")
+        sols[mid] = sol
+    a, b = (sols[m] for m in cfg["methods"][:2])
+    gap = abs(a.objective - b.objective) / max(abs(b.objective), 1e-12)
+    dist = state_distance(a.X, a.U, b.X, b.U)
+    agreed = bool(a.success and b.success and gap <= cfg["agree_objective_rtol"] and dist <= cfg["agree_state_tol"])
+    prim = sols[cfg["primary"]]
+    return {
+        "objective_name": objective, "objective": prim.objective, "m_final": prim.m_final,
+        "t_final": prim.t_final, "X": prim.X.tolist(), "U": prim.U.tolist(), "s": prim.s,
+        "method": prim.method, "solver": solver_name, "agreed": agreed,
+        "agreement": {"objective_rgap": float(gap), "state_distance": float(dist),
+                      "objective_rtol": cfg["agree_objective_rtol"], "state_tol": cfg["agree_state_tol"]},
+        "found_by": {m: {"status": s.status, "objective": s.objective, "m_final": s.m_final,
+                         "t_final": s.t_final, "guess": s.guess, "starts": s.stats.get("starts")}
+                     for m, s in sols.items()},
+        "solutions": {m: s.to_dict() for m, s in sols.items()},
+    }
+
+
+def reference_path(out: Path, objective: str) -> Path:
+    return Path(out) / "reference" / f"{objective}.json"
+
+
+def load_reference(out: Path, objective: str) -> dict | None:
+    p = reference_path(out, objective)
+    if not p.is_file():
+        return None
+    with open(p) as fh:
+        return json.load(fh)
+
+
+def save_reference(out: Path, record: dict) -> Path:
+    p = reference_path(out, record["objective_name"])
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_suffix(".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(record, fh, indent=1)
+    tmp.replace(p)
+    return p
+
+
+def reference_arrays(record: dict) -> dict:
+    return {"X": np.array(record["X"]), "U": np.array(record["U"]), "s": float(record["s"]),
+            "objective": float(record["objective"])}

@@ -1,0 +1,184 @@
+"""Tables as Markdown and JSON: Table I's left half (scheme properties and footprint), the per-solver
+Table I, the paper comparison, and the two families side by side."""
+from __future__ import annotations
+
+from ocp import methods as M
+from ocp import properties as P
+from ocp.transcription import Transcription
+
+from . import paper
+from .validate import state_distance
+
+
+def _yn(v) -> str:
+    return "-" if v is None else ("✓" if v else "×")
+
+
+def methods_rows(problem, lifting: str = "paper", ids=M.TABLE_ORDER) -> list:
+    rows = []
+    for i, mid in enumerate(ids, 1):
+        pr = P.properties(M.get(mid))
+        fp = Transcription(problem, mid, lifting=lifting).footprint()
+        rows.append({
+            "#": i, "id": mid, "name": pr["name"], "type": pr["type"], "order": pr["order"],
+            "stages": pr["stages"], "symplectic": pr["symplectic"], "a_stable": pr["a_stable"],
+            "a_alpha_deg": pr["a_alpha_deg"], "l_stable": pr["l_stable"],
+            "quadratic_invariants": pr["quadratic_invariants"], "vars": fp["vars"], "nnz": fp["nnz"],
+            "jac_nnz": fp["jac_nnz"], "hess_nnz_lower": fp["hess_nnz_lower"], "lifting": lifting,
+            "paper": dict(zip(("type", "order", "stages", "symplectic", "a_stable", "vars", "nnz"),
+                              paper.PROPERTIES[mid])) if mid in paper.PROPERTIES else None,
+        })
+    return rows
+
+
+def methods_markdown(rows: list) -> str:
+    out = ["| # | Method | Type | Order | Stages | Symplectic | A-stable | Vars | NNZ (Jac + Hess lower) |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        a = _yn(r["a_stable"])
+        if r["a_alpha_deg"] is not None and not r["a_stable"]:
+            a = f"× (A({r['a_alpha_deg']:.1f}°))"
+        if r["l_stable"]:
+            a += " (L)"
+        out.append(f"| {r['#']} | {r['name']} | {r['type']} | {r['order']} | {r['stages']} | {_yn(r['symplectic'])} "
+                   f"| {a} | {r['vars']} | {r['nnz']:,} ({r['jac_nnz']:,} + {r['hess_nnz_lower']:,}) |")
+    diffs = []
+    for r in rows:
+        pp = r["paper"]
+        if not pp:
+            continue
+        for key in ("order", "stages", "symplectic", "a_stable", "vars"):
+            if pp[key] != r[key]:
+                diffs.append(f"- {r['name']}: {key} computed {r[key]}, paper {pp[key]}")
+        if pp["nnz"] != r["nnz"]:
+            diffs.append(f"- {r['name']}: NNZ computed {r['nnz']:,}, paper {pp['nnz']:,}")
+    if diffs:
+        out += ["", "Where the computed column differs from the paper's Table I:", *diffs]
+    return "\n".join(out)
+
+
+def _cell(c: dict | None, key: str) -> str:
+    if not c:
+        return "-"
+    return _yn(c.get(key))
+
+
+def table1(records: list, problem) -> list:
+    """One object per scheme with the footprint and, per objective, the marks and the numbers behind them."""
+    by = {}
+    for r in records:
+        by.setdefault(r["method"], {})[r["objective"]] = r
+    rows = []
+    for mid in [m for m in M.TABLE_ORDER if m in by] + [m for m in by if m not in M.TABLE_ORDER]:
+        fp = Transcription(problem, mid).footprint()
+        row = {"id": mid, "name": M.get(mid).name, "vars": fp["vars"], "nnz": fp["nnz"]}
+        for obj, rec in by[mid].items():
+            cell = {k: rec.get(k) for k in ("status", "success", "objective_value", "m_final", "t_final",
+                                            "optim", "objective_gap", "state_distance", "eps_ol", "ol",
+                                            "iterations", "wall_s", "ol_qnorm_drift_max", "basin_objective_gap",
+                                            "basin_state_distance", "answer_vs_basin_gap", "answer_vs_basin_distance",
+                                            "solution_qnorm_drift_max")}
+            cell["objective"] = cell.pop("objective_value")
+            if obj == "max-fuel":
+                cell["ref_ol"] = rec.get("ref_ol")
+                cell["eps_ref_ol"] = rec.get("eps_ref_ol")
+            row[obj.replace("-", "_")] = cell
+        rows.append(row)
+    return rows
+
+
+def _e(v) -> str:
+    return "-" if v is None else f"{v:.1e}"
+
+
+def table1_markdown(rows: list, solver: str, refs: dict) -> str:
+    out = [f"# Table I — {solver}", ""]
+    for obj, ref in refs.items():
+        if ref:
+            out.append(f"- best-known {obj}: m_N = {ref['m_final']:.7f}, t_f = {ref['t_final']:.5f} "
+                       f"({ref['method']}, {ref['solver']}; gl3/dop853 agreed: {ref['agreed']}, "
+                       f"objective gap {ref['agreement']['objective_rgap']:.1e}, "
+                       f"state distance {ref['agreement']['state_distance']:.1e})")
+    out += ["", "| # | Method | Vars | NNZ | Min-fuel Optim | Min-fuel OL | Max-fuel Optim | Max-fuel OL | Max-fuel Ref OL |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for i, r in enumerate(rows, 1):
+        mn, mx = r.get("min_fuel"), r.get("max_fuel")
+        out.append(f"| {i} | {r['name']} | {r['vars']} | {r['nnz']:,} | {_cell(mn, 'optim')} | {_cell(mn, 'ol')} "
+                   f"| {_cell(mx, 'optim')} | {_cell(mx, 'ol')} | {_cell(mx, 'ref_ol')} |")
+    out += ["", "Numbers behind the marks. Optim: relative objective gap and max node distance of the answer to "
+            "the best-known minimizer; of the scheme's own minimizer in that basin (warm-started from it) to the "
+            "best-known one ('basin'); and of the answer to that basin minimizer ('answer-basin'). OL: eps_OL. "
+            "Ref OL: eps of the best-known max-fuel controls through the scheme's own map.", "",
+            "| Method | objective | status | m_N | t_f | iters | wall s | gap | node dist. | basin gap / dist. | answer-basin gap / dist. | eps_OL | eps_RefOL | max \\|‖q‖−1\\| (OL) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        for obj in ("min_fuel", "max_fuel"):
+            c = r.get(obj)
+            if not c:
+                continue
+            out.append(f"| {r['name']} | {obj.replace('_', '-')} | {c['status']} | {_f(c['m_final'], 6)} | "
+                       f"{_f(c['t_final'], 4)} | {c['iterations']} | {_f(c['wall_s'], 2)} | {_e(c['objective_gap'])} | "
+                       f"{_e(c['state_distance'])} | {_e(c.get('basin_objective_gap'))} / {_e(c.get('basin_state_distance'))} | "
+                       f"{_e(c.get('answer_vs_basin_gap'))} / {_e(c.get('answer_vs_basin_distance'))} | "
+                       f"{_e(c['eps_ol'])} | {_e(c.get('eps_ref_ol'))} | "
+                       f"{_e(c.get('ol_qnorm_drift_max'))} |")
+    return "\n".join(out)
+
+
+def _f(v, n) -> str:
+    return "-" if v is None else f"{v:.{n}f}"
+
+
+def paper_comparison(rows: list) -> tuple[str, dict]:
+    """Cell-by-cell: our marks against the paper's Table I."""
+    lines = ["| Method | " + " | ".join(paper.COLUMNS) + " |", "|---|" + "---|" * len(paper.COLUMNS)]
+    agree = total = 0
+    for r in rows:
+        if r["id"] not in paper.TABLE1:
+            continue
+        cells = []
+        for col, pv in zip(paper.COLUMNS, paper.TABLE1[r["id"]]):
+            obj, key = col.split(".")
+            ours = (r.get(obj) or {}).get(key)
+            if ours is None:
+                cells.append(f"- / {_yn(pv)}")
+                continue
+            total += 1
+            agree += ours == pv
+            cells.append(f"{_yn(ours)} / {_yn(pv)}" + ("" if ours == pv else " ≠"))
+        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    summary = {"cells": total, "agree": agree}
+    lines.insert(0, f"Ours / paper, {agree} of {total} cells agree:\n")
+    return "\n".join(lines), summary
+
+
+def side_by_side(ipopt_rows: list, scvx_rows: list, ipopt_records: list, scvx_records: list, tol: dict) -> str:
+    """Both families per scheme and objective, and whether they reached the same minimizer."""
+    ri = {(r["method"], r["objective"]): r for r in ipopt_records}
+    rs = {(r["method"], r["objective"]): r for r in scvx_records}
+    out = ["# Table I — Ipopt and SCvx side by side", "",
+           "Marks are Optim / OL (/ Ref OL for max-fuel), Ipopt first. 'Same minimizer': both converged, "
+           f"objectives within {tol['optim_basin_objective_rtol']:g} relative and nodes within "
+           f"{tol['optim_basin_state_tol']:g} (mirror-aligned).", "",
+           "| Method | objective | Ipopt marks | SCvx marks | Ipopt m_N | SCvx m_N | same minimizer | node dist. | Ipopt wall s | SCvx wall s |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for mid in [r["id"] for r in ipopt_rows]:
+        for obj in ("min-fuel", "max-fuel"):
+            a, b = ri.get((mid, obj)), rs.get((mid, obj))
+            if not a or not b:
+                continue
+            keys = ("optim", "ol", "ref_ol") if obj == "max-fuel" else ("optim", "ol")
+            ma = " / ".join(_yn(a.get(k)) for k in keys)
+            mb = " / ".join(_yn(b.get(k)) for k in keys)
+            same, dist = "-", None
+            if a.get("success") and b.get("success"):
+                sa, sb = a["solution"], b["solution"]
+                import numpy as np
+
+                dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
+                gap = abs(a["objective_value"] - b["objective_value"]) / max(abs(a["objective_value"]), 1e-12)
+                same = _yn(gap <= tol["optim_basin_objective_rtol"] and dist <= tol["optim_basin_state_tol"])
+            out.append(f"| {M.get(mid).name} | {obj} | {ma} | {mb} | {_f(a.get('m_final'), 6)} | "
+                       f"{_f(b.get('m_final'), 6)} | {same} | {_e(dist)} | {_f(a.get('wall_s'), 2)} | "
+                       f"{_f(b.get('wall_s'), 2)} |")
+    return "\n".join(out)

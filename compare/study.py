@@ -1,0 +1,118 @@
+"""The Table I study: every scheme x objective solved by one optimizer family, judged by the shared checks.
+
+Each finished case is written to `<out>/<solver>/cases/<method>_<objective>.json` as soon as it finishes;
+a rerun reuses those files unless `force`. A case that fails keeps its status; nothing here raises on
+a solver failure.
+"""
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from pathlib import Path
+
+from ocp.methods import get as get_method
+from ocp.solution import versions
+from ocp.transcription import Transcription
+
+from . import validate
+from .reference import reference_arrays
+
+
+def solver_function(name: str, options=None):
+    """Solution-returning callable of a Transcription for one optimizer family."""
+    if name == "ipopt":
+        import nlp
+
+        opts = options if options is not None else nlp.load_options()
+        return (lambda tr, guess=None: nlp.solve(tr, guess=guess, options=opts)), opts
+    if name == "scvx":
+        import scvx
+
+        opts = options if options is not None else scvx.load_options()
+        return (lambda tr, guess=None: scvx.solve(tr, guess=guess, options=opts)), opts
+    raise ValueError(f"solver must be 'ipopt' or 'scvx', got {name!r}")
+
+
+def case_path(out: Path, solver: str, method: str, objective: str) -> Path:
+    return Path(out) / solver / "cases" / f"{method}_{objective}.json"
+
+
+def _write_json(path: Path, data) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=1)
+    tmp.replace(path)
+
+
+def run_case(problem, solver: str, solve, method: str, objective: str, refs: dict, vcfg: dict) -> dict:
+    t0 = time.perf_counter()
+    tr = Transcription(problem, method, objective=objective)
+    build_s = time.perf_counter() - t0
+    try:
+        sol = solve(tr)
+    except Exception as exc:  # a bug or an unexpected solver crash is recorded, never lost
+        return {"method": method, "objective": objective, "solver": solver, "status": f"exception: {exc}",
+                "success": False, "traceback": traceback.format_exc()}
+    rec = {"method": method, "name": get_method(method).name, "objective": objective, "solver": solver,
+           "status": sol.status, "success": sol.success, "objective_value": sol.objective,
+           "m_final": sol.m_final, "t_final": sol.t_final, "iterations": sol.stats.get("iterations"),
+           "wall_s": sol.stats.get("multistart_wall_s", sol.stats.get("wall_s")),
+           "transcription_build_s": build_s, "vars": tr.n_z}
+    ref = refs.get(objective)
+    if ref is not None:
+        r = reference_arrays(ref)
+        try:  # the scheme's own minimizer in the basin of the best-known one
+            basin = solve(tr, guess=(r["X"], r["U"], r["s"]))
+        except Exception as exc:
+            basin = None
+            rec["basin_error"] = str(exc)
+        rec.update(validate.optimality(sol, basin, r, vcfg))
+        rec["reference_agreed"] = ref.get("agreed")
+        if basin is not None:
+            rec["basin_solution"] = {"status": basin.status, "objective": basin.objective, "m_final": basin.m_final,
+                                     "t_final": basin.t_final, "X": basin.X.tolist(), "U": basin.U.tolist()}
+    else:
+        rec.update({"optim": None, "objective_gap": None, "state_distance": None})
+    rec.update(validate.open_loop_check(problem, sol, vcfg))
+    if objective == "max-fuel" and ref is not None:
+        rec.update(validate.ref_open_loop(tr, reference_arrays(ref), vcfg))
+    rec["solution"] = sol.to_dict()
+    rec["problem"] = problem.to_dict()
+    rec["validation_config"] = vcfg
+    rec["versions"] = versions()
+    return rec
+
+
+def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, vcfg: dict,
+              force: bool = False, options=None, progress=print) -> list:
+    solve, _opts = solver_function(solver, options)
+    cases = [(m, o) for o in objectives for m in methods]
+    records = []
+    t_all = time.perf_counter()
+    for i, (m, o) in enumerate(cases, 1):
+        path = case_path(out, solver, m, o)
+        if path.is_file() and not force:
+            with open(path) as fh:
+                rec = json.load(fh)
+            progress(f"[{i}/{len(cases)}] {solver} {m} {o}: reused {path}")
+        else:
+            t0 = time.perf_counter()
+            rec = run_case(problem, solver, solve, m, o, refs, vcfg)
+            _write_json(path, rec)
+            progress(f"[{i}/{len(cases)}] {solver} {m} {o}: {rec['status']}, m_N = {rec.get('m_final', float('nan')):.6f}"
+                     f", optim={_mark(rec.get('optim'))} eps_OL={_num(rec.get('eps_ol'))}"
+                     + (f" eps_refOL={_num(rec.get('eps_ref_ol'))}" if o == "max-fuel" else "")
+                     + f" ({time.perf_counter() - t0:.1f} s)")
+        records.append(rec)
+    progress(f"{solver}: {len(cases)} cases in {time.perf_counter() - t_all:.1f} s")
+    return records
+
+
+def _mark(v):
+    return "-" if v is None else ("Y" if v else "N")
+
+
+def _num(v):
+    return "-" if v is None else f"{v:.2e}"

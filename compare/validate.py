@@ -1,0 +1,107 @@
+"""The shared checks, the same for both optimizer families: optimality against the best-known minimizer,
+open-loop replay (OL), the reference controls through the scheme's own map (Ref OL), quaternion drift.
+
+Each check returns its mark together with the numbers behind it.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ocp.config import config_path, load_toml, number
+from ocp.constraints import max_violation
+from ocp.problem import Problem
+from ocp.solution import Solution
+
+from .replay import eps_ol, quaternion_drift, through_map
+
+# z -> -z reflection. The problem is symmetric under it; minimizers come in mirror pairs.
+_MIRROR_X = np.ones(14)
+_MIRROR_X[[3, 6, 7, 8, 11, 12]] = -1.0   # r_z, v_z, q1, q2, omega_x, omega_y
+_MIRROR_U = np.array([1.0, 1.0, -1.0])   # T_z
+
+
+def load_validation(path: str = "study.toml") -> dict:
+    d = load_toml(config_path(path))
+    out = {}
+    for key in ("ol_tol", "ref_ol_tol", "optim_basin_objective_rtol", "optim_basin_state_tol",
+                "optim_same_objective_rtol", "optim_same_state_tol"):
+        out[key] = number(d, f"validation.{key}", 0.0, 1.0, lo_open=True)
+    for key in ("replay_rtol", "replay_atol"):
+        out[key] = number(d, f"validation.{key}", 0.0, 1e-6, lo_open=True)
+    return out
+
+
+def canonical(X: np.ndarray, U: np.ndarray):
+    """Pick the member of a mirror pair with sum(r_z) >= 0, so mirrored answers compare equal."""
+    if np.sum(X[:, 3]) < 0.0:
+        return X * _MIRROR_X, U * _MIRROR_U, True
+    return X, U, False
+
+
+def state_distance(X1, U1, X2, U2) -> float:
+    """max over nodes of |x1 - x2|_inf, after putting both in canonical mirror orientation."""
+    A, _, _ = canonical(np.asarray(X1), np.asarray(U1))
+    B, _, _ = canonical(np.asarray(X2), np.asarray(U2))
+    return float(np.max(np.abs(A - B)))
+
+
+def _gap_and_distance(a: Solution, X, U, J) -> tuple[float, float]:
+    gap = abs(a.objective - J) / max(abs(J), 1e-12)
+    return float(gap), state_distance(a.X, a.U, X, U)
+
+
+def optimality(sol: Solution, basin: Solution | None, ref: dict, cfg: dict) -> dict:
+    """Optim: did the optimizer's answer reach the best-known minimizer, as this scheme sees it?
+
+    Every transcription shifts the minimizer a little (its discretization error), and along the flat
+    out-of-plane directions of this problem a little in the dynamics is a lot in the states. So the
+    answer is compared with `basin`, the scheme's own minimizer found by warm-starting it from the
+    best-known one: Optim holds when that minimizer lies near the best-known one (objective and nodes,
+    loose tolerances) and the multi-start answer is that very minimizer (tight tolerances).
+    """
+    out = {"optim": False, "objective_gap": None, "state_distance": None, "basin_objective_gap": None,
+           "basin_state_distance": None, "answer_vs_basin_gap": None, "answer_vs_basin_distance": None,
+           "basin_status": None if basin is None else basin.status}
+    Xr, Ur, Jr = np.array(ref["X"]), np.array(ref["U"]), ref["objective"]
+    if sol.success and np.all(np.isfinite(sol.X)):
+        out["objective_gap"], out["state_distance"] = _gap_and_distance(sol, Xr, Ur, Jr)
+        out["signed_objective_gap"] = float(sol.objective - Jr)
+    if basin is None or not basin.success or not sol.success:
+        return out
+    out["basin_objective_gap"], out["basin_state_distance"] = _gap_and_distance(basin, Xr, Ur, Jr)
+    out["answer_vs_basin_gap"], out["answer_vs_basin_distance"] = _gap_and_distance(sol, basin.X, basin.U,
+                                                                                    basin.objective)
+    near = (out["basin_objective_gap"] <= cfg["optim_basin_objective_rtol"]
+            and out["basin_state_distance"] <= cfg["optim_basin_state_tol"])
+    same = (out["answer_vs_basin_gap"] <= cfg["optim_same_objective_rtol"]
+            and out["answer_vs_basin_distance"] <= cfg["optim_same_state_tol"])
+    out["better_than_basin"] = bool(sol.objective < basin.objective and not same)
+    out["optim"] = bool(near and same)
+    return out
+
+
+def open_loop_check(problem: Problem, sol: Solution, cfg: dict) -> dict:
+    """OL: the optimizer's controls through the continuous dynamics; eps_OL at t_f."""
+    if not np.all(np.isfinite(sol.U)) or not math.isfinite(sol.s) or sol.s <= 0:
+        return {"ol": False, "eps_ol": None}
+    eps, rep = eps_ol(problem, sol.X, sol.U, sol.s, rtol=cfg["replay_rtol"], atol=cfg["replay_atol"])
+    drift = quaternion_drift(rep.X)
+    return {"ol": bool(eps <= cfg["ol_tol"]), "eps_ol": float(eps),
+            "ol_qnorm_drift_max": float(np.max(np.abs(drift))),
+            "solution_qnorm_drift_max": float(np.max(np.abs(quaternion_drift(sol.X)))),
+            "ol_path_violation": {k: v for k, v in max_violation(rep.X, sol.U, sol.s, problem).items()}}
+
+
+def ref_open_loop(transcription, ref: dict, cfg: dict) -> dict:
+    """Ref OL: the best-known controls through this scheme's own discrete map."""
+    U, s = np.array(ref["U"]), float(ref["s"])
+    try:
+        rep = through_map(transcription, U, s)
+    except Exception as exc:  # a map that cannot even be propagated fails the test, with the reason
+        return {"ref_ol": False, "eps_ref_ol": None, "ref_ol_error": str(exc)}
+    r_ref = np.array(ref["X"])[-1, 1:4]
+    eps = float(np.linalg.norm(rep.X_nodes[-1, 1:4] - r_ref))
+    return {"ref_ol": bool(eps <= cfg["ref_ol_tol"]), "eps_ref_ol": eps,
+            "ref_map_qnorm_drift_max": float(np.max(np.abs(quaternion_drift(rep.X_nodes))))}
