@@ -76,13 +76,13 @@ def cmd_methods(args, problem) -> int:
     return 0
 
 
-def _ensure_references(problem, solver_name, out, objectives, force=False, progress=print) -> dict:
+def _ensure_references(problem, solver_name, out, objectives, force=False, progress=print, options=None) -> dict:
     refs = {}
     for obj in objectives:
         rec = None if force else load_reference(out, obj)
         if rec is None:
             progress(f"best-known {obj} minimizer: solving with {', '.join(reference_config()['methods'])} ...")
-            solve, _ = solver_function(solver_name)
+            solve, _ = solver_function(solver_name, options)
             rec = compute_reference(problem, obj, solve, solver_name, progress=progress)
             path = save_reference(out, rec)
             progress(f"  stored {path} (agreed: {rec['agreed']})")

@@ -25,12 +25,13 @@ def solver_function(name: str, options=None):
         import nlp
 
         opts = options if options is not None else nlp.load_options()
-        return (lambda tr, guess=None: nlp.solve(tr, guess=guess, options=opts)), opts
+        return (lambda tr, guess=None, warm=False: nlp.solve(tr, guess=guess, options=opts, warm=warm)), opts
     if name == "scvx":
         import scvx
 
         opts = options if options is not None else scvx.load_options()
-        return (lambda tr, guess=None: scvx.solve(tr, guess=guess, options=opts)), opts
+        # SCvx's trust region already keeps a warm start local
+        return (lambda tr, guess=None, warm=False: scvx.solve(tr, guess=guess, options=opts)), opts
     raise ValueError(f"solver must be 'ipopt' or 'scvx', got {name!r}")
 
 
@@ -64,7 +65,7 @@ def run_case(problem, solver: str, solve, method: str, objective: str, refs: dic
     if ref is not None:
         r = reference_arrays(ref)
         try:  # the scheme's own minimizer in the basin of the best-known one
-            basin = solve(tr, guess=(r["X"], r["U"], r["s"]))
+            basin = solve(tr, guess=(r["X"], r["U"], r["s"]), warm=True)
         except Exception as exc:
             basin = None
             rec["basin_error"] = str(exc)

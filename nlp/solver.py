@@ -88,18 +88,20 @@ def solve_from(tr, z0, options: dict, label: str = "") -> Solution:
         if lam_x is not None and name == "phase2":
             args.update(lam_x0=lam_x, lam_g0=lam_g)
         try:
+            t_call = time.perf_counter()
             r = S(**args)
+            call_s = time.perf_counter() - t_call
             st = S.stats()
         except RuntimeError as exc:  # evaluation error inside Ipopt (should not happen: no NaN forms)
             phases.append({"phase": name, "status": f"error: {exc}"})
             break
         status = st["return_status"]
         phases.append({"phase": name, "status": status, "iterations": int(st["iter_count"]),
-                       "wall_s": float(st.get("t_wall_total", 0.0)), "eval_s": _eval_time(st),
+                       "wall_s": call_s, "eval_s": _eval_time(st),
                        "objective": float(r["f"])})
         iters += int(st["iter_count"])
         eval_s += _eval_time(st)
-        solver_s += float(st.get("t_wall_total", 0.0))
+        solver_s += call_s
         zr = r["x"].full().ravel()
         if np.all(np.isfinite(zr)):
             z, lam_x, lam_g = zr, r["lam_x"].full().ravel(), r["lam_g"].full().ravel()
@@ -133,11 +135,21 @@ def _failed(tr, status, options, label) -> Solution:
                     options=options, transcription=tr.describe(), guess=label)
 
 
-def solve(transcription, guess=None, options=None) -> Solution:
-    """Solve with Ipopt. guess: None (the configured multi-start set), a Solution, a flat z, or (X, U, s)."""
+def warm_options(options: dict) -> dict:
+    """Options for a start that is already near a minimizer: exact-Hessian phase only ([warm])."""
+    o = {k: (dict(v) if isinstance(v, dict) else v) for k, v in options.items()}
+    o["phase1"]["enabled"] = False
+    o["phase2"].update(options.get("warm", {}))
+    return o
+
+
+def solve(transcription, guess=None, options=None, warm: bool = False) -> Solution:
+    """Solve with Ipopt. guess: None (the configured multi-start set), a Solution, a flat z, or (X, U, s).
+    `warm`: the guess is a near-minimizer; skip the L-BFGS phase (see configs/ipopt.toml [warm])."""
     options = options if options is not None else load_options()
     if guess is not None:
-        return solve_from(transcription, _as_z(transcription, guess), options, label="given")
+        opts = warm_options(options) if warm else options
+        return solve_from(transcription, _as_z(transcription, guess), opts, label="warm" if warm else "given")
     runs = [solve_from(transcription, z0, options, label) for label, z0 in guesses(transcription, options)]
     best = pick_best(runs)
     best.stats["starts"] = [{"guess": r.guess, "status": r.status, "objective": r.objective,
