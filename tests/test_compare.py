@@ -1,0 +1,112 @@
+"""The study pipeline end to end on a reduced case: references, a resumable study, reports, the CLI."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import nlp
+from compare import report, validate
+from compare.cli import _ensure_references, main
+from compare.study import case_path, run_study
+from ocp import load_problem
+from ocp.solution import Solution
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem()
+
+
+@pytest.fixture(scope="module")
+def small_options():
+    # one symmetry-breaking start instead of the full multi-start set
+    return nlp.load_options(**{"multistart.s": [5.0], "multistart.lateral_thrust": [0.1]})
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory, problem, small_options):
+    out = tmp_path_factory.mktemp("results")
+    refs = _ensure_references(problem, "ipopt", out, ("min-fuel",), options=small_options, progress=lambda *_: None)
+    vcfg = validate.load_validation()
+    lines = []
+    records = run_study(problem, "ipopt", ["rk4", "trapezoidal"], ["min-fuel"], out, refs, vcfg,
+                        options=small_options, progress=lines.append)
+    return out, refs, vcfg, records, lines
+
+
+def test_reference_is_found_by_both_methods_and_stored(study):
+    out, refs, *_ = study
+    ref = refs["min-fuel"]
+    assert ref["agreed"], ref["agreement"]
+    assert ref["agreement"]["objective_rgap"] < 1e-4 and ref["agreement"]["state_distance"] < 1e-3
+    stored = json.loads((out / "reference" / "min-fuel.json").read_text())
+    assert stored["m_final"] == ref["m_final"] and set(stored["found_by"]) == {"gl3", "dop853"}
+
+
+def test_cases_are_judged_and_written(study):
+    out, refs, vcfg, records, _ = study
+    by = {r["method"]: r for r in records}
+    for m in ("rk4", "trapezoidal"):
+        assert case_path(out, "ipopt", m, "min-fuel").is_file()
+        r = by[m]
+        for key in ("status", "optim", "ol", "eps_ol", "objective_gap", "basin_objective_gap", "solution",
+                    "versions", "problem", "validation_config"):
+            assert key in r, key
+    # rk4 (4th order) reaches the best-known minimizer and survives replay; the 2nd-order trapezoidal
+    # answer misses the landing site in open loop by far more
+    assert by["rk4"]["ol"] and by["rk4"]["eps_ol"] < 1e-3
+    assert by["trapezoidal"]["eps_ol"] > 10 * by["rk4"]["eps_ol"]
+    assert by["rk4"]["optim"] is True
+
+
+def test_rerun_reuses_finished_cases(study, problem, small_options):
+    out, refs, vcfg, records, _ = study
+    lines = []
+    again = run_study(problem, "ipopt", ["rk4"], ["min-fuel"], out, refs, vcfg, options=small_options,
+                      progress=lines.append)
+    assert "reused" in lines[0]
+    assert again[0]["m_final"] == [r for r in records if r["method"] == "rk4"][0]["m_final"]
+
+
+def test_reports_and_paper_comparison(study, problem):
+    out, refs, vcfg, records, _ = study
+    rows = report.table1(records, problem)
+    assert [r["id"] for r in rows] == ["trapezoidal", "rk4"]  # Table I order
+    assert rows[1]["vars"] == 253 and rows[1]["min_fuel"]["ol"] is True
+    md = report.table1_markdown(rows, "ipopt", refs)
+    assert "| 2 | RK4 | 253 |" in md
+    cmp_md, summary = report.paper_comparison(rows)
+    assert summary["cells"] == 4 and "Ours / paper" in cmp_md
+
+
+def test_mirror_images_compare_equal(study):
+    *_, records, _ = study
+    sol = Solution.from_dict([r for r in records if r["method"] == "rk4"][0]["solution"])
+    Xm, Um, flipped = validate.canonical(sol.X, sol.U)
+    Xmm, Umm, _ = validate.canonical(Xm * validate._MIRROR_X, Um * validate._MIRROR_U)
+    assert validate.state_distance(sol.X, sol.U, Xm * validate._MIRROR_X, Um * validate._MIRROR_U) == 0.0
+    assert np.array_equal(Xmm, Xm)
+
+
+def test_methods_command_json():
+    out = subprocess.run([sys.executable, "-m", "compare", "methods", "--json"], capture_output=True, text=True,
+                         check=True, timeout=300)
+    rows = json.loads(out.stdout)
+    by = {r["id"]: r for r in rows}
+    assert len(rows) == 14
+    for r in rows:
+        for key in ("id", "name", "type", "order", "stages", "symplectic", "a_stable", "vars", "nnz"):
+            assert key in r
+    paper_vars = {"trbdf2": 449, "gl2": 645, "lobatto3a": 841, "gl3": 841}
+    for mid, r in by.items():
+        assert r["vars"] == paper_vars.get(mid, 253), mid
+    assert [m for m, r in by.items() if r["symplectic"]] == ["gl1", "gl2", "gl3"]
+    assert by["bdf4"]["type"] == "multistep" and not by["bdf4"]["a_stable"]
+
+
+def test_bad_cli_arguments_fail_clearly(capsys):
+    with pytest.raises(SystemExit):
+        main(["--solver", "ipopt", "--methods", "rk5"])
+    assert "unknown method rk5" in capsys.readouterr().err
