@@ -110,3 +110,17 @@ def test_bad_cli_arguments_fail_clearly(capsys):
     with pytest.raises(SystemExit):
         main(["--solver", "ipopt", "--methods", "rk5"])
     assert "unknown method rk5" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["ipopt", "scvx"])
+def test_full_study(tmp_path, solver):
+    """The whole Table I study for one family, as the README's main command runs it."""
+    subprocess.run([sys.executable, "-m", "compare", "--solver", solver, "--out", str(tmp_path)], check=True,
+                   timeout=5400)
+    table = json.loads((tmp_path / solver / "table1.json").read_text())
+    assert len(table["rows"]) == 14
+    for row in table["rows"]:
+        for obj in ("min_fuel", "max_fuel"):
+            assert row[obj]["status"], (row["id"], obj)
+    assert (tmp_path / solver / "table1.md").read_text().count("|") > 100
