@@ -305,12 +305,15 @@ class Transcription:
         """Cached CasADi Functions of z: 'g', 'f', 'jac_g', 'grad_f', 'g_dyn', 'jac_g_dyn'."""
         if name not in self._functions:
             z = self.z
-            g_dyn = self.g[: self.n_dyn]
+            # built lazily: only the requested expression (each Jacobian is costly for the large schemes)
             exprs = {
-                "g": self.g, "f": self.f, "jac_g": ca.jacobian(self.g, z), "grad_f": ca.gradient(self.f, z),
-                "g_dyn": g_dyn, "jac_g_dyn": ca.jacobian(g_dyn, z),
+                "g": lambda: self.g, "f": lambda: self.f,
+                "jac_g": lambda: ca.jacobian(self.g, z), "grad_f": lambda: ca.gradient(self.f, z),
+                "g_dyn": lambda: self.g[: self.n_dyn], "jac_g_dyn": lambda: ca.jacobian(self.g[: self.n_dyn], z),
             }
-            self._functions[name] = ca.Function(name, [z], [exprs[name]])
+            if name not in exprs:
+                raise KeyError(f"unknown function '{name}'; known: {', '.join(exprs)}")
+            self._functions[name] = ca.Function(name, [z], [exprs[name]()])
         return self._functions[name]
 
     def footprint(self) -> dict:
