@@ -118,3 +118,35 @@ def test_bad_options_name_the_key():
         nlp.load_options(**{"multistart.s": []})
     with pytest.raises(ConfigError, match="phase1.hessian_approximation"):
         nlp.load_options(**{"phase1.hessian_approximation": "bfgs"})
+
+
+def test_planar_min_fuel_stationary_point_is_a_saddle(problem):
+    """The finding behind the symmetry-breaking multi-start: at the planar rk4 min-fuel KKT point the
+    Hessian of the Lagrangian, reduced to the null space of the active constraints, has negative
+    eigenvalues, and their eigenvectors are purely out of plane."""
+    import casadi as ca
+
+    tr = Transcription(problem, "rk4", objective="min-fuel")
+    S = ca.nlpsol("S", "ipopt", {"x": tr.z, "f": tr.f, "g": tr.g},
+                  {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+                   "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": 3000})
+    X, U, s = straight_line_guess(problem, 5.0)
+    r = S(x0=tr.pack(X, U, s), lbx=tr.lbz, ubx=tr.ubz, lbg=tr.lbg, ubg=tr.ubg)
+    assert S.stats()["return_status"] == "Solve_Succeeded"
+    z, lam = r["x"].full().ravel(), r["lam_g"].full().ravel()
+    d = tr.unpack(z)
+    assert np.max(np.abs(d["X"][:, 3])) == 0.0  # planar
+    free = np.where(tr.lbz != tr.ubz)[0]
+    active = np.concatenate([np.arange(tr.n_dyn), tr.n_dyn + np.where(np.abs(lam[tr.n_dyn:]) > 1e-6)[0]])
+    J = tr.function("jac_g")(z).full()[active][:, free]
+    _, sv, vt = np.linalg.svd(J)
+    Z = vt[(sv > 1e-9 * sv[0]).sum():].T
+    ls = ca.SX.sym("l", tr.g.shape[0])
+    H = ca.Function("H", [tr.z, ls], [ca.hessian(tr.f + ca.dot(ls, tr.g), tr.z)[0]])(z, lam).full()
+    ev, V = np.linalg.eigh(Z.T @ H[np.ix_(free, free)] @ Z)
+    assert ev[0] < -1e-4, ev[:3]
+    direction = np.zeros(tr.n_z)
+    direction[free] = Z @ V[:, 0]
+    dd = tr.unpack(direction)
+    out = np.r_[dd["X"][:, [3, 6, 7, 8, 11, 12]].ravel(), dd["U"][:, 2]]
+    assert np.linalg.norm(out) > 0.999
