@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -138,11 +137,14 @@ def cmd_bench(args, problem) -> int:
         return 2
     print(f"bench: {args.solver}, min-fuel, {args.repeats} warm repeats; {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}")
-    print("| method | cold build s | warm median s | min s | max s | iterations | function-evaluation share | status |")
-    print("|---|---|---|---|---|---|---|---|")
+    share = "function-evaluation share" if args.solver == "ipopt" else "share outside Clarabel"
+    print(f"| method | transcription build s | cold (solver build + first solve) s | warm median s | min s | max s "
+          f"| iterations | {share} | status |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for mid in args.methods:
         t0 = time.perf_counter()
         tr = Transcription(problem, mid, objective="min-fuel")
+        build_s = time.perf_counter() - t0
         if args.solver == "ipopt":
             from nlp.bench import bench as nb
 
@@ -151,9 +153,8 @@ def cmd_bench(args, problem) -> int:
             import scvx
 
             res = scvx.bench(tr, repeats=args.repeats)
-        res.setdefault("cold_build_s", time.perf_counter() - t0)
         share = res.get("eval_share", res.get("outside_share"))
-        print(f"| {mid} | {res['cold_build_s']:.2f} | {res['median_s']:.3f} | {res['min_s']:.3f} | {res['max_s']:.3f} "
+        print(f"| {mid} | {build_s:.2f} | {res.get('cold_build_s', float('nan')):.2f} | {res['median_s']:.3f} | {res['min_s']:.3f} | {res['max_s']:.3f} "
               f"| {res.get('iterations')} | {share if share is None else f'{share:.0%}'} | {res.get('status')} |")
     return 0
 
