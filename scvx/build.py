@@ -1,0 +1,50 @@
+"""Build once, solve many: one subproblem per transcription (and structural options), cached on it.
+
+The cache lives on the transcription object (`transcription._scvx_cache`), keyed by what changes the
+subproblem's structure: back-end, trust-region norm and scales. Everything else (lambda and weights,
+radius, tolerances, Clarabel settings) is a parameter value or a solver setting and needs no rebuild.
+"""
+from __future__ import annotations
+
+import time
+
+import cvxpy as cp
+
+from ocp.problem import straight_line_guess
+
+from .conic import ClarabelSubproblem
+from .subproblem import CvxpySubproblem, Layout, all_finite, reference_values
+
+BACKENDS = {"direct": ClarabelSubproblem, "cvxpy": CvxpySubproblem}
+
+
+def _structure_key(o: dict) -> tuple:
+    scales = tuple(o[k] for k in ("scale_m", "scale_r", "scale_v", "scale_q", "scale_omega", "scale_thrust", "scale_s"))
+    return (o["backend"], o["tr_norm"], scales)
+
+
+def subproblem_for(transcription, options: dict):
+    """The cached (layout, subproblem, build seconds) of a transcription; built and warmed on first use.
+
+    Build = layout (CasADi functions, Jacobian block structure) + subproblem construction + one warm-up
+    solve at the straight-line guess (CVXPY's DPP compile happens there for the cvxpy back-end).
+    """
+    cache = getattr(transcription, "_scvx_cache", None)
+    if cache is None:
+        cache = transcription._scvx_cache = {}
+    key = _structure_key(options)
+    if key not in cache:
+        t0 = time.perf_counter()
+        layout = Layout(transcription, options)
+        sub = BACKENDS[options["backend"]](layout)
+        X, U, s = straight_line_guess(transcription.problem, options["s_guess"])
+        z = layout.project(transcription.pack(X, U, s))
+        vals = reference_values(layout, z, layout.lin.residual(z), options["eta0"], layout.penalty_rows(options))
+        if all_finite(vals):
+            sub.set(vals)
+            try:
+                sub.solve(options["clarabel"])
+            except cp.error.SolverError:
+                pass  # the real solve will meet and record it
+        cache[key] = (layout, sub, time.perf_counter() - t0)
+    return cache[key]

@@ -1,0 +1,313 @@
+"""The SCvx subproblem assembled directly as Clarabel data (the default back-end).
+
+Same program as `scvx.subproblem.CvxpySubproblem` (see its docstring), same parameter values, built
+without CVXPY's whole-problem DPP compile (too slow / too big here, see that docstring):
+
+* each path constraint's own CVXPY rendering (`PathConstraint.cvxpy`) is compiled once per constraint
+  kind on small local variables (x in R^14, u in R^3, s) with `get_problem_data(CLARABEL)`; its rows
+  (cone auxiliaries included) are then placed at every site, fixed entries folded into b. A
+  reference-dependent rendering (T_min's direction e) is affine in e: its data are recorded at e = 0 and
+  the unit vectors and checked at a random e;
+* dynamics rows  J_k z[cols_k] + nu_plus - nu_minus = -c_k  (Clarabel: A x + s = b, s in the zero cone);
+* nu >= 0, bounds and trust region as nonnegative rows (or one second-order cone for the 2-norm).
+
+Per iteration only values change: A's Jacobian and thrust-direction entries, b, and q (lambda); the
+Clarabel solver is kept and updated in place (presolve and chordal decomposition off), so its memory and
+symbolic factorization are reused. `tests/test_scvx.py` holds this back-end against the CVXPY one.
+"""
+from __future__ import annotations
+
+import time
+
+import clarabel
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sps
+
+from ocp.problem import NU, NX
+
+from .subproblem import Layout, SubResult, SubproblemError
+
+OK_STATUS = ("Solved", "AlmostSolved")
+
+
+def _local_rendering(con, p, ref_value=None):
+    """Clarabel data (dense A, b, cones) of one constraint on local variables, and each column's meaning."""
+    x, u, s = cp.Variable(NX), cp.Variable(NU), cp.Variable()
+    ref = None
+    if ref_value is not None:
+        ref = cp.Parameter(NU, value=np.asarray(ref_value, float))
+    cons = con.cvxpy(x if con.where == "node" else None, u if con.where == "control" else None, s, p, ref=ref)
+    data, _, _ = cp.Problem(cp.Minimize(0), cons).get_problem_data(cp.CLARABEL)
+    for key in ("lower_bounds", "upper_bounds"):
+        if data.get(key) is not None:
+            raise SubproblemError(f"constraint '{con.name}' compiled to variable bounds; not supported")
+    dims = data["dims"]
+    if dims.exp or dims.psd or dims.p3d or dims.pnd:
+        raise SubproblemError(f"constraint '{con.name}' needs a cone other than zero/nonneg/SOC")
+    A = data["A"].toarray()
+    cols = {}
+    id_to_col = data["param_prob"].var_id_to_col
+    for var, kind in ((x, "x"), (u, "u"), (s, "s")):
+        if var.id in id_to_col:
+            start = id_to_col[var.id]
+            for i in range(var.size):
+                cols[start + i] = (kind, i)
+    meaning = [cols.get(j, ("aux", j)) for j in range(A.shape[1])]
+    cones = [("zero", dims.zero), ("nonneg", dims.nonneg)] + [("soc", d) for d in dims.soc]
+    return A, np.asarray(data["b"], float), [c for c in cones if c[1] > 0], meaning
+
+
+class _Template:
+    """A constraint kind's local data, as an affine function of the reference direction when it has one."""
+
+    def __init__(self, con, p, uses_ref: bool):
+        self.uses_ref = uses_ref
+        if not uses_ref:
+            self.A0, self.b0, self.cones, self.meaning = _local_rendering(con, p)
+            self.DA = self.Db = None
+            return
+        A0, b0, cones, meaning = _local_rendering(con, p, np.zeros(NU))
+        DA, Db = [], []
+        for i in range(NU):
+            Ai, bi, cones_i, meaning_i = _local_rendering(con, p, np.eye(NU)[i])
+            if Ai.shape != A0.shape or cones_i != cones or meaning_i != meaning:
+                raise SubproblemError(f"constraint '{con.name}' changes structure with its reference")
+            DA.append(Ai - A0)
+            Db.append(bi - b0)
+        self.A0, self.b0, self.cones, self.meaning = A0, b0, cones, meaning
+        self.DA, self.Db = np.stack(DA, axis=-1), np.stack(Db, axis=-1)  # (m, n, 3), (m, 3)
+        e = np.random.default_rng(0).normal(size=NU)
+        Ae, be, _, _ = _local_rendering(con, p, e)
+        if not (np.allclose(Ae, A0 + self.DA @ e, atol=1e-12) and np.allclose(be, b0 + self.Db @ e, atol=1e-12)):
+            raise SubproblemError(f"constraint '{con.name}' is not affine in its reference")
+
+    def pattern(self):
+        nz = self.A0 != 0
+        if self.uses_ref:
+            nz |= np.any(self.DA != 0, axis=-1)
+        return nz
+
+
+class _Rows:
+    """Rows of one cone family under construction: COO entries with an id, plus b."""
+
+    def __init__(self):
+        self.r, self.c, self.v, self.ids, self.b, self.cones = [], [], [], [], [], []
+        self.n = 0
+
+    def add(self, rows, cols, vals, ids, b, cones):
+        self.r.append(np.asarray(rows, np.int64) + self.n)
+        self.c.append(np.asarray(cols, np.int64))
+        self.v.append(np.asarray(vals, float))
+        self.ids.append(np.asarray(ids, np.int64))
+        self.b.append(np.asarray(b, float))
+        self.cones += cones
+        first = self.n
+        self.n += len(b)
+        return first
+
+
+class ClarabelSubproblem:
+    """The subproblem as Clarabel data: `set(values)`, then `solve(settings)`."""
+
+    backend = "direct"
+
+    def __init__(self, layout: Layout):
+        t0 = time.perf_counter()
+        L = self.L = layout
+        t, p = L.t, L.t.problem
+        nf, nd = L.n_free, L.n_dyn
+        self.n_var = nf + 2 * nd  # + cone auxiliaries, appended below
+        self._next_id = 0
+        zero, nonneg, soc = _Rows(), _Rows(), _Rows()
+
+        def new_ids(n):
+            ids = np.arange(self._next_id, self._next_id + n)
+            self._next_id += n
+            return ids
+
+        # dynamics: J z[cols] + nu+ - nu- = -c  (structural nonzeros of J only; the dynamics rows come
+        # first, so b[:nd] = -c)
+        jr, jc = [], []
+        for k, blk in enumerate(L.lin.blocks):
+            r0 = blk.rows.start
+            for flat in L.lin.block_structure(k):
+                i, j = divmod(int(flat), blk.cols.size)
+                jr.append(r0 + i)
+                jc.append(blk.cols_free[j])
+        jr, jc = np.array(jr), np.array(jc)
+        self._jac_ids = new_ids(jr.size)
+        eye = np.arange(nd)
+        ids_nu = new_ids(2 * nd)
+        zero.add(np.concatenate([jr, eye, eye]), np.concatenate([jc, nf + eye, nf + nd + eye]),
+                 np.concatenate([np.zeros(jr.size), np.ones(nd), -np.ones(nd)]),
+                 np.concatenate([self._jac_ids, ids_nu]), np.zeros(nd), [("zero", nd)])
+
+        # nu >= 0:  -nu + s = 0
+        two = np.arange(2 * nd)
+        nonneg.add(two, nf + two, -np.ones(2 * nd), new_ids(2 * nd), np.zeros(2 * nd), [("nonneg", 2 * nd)])
+
+        # bounds and trust region
+        fr = np.arange(nf)
+        if L.tr_norm == "inf":
+            self._b_lo = nonneg.add(fr, fr, -np.ones(nf), new_ids(nf), np.zeros(nf), [("nonneg", nf)])
+            self._b_hi = nonneg.add(fr, fr, np.ones(nf), new_ids(nf), np.zeros(nf), [("nonneg", nf)])
+        else:
+            lo_i, hi_i = np.nonzero(np.isfinite(L.lbf))[0], np.nonzero(np.isfinite(L.ubf))[0]
+            if lo_i.size:
+                nonneg.add(np.arange(lo_i.size), lo_i, -np.ones(lo_i.size), new_ids(lo_i.size), -L.lbf[lo_i],
+                           [("nonneg", lo_i.size)])
+            if hi_i.size:
+                nonneg.add(np.arange(hi_i.size), hi_i, np.ones(hi_i.size), new_ids(hi_i.size), L.ubf[hi_i],
+                           [("nonneg", hi_i.size)])
+            # s = [eta; (zbar - z) / scale] in SOC
+            self._b_tr = soc.add(fr + 1, fr, 1.0 / L.scale_free, new_ids(nf), np.zeros(nf + 1), [("soc", nf + 1)])
+
+        # path constraints from their CVXPY renderings
+        templates = {}
+        self._thrust = []  # (k, entry ids, DA entries (n,3), A0 entries, family, first row, Db (m,3), b0)
+        for con, k in t.path_sites:
+            if con.bound_index is not None:
+                continue
+            uses_ref = con.name == "thrust_min"
+            if con.name not in templates:
+                templates[con.name] = _Template(con, p, uses_ref)
+            T = templates[con.name]
+            base = {"x": t.ix_X + k * NX, "u": t.ix_U + k * NU, "s": t.ix_s}
+            gcol, fixed_val = [], []
+            for kind, i in T.meaning:
+                if kind == "aux":  # a cone auxiliary of this site: a new variable
+                    gcol.append(self.n_var)
+                    fixed_val.append(None)
+                    self.n_var += 1
+                    continue
+                zi = base[kind] + i
+                pf = L.pos_free[zi]
+                gcol.append(int(pf) if pf >= 0 else -1)
+                fixed_val.append(None if pf >= 0 else L.zconst[zi])
+            gcol = np.array(gcol)
+            pat = T.pattern()
+            # fixed columns fold into b: s = b - A x  ->  b - A[:, j] v
+            b_fold = T.b0.copy()
+            for j, v in enumerate(fixed_val):
+                if v is not None:
+                    b_fold -= T.A0[:, j] * v
+                    if uses_ref and np.any(T.DA[:, j] != 0):
+                        raise SubproblemError(f"'{con.name}' has a reference-dependent fixed column")
+            row_start = 0
+            for kind, size in T.cones:
+                rows_l = np.arange(row_start, row_start + size)
+                sub = pat[rows_l][:, gcol >= 0]
+                rr, cc_l = np.nonzero(sub)
+                live_cols = np.nonzero(gcol >= 0)[0]
+                cc = live_cols[cc_l]
+                ids = new_ids(rr.size)
+                fam = {"zero": zero, "nonneg": nonneg, "soc": soc}[kind]
+                first = fam.add(rr, gcol[cc], T.A0[rows_l[rr], cc], ids, b_fold[rows_l], [(kind, size)])
+                if uses_ref:
+                    self._thrust.append((k, ids, T.DA[rows_l[rr], cc], T.A0[rows_l[rr], cc], kind, first,
+                                         T.Db[rows_l], b_fold[rows_l]))
+                row_start += size
+
+        # stack the families: zero rows, nonneg rows, SOC rows
+        self._fam_offset = {"zero": 0, "nonneg": zero.n, "soc": zero.n + nonneg.n}
+        fams = (zero, nonneg, soc)
+        offs = (0, zero.n, zero.n + nonneg.n)
+        R = np.concatenate([np.concatenate(f.r) + o for f, o in zip(fams, offs) if f.r])
+        C = np.concatenate([np.concatenate(f.c) for f in fams if f.c])
+        V = np.concatenate([np.concatenate(f.v) for f in fams if f.v])
+        ID = np.concatenate([np.concatenate(f.ids) for f in fams if f.ids])
+        self.n_rows = zero.n + nonneg.n + soc.n
+        n_ent = ID.size
+        if n_ent != self._next_id or np.unique(ID).size != n_ent:
+            raise SubproblemError("internal: entry ids are not a permutation")
+        A = sps.csc_matrix((ID.astype(float) + 1.0, (R, C)), shape=(self.n_rows, self.n_var))
+        if A.nnz != n_ent:
+            raise SubproblemError("internal: two entries share a position in A")
+        order = np.rint(A.data).astype(np.int64) - 1  # csc position -> entry id
+        self._pos = np.empty(n_ent, np.int64)
+        self._pos[order] = np.arange(n_ent)            # entry id -> csc position
+        vals = np.empty(n_ent)
+        vals[ID] = V
+        A.data = vals[order]
+        self.A = A
+        self.b = np.concatenate([np.concatenate(f.b) for f in fams if f.b])
+        self.cones = self._merge(sum((f.cones for f in fams), []))
+        self.q = np.zeros(self.n_var)
+        self.q[:nf] = L.grad_free
+        self.P = sps.csc_matrix((self.n_var, self.n_var))
+        self._solver = None
+        self._settings_key = None
+        self.build_s = time.perf_counter() - t0
+
+    @staticmethod
+    def _merge(cones):
+        out = []
+        for kind, size in cones:
+            if out and kind in ("zero", "nonneg") and out[-1][0] == kind:
+                out[-1] = (kind, out[-1][1] + size)
+            else:
+                out.append((kind, size))
+        make = {"zero": clarabel.ZeroConeT, "nonneg": clarabel.NonnegativeConeT, "soc": clarabel.SecondOrderConeT}
+        return [make[k](n) for k, n in out]
+
+    # ------------------------------------------------------------------------------------------
+    def set(self, v: dict) -> None:
+        L, nf, nd = self.L, self.L.n_free, self.L.n_dyn
+        data = self.A.data
+        jac = np.concatenate([J.ravel()[L.lin.block_structure(k)] for k, J in enumerate(v["J"])])
+        data[self._pos[self._jac_ids]] = jac
+        b = self.b
+        b[:nd] = -np.concatenate(v["c"])
+        if L.tr_norm == "inf":
+            o = self._fam_offset["nonneg"]
+            b[o + self._b_lo: o + self._b_lo + nf] = -v["lo"]
+            b[o + self._b_hi: o + self._b_hi + nf] = v["hi"]
+        else:
+            o = self._fam_offset["soc"] + self._b_tr
+            b[o] = v["eta"]
+            b[o + 1: o + 1 + nf] = v["zbar"] / L.scale_free
+        for k, ids, DA, A0, kind, first, Db, b0 in self._thrust:
+            e = v["thrust_dir"][k]
+            data[self._pos[ids]] = A0 + DA @ e
+            o = self._fam_offset[kind] + first
+            b[o: o + b0.size] = b0 + Db @ e
+        self.q[nf:nf + nd] = v["lam"]
+        self.q[nf + nd:nf + 2 * nd] = v["lam"]
+
+    def _new_settings(self, settings: dict):
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.presolve_enable = False
+        s.chordal_decomposition_enable = False
+        for key, val in settings.items():
+            setattr(s, key, val)
+        return s
+
+    def solve(self, settings: dict) -> SubResult:
+        t0 = time.perf_counter()
+        key = tuple(sorted(settings.items()))
+        t_in = t0
+        try:
+            if self._solver is None or key != self._settings_key:
+                self._solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones,
+                                                      self._new_settings(settings))
+                self._settings_key = key
+            else:
+                t_in = time.perf_counter()
+                self._solver.update(q=self.q, A=self.A.data, b=self.b)
+            sol = self._solver.solve()
+            inside = time.perf_counter() - t_in
+        except Exception as exc:  # Clarabel raises plain exceptions (and panics) on bad data
+            self._solver = None
+            raise cp.error.SolverError(f"Clarabel: {exc}") from exc
+        call = time.perf_counter() - t0
+        status = str(sol.status)
+        clar = float(sol.solve_time)
+        if status not in OK_STATUS:
+            return SubResult(None, float("nan"), status, False, clar, inside, call)
+        x = np.asarray(sol.x)
+        nf, nd = self.L.n_free, self.L.n_dyn
+        nu = float(np.sum(np.abs(x[nf:nf + nd] - x[nf + nd:nf + 2 * nd])))
+        return SubResult(self.L.full(x[:nf]), nu, status, True, clar, inside, call)

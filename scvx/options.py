@@ -1,0 +1,170 @@
+"""SCvx options: read `configs/scvx.toml`, apply overrides, validate, return one flat dict.
+
+Every knob has a flat name (what `solve` reads, what a Solution records) and a TOML key (what an error
+names). Overrides may use either: `load_options(lam=1e4)` or `load_options(**{"penalty.lambda": 1e4})`.
+Unknown keys fail, in the file as in the overrides, so a typo never silently keeps a default.
+"""
+from __future__ import annotations
+
+import copy
+import math
+
+from ocp.config import ConfigError, choice, config_path, load_toml, number
+
+# flat name -> TOML key
+KEYS = {
+    "backend": "subproblem.backend",
+    "lam": "penalty.lambda",
+    "lam_increase": "penalty.increase",
+    "lam_max_increases": "penalty.max_increases",
+    "weight_m": "penalty.weight_m",
+    "weight_r": "penalty.weight_r",
+    "weight_v": "penalty.weight_v",
+    "weight_q": "penalty.weight_q",
+    "weight_omega": "penalty.weight_omega",
+    "weight_stage": "penalty.weight_stage",
+    "tr_norm": "trust_region.norm",
+    "eta0": "trust_region.eta0",
+    "eta_min": "trust_region.eta_min",
+    "eta_max": "trust_region.eta_max",
+    "rho0": "trust_region.rho0",
+    "rho1": "trust_region.rho1",
+    "rho2": "trust_region.rho2",
+    "shrink": "trust_region.shrink",
+    "grow": "trust_region.grow",
+    "eps_abs": "convergence.eps_abs",
+    "eps_rel": "convergence.eps_rel",
+    "feas_tol": "convergence.feas_tol",
+    "max_iter": "convergence.max_iter",
+    "max_failures": "convergence.max_failures",
+    "s_guess": "guess.s",
+    "tz_guess": "guess.lateral_thrust",
+    "multistart_s": "multistart.s",
+    "multistart_lateral": "multistart.lateral_thrust",
+    "scale_m": "scaling.m",
+    "scale_r": "scaling.r",
+    "scale_v": "scaling.v",
+    "scale_q": "scaling.q",
+    "scale_omega": "scaling.omega",
+    "scale_thrust": "scaling.thrust",
+    "scale_s": "scaling.s",
+}
+TOML_TO_FLAT = {v: k for k, v in KEYS.items()}
+TR_NORMS = ("inf", "2")
+BACKENDS = ("direct", "cvxpy")
+
+
+def _set(data: dict, dotted: str, value) -> None:
+    node = data
+    *parents, leaf = dotted.split(".")
+    for part in parents:
+        node = node.setdefault(part, {})
+    node[leaf] = value
+
+
+def _check_unknown(data: dict) -> None:
+    for section, body in data.items():
+        if section == "clarabel":
+            continue
+        if not isinstance(body, dict):
+            raise ConfigError(f"unknown config key '{section}' (SCvx keys: {', '.join(sorted(TOML_TO_FLAT))})")
+        for key in body:
+            dotted = f"{section}.{key}"
+            if dotted not in TOML_TO_FLAT:
+                raise ConfigError(f"unknown config key '{dotted}' (SCvx keys: {', '.join(sorted(TOML_TO_FLAT))})")
+
+
+def _clarabel_settings(data: dict) -> dict:
+    import clarabel
+
+    raw = data.get("clarabel", {})
+    if not isinstance(raw, dict):
+        raise ConfigError("config key 'clarabel' must be a table of clarabel.DefaultSettings fields")
+    defaults = clarabel.DefaultSettings()
+    out = {}
+    for key, val in raw.items():
+        if key == "verbose":
+            out[key] = bool(val)
+            continue
+        if not hasattr(defaults, key):
+            raise ConfigError(f"unknown config key 'clarabel.{key}' (not a clarabel.DefaultSettings field)")
+        ref = getattr(defaults, key)
+        if isinstance(ref, bool):
+            if not isinstance(val, bool):
+                raise ConfigError(f"config key 'clarabel.{key}' must be true or false, got {val!r}")
+        elif isinstance(ref, (int, float)):
+            val = number(data, f"clarabel.{key}", 0.0, math.inf, integer=isinstance(ref, int))
+        out[key] = val
+    return out
+
+
+def validate(data: dict) -> dict:
+    """A nested TOML-shaped dict -> the flat, checked options dict."""
+    _check_unknown(data)
+    o = {}
+    pos = dict(lo=0.0, lo_open=True)
+    o["backend"] = choice(data, "subproblem.backend", BACKENDS)
+    o["lam"] = number(data, "penalty.lambda", 0.0, lo_open=True)
+    o["lam_increase"] = number(data, "penalty.increase", 1.0, lo_open=True)
+    o["lam_max_increases"] = number(data, "penalty.max_increases", 0, 100, integer=True)
+    for flat in ("weight_m", "weight_r", "weight_v", "weight_q", "weight_omega", "weight_stage"):
+        o[flat] = number(data, KEYS[flat], **pos)
+    o["tr_norm"] = choice(data, "trust_region.norm", TR_NORMS)
+    o["eta_min"] = number(data, "trust_region.eta_min", **pos)
+    o["eta_max"] = number(data, "trust_region.eta_max", o["eta_min"])
+    o["eta0"] = number(data, "trust_region.eta0", o["eta_min"], o["eta_max"])
+    o["rho0"] = number(data, "trust_region.rho0", 0.0, 1.0, hi_open=True)
+    o["rho1"] = number(data, "trust_region.rho1", o["rho0"], 1.0, lo_open=True, hi_open=True)
+    o["rho2"] = number(data, "trust_region.rho2", o["rho1"], 1.0, lo_open=True)
+    o["shrink"] = number(data, "trust_region.shrink", 0.0, 1.0, lo_open=True, hi_open=True)
+    o["grow"] = number(data, "trust_region.grow", 1.0, lo_open=True)
+    o["eps_abs"] = number(data, "convergence.eps_abs", 0.0)
+    o["eps_rel"] = number(data, "convergence.eps_rel", 0.0)
+    o["feas_tol"] = number(data, "convergence.feas_tol", **pos)
+    o["max_iter"] = number(data, "convergence.max_iter", 1, 100000, integer=True)
+    o["max_failures"] = number(data, "convergence.max_failures", 1, 1000, integer=True)
+    o["s_guess"] = number(data, "guess.s", **pos)
+    o["tz_guess"] = number(data, "guess.lateral_thrust")
+    for flat, key in (("multistart_s", "multistart.s"), ("multistart_lateral", "multistart.lateral_thrust")):
+        vals = data.get("multistart", {}).get(key.split(".")[1], [])
+        if not isinstance(vals, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                 and math.isfinite(v) for v in vals):
+            raise ConfigError(f"config key '{key}' must be a list of finite numbers, got {vals!r}")
+        o[flat] = [float(v) for v in vals]
+    if any(v <= 0 for v in o["multistart_s"]):
+        raise ConfigError("config key 'multistart.s' must hold positive final times (0, inf)")
+    for flat in ("scale_m", "scale_r", "scale_v", "scale_q", "scale_omega", "scale_thrust", "scale_s"):
+        o[flat] = number(data, KEYS[flat], **pos)
+    if o["eps_abs"] == 0.0 and o["eps_rel"] == 0.0:
+        raise ConfigError("config keys 'convergence.eps_abs' and 'convergence.eps_rel' cannot both be 0")
+    o["clarabel"] = _clarabel_settings(data)
+    return o
+
+
+def load_options(path: str = "scvx.toml", **overrides) -> dict:
+    """Options from a TOML file (a name in `configs/` or a path) with overrides by flat or TOML name.
+
+    `clarabel={...}` merges into the Clarabel settings table. Raises `ocp.ConfigError` naming the key.
+    """
+    data = copy.deepcopy(load_toml(config_path(path)))
+    for key, val in overrides.items():
+        if key == "clarabel":
+            if not isinstance(val, dict):
+                raise ConfigError("override 'clarabel' must be a dict of clarabel.DefaultSettings fields")
+            data.setdefault("clarabel", {}).update(val)
+        elif key in KEYS:
+            _set(data, KEYS[key], val)
+        elif key in TOML_TO_FLAT or key.startswith("clarabel."):
+            _set(data, key, val)
+        else:
+            raise ConfigError(f"unknown SCvx option '{key}' (flat names: {', '.join(KEYS)}, clarabel)")
+    return validate(data)
+
+
+def as_options(options) -> dict:
+    """None -> defaults; a dict (full or partial, flat names) -> defaults overridden and re-validated."""
+    if options is None:
+        return load_options()
+    if not isinstance(options, dict):
+        raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
+    return load_options(**options)
