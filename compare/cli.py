@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -60,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--solver", choices=("ipopt", "scvx"), default="ipopt")
     b.add_argument("--methods", type=_csv("method", M.ALL_IDS), default=["rk4", "rk6", "gl2", "gl3"])
     b.add_argument("--repeats", type=int, default=5)
+    b.add_argument("--s-guess", type=float, default=5.0, help="t_f of the straight-line guess")
+    b.add_argument("--lateral-thrust", type=float, default=0.1,
+                   help="body-z thrust of the guess; 0 keeps both families in the plane (a saddle)")
     return ap
 
 
@@ -135,8 +139,9 @@ def cmd_bench(args, problem) -> int:
     if args.repeats < 1:
         print("--repeats must be at least 1", file=sys.stderr)
         return 2
-    print(f"bench: {args.solver}, min-fuel, {args.repeats} warm repeats; {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}")
+    print(f"bench: {args.solver}, min-fuel, {args.repeats} warm repeats from the straight-line guess "
+          f"(s = {args.s_guess:g}, lateral thrust {args.lateral_thrust:g}); {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores, python {platform.python_version()}")
     share = "function-evaluation share" if args.solver == "ipopt" else "share outside Clarabel"
     print(f"| method | transcription build s | cold (solver build + first solve) s | warm median s | min s | max s "
           f"| iterations | {share} | status |")
@@ -148,14 +153,18 @@ def cmd_bench(args, problem) -> int:
         if args.solver == "ipopt":
             from nlp.bench import bench as nb
 
-            res = nb(tr, args.repeats)
+            res = nb(tr, args.repeats, s_guess=args.s_guess, lateral_thrust=args.lateral_thrust)
         else:
             import scvx
+            from ocp import straight_line_guess
 
-            res = scvx.bench(tr, repeats=args.repeats)
+            X, U, s = straight_line_guess(problem, args.s_guess)
+            U[:, 2] = args.lateral_thrust
+            res = scvx.bench(tr, repeats=args.repeats, guess=(X, U, s))
         share = res.get("eval_share", res.get("outside_share"))
         print(f"| {mid} | {build_s:.2f} | {res.get('cold_build_s', float('nan')):.2f} | {res['median_s']:.3f} | {res['min_s']:.3f} | {res['max_s']:.3f} "
-              f"| {res.get('iterations')} | {share if share is None else f'{share:.0%}'} | {res.get('status')} |")
+              f"| {res.get('iterations')} | {share if share is None else f'{share:.0%}'} | {res.get('status')} "
+              f"(m_N {res.get('m_final', float('nan')):.6f}) |")
     return 0
 
 
