@@ -82,6 +82,26 @@ def optimality(sol: Solution, basin: Solution | None, ref: dict, cfg: dict) -> d
     return out
 
 
+def rejudge(rec: dict, cfg: dict) -> dict:
+    """Marks of a stored case under the current tolerances, from its stored numbers (no new solve)."""
+    rec = dict(rec)
+    keys = ("basin_objective_gap", "basin_state_distance", "answer_vs_basin_gap", "answer_vs_basin_distance")
+    if all(rec.get(k) is not None for k in keys):
+        near = (rec["basin_objective_gap"] <= cfg["optim_basin_objective_rtol"]
+                and rec["basin_state_distance"] <= cfg["optim_basin_state_tol"])
+        same = (rec["answer_vs_basin_gap"] <= cfg["optim_same_objective_rtol"]
+                and rec["answer_vs_basin_distance"] <= cfg["optim_same_state_tol"])
+        rec["optim"] = bool(near and same)
+    elif "optim" in rec:
+        rec["optim"] = False if rec.get("success") is not None else rec["optim"]
+    if rec.get("eps_ol") is not None:
+        rec["ol"] = bool(rec["eps_ol"] <= cfg["ol_tol"])
+    if rec.get("eps_ref_ol") is not None:
+        rec["ref_ol"] = bool(rec["eps_ref_ol"] <= cfg["ref_ol_tol"])
+    rec["validation_config"] = cfg
+    return rec
+
+
 def open_loop_check(problem: Problem, sol: Solution, cfg: dict) -> dict:
     """OL: the optimizer's controls through the continuous dynamics; eps_OL at t_f."""
     if not np.all(np.isfinite(sol.U)) or not math.isfinite(sol.s) or sol.s <= 0:
