@@ -92,8 +92,8 @@ def rejudge(rec: dict, cfg: dict) -> dict:
         same = (rec["answer_vs_basin_gap"] <= cfg["optim_same_objective_rtol"]
                 and rec["answer_vs_basin_distance"] <= cfg["optim_same_state_tol"])
         rec["optim"] = bool(near and same)
-    elif "optim" in rec:
-        rec["optim"] = False if rec.get("success") is not None else rec["optim"]
+    elif rec.get("optim") is not None:  # no basin numbers: the answer or its basin solve failed
+        rec["optim"] = False
     if rec.get("eps_ol") is not None:
         rec["ol"] = bool(rec["eps_ol"] <= cfg["ol_tol"])
     if rec.get("eps_ref_ol") is not None:

@@ -124,3 +124,13 @@ def test_full_study(tmp_path, solver):
         for obj in ("min_fuel", "max_fuel"):
             assert row[obj]["status"], (row["id"], obj)
     assert (tmp_path / solver / "table1.md").read_text().count("|") > 100
+
+
+def test_rejudge_applies_new_tolerances_without_solving(study):
+    *_, vcfg, records, _ = study
+    rec = [r for r in records if r["method"] == "rk4"][0]
+    strict = dict(vcfg, optim_same_state_tol=0.0, optim_same_objective_rtol=0.0, ol_tol=1e-12)
+    judged = validate.rejudge(rec, strict)
+    assert judged["optim"] is (rec["answer_vs_basin_distance"] == 0.0 and rec["answer_vs_basin_gap"] == 0.0)
+    assert judged["ol"] is False and rec["ol"] is True
+    assert validate.rejudge(judged, vcfg)["optim"] == rec["optim"]
