@@ -177,7 +177,7 @@ def side_by_side(ipopt_rows: list, scvx_rows: list, ipopt_records: list, scvx_re
 
                 dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
                 gap = abs(a["objective_value"] - b["objective_value"]) / max(abs(a["objective_value"]), 1e-12)
-                same = _yn(gap <= tol["optim_basin_objective_rtol"] and dist <= tol["optim_basin_state_tol"])
+                same = _yn(gap <= tol["optim_same_objective_rtol"] and dist <= tol["optim_same_state_tol"])
             out.append(f"| {M.get(mid).name} | {obj} | {ma} | {mb} | {_f(a.get('m_final'), 6)} | "
                        f"{_f(b.get('m_final'), 6)} | {same} | {_e(dist)} | {_f(a.get('wall_s'), 2)} | "
                        f"{_f(b.get('wall_s'), 2)} |")
