@@ -158,8 +158,8 @@ def side_by_side(ipopt_rows: list, scvx_rows: list, ipopt_records: list, scvx_re
     rs = {(r["method"], r["objective"]): r for r in scvx_records}
     out = ["# Table I — Ipopt and SCvx side by side", "",
            "Marks are Optim / OL (/ Ref OL for max-fuel), Ipopt first. 'Same minimizer': both converged, "
-           f"objectives within {tol['optim_basin_objective_rtol']:g} relative and nodes within "
-           f"{tol['optim_basin_state_tol']:g} (mirror-aligned).", "",
+           f"objectives within {tol['optim_same_objective_rtol']:g} relative and nodes within "
+           f"{tol['optim_same_state_tol']:g} (mirror-aligned).", "",
            "| Method | objective | Ipopt marks | SCvx marks | Ipopt m_N | SCvx m_N | same minimizer | node dist. | Ipopt wall s | SCvx wall s |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for mid in [r["id"] for r in ipopt_rows]:
