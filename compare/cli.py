@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from ocp import load_problem
+from ocp.config import config_path, load_toml
 from ocp import methods as M
 from ocp.solution import versions
 from ocp.transcription import OBJECTIVES, Transcription
@@ -107,7 +108,7 @@ def _write(path: Path, text: str) -> None:
 
 def cmd_study(args, problem) -> int:
     vcfg = load_validation()
-    study = __import__("ocp.config", fromlist=["x"]).load_toml(__import__("ocp.config", fromlist=["x"]).config_path("study.toml"))["study"]
+    study = load_toml(config_path("study.toml"))["study"]
     methods = args.methods or study["methods"]
     objectives = args.objectives or study["objectives"]
     solvers = ("ipopt", "scvx") if args.solver == "both" else (args.solver,)

@@ -2,6 +2,8 @@
 Table I, the paper comparison, and the two families side by side."""
 from __future__ import annotations
 
+import numpy as np
+
 from ocp import methods as M
 from ocp import properties as P
 from ocp.transcription import Transcription
@@ -173,8 +175,6 @@ def side_by_side(ipopt_rows: list, scvx_rows: list, ipopt_records: list, scvx_re
             same, dist = "-", None
             if a.get("success") and b.get("success"):
                 sa, sb = a["solution"], b["solution"]
-                import numpy as np
-
                 dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
                 gap = abs(a["objective_value"] - b["objective_value"]) / max(abs(a["objective_value"]), 1e-12)
                 same = _yn(gap <= tol["optim_same_objective_rtol"] and dist <= tol["optim_same_state_tol"])

@@ -128,9 +128,8 @@ def max_violation(tr, z) -> float:
 
 
 def _failed(tr, status, options, label) -> Solution:
-    nan = np.full
     return Solution(method=tr.method.id, solver="ipopt", objective_name=tr.objective_name, status=status,
-                    success=False, X=nan((tr.N, 14), np.nan), U=nan((tr.K, 3), np.nan), s=math.nan,
+                    success=False, X=np.full((tr.N, 14), np.nan), U=np.full((tr.K, 3), np.nan), s=math.nan,
                     Y=np.zeros(0), objective=math.nan, stats={"status": status, "iterations": 0},
                     options=options, transcription=tr.describe(), guess=label)
 

@@ -126,7 +126,7 @@ def by_name(name: str) -> PathConstraint:
     raise KeyError(name)
 
 
-def max_violation(X, U, s, p: Problem, skip_fixed: dict | None = None) -> dict:
+def max_violation(X, U, s, p: Problem) -> dict:
     """Largest paper-form residual (positive = violated) of each constraint along a solution."""
     out = {}
     for c in PATH_CONSTRAINTS:
