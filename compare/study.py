@@ -97,8 +97,9 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
         if path.is_file() and not force:
             with open(path) as fh:
                 rec = json.load(fh)
-            if rec.get("validation_config") != vcfg:  # tolerances changed: judge again, no new solve
-                rec = validate.rejudge(rec, vcfg)
+            judged = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve
+            if judged != rec:
+                rec = judged
                 _write_json(path, rec)
             progress(f"[{i}/{len(cases)}] {solver} {m} {o}: reused {path}")
         else:

@@ -95,7 +95,7 @@ def rejudge(rec: dict, cfg: dict) -> dict:
     elif rec.get("optim") is not None:  # no basin numbers: the answer or its basin solve failed
         rec["optim"] = False
     if rec.get("eps_ol") is not None:
-        rec["ol"] = bool(rec["eps_ol"] <= cfg["ol_tol"])
+        rec["ol"] = bool(rec["eps_ol"] <= cfg["ol_tol"] and rec.get("success"))
     if rec.get("eps_ref_ol") is not None:
         rec["ref_ol"] = bool(rec["eps_ref_ol"] <= cfg["ref_ol_tol"])
     rec["validation_config"] = cfg
@@ -108,7 +108,8 @@ def open_loop_check(problem: Problem, sol: Solution, cfg: dict) -> dict:
         return {"ol": False, "eps_ol": None}
     eps, rep = eps_ol(problem, sol.X, sol.U, sol.s, rtol=cfg["replay_rtol"], atol=cfg["replay_atol"])
     drift = quaternion_drift(rep.X)
-    return {"ol": bool(eps <= cfg["ol_tol"]), "eps_ol": float(eps),
+    # an answer the optimizer did not converge to is not judged fit to fly, whatever its replay error
+    return {"ol": bool(eps <= cfg["ol_tol"] and sol.success), "eps_ol": float(eps),
             "ol_qnorm_drift_max": float(np.max(np.abs(drift))),
             "solution_qnorm_drift_max": float(np.max(np.abs(quaternion_drift(sol.X)))),
             "ol_path_violation": {k: v for k, v in max_violation(rep.X, sol.U, sol.s, problem).items()}}
