@@ -159,9 +159,8 @@ def cmd_bench(args, problem) -> int:
             import scvx
             from ocp import straight_line_guess
 
-            X, U, s = straight_line_guess(problem, args.s_guess)
-            U[:, 2] = args.lateral_thrust
-            res = scvx.bench(tr, repeats=args.repeats, guess=(X, U, s))
+            res = scvx.bench(tr, repeats=args.repeats,
+                             guess=straight_line_guess(problem, args.s_guess, lateral_thrust=args.lateral_thrust))
         share = res.get("eval_share", res.get("outside_share"))
         print(f"| {mid} | {build_s:.2f} | {res.get('cold_build_s', float('nan')):.2f} | {res['median_s']:.3f} | {res['min_s']:.3f} | {res['max_s']:.3f} "
               f"| {res.get('iterations')} | {share if share is None else f'{share:.0%}'} | {res.get('status')} "

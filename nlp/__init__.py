@@ -1,3 +1,3 @@
 """How Ipopt solves it: the transcription as a CasADi nlpsol problem."""
 from .options import load_options
-from .solver import guesses, max_violation, pick_best, solve, solve_from, warm_options
+from .solver import guesses, max_violation, solve, solve_from, warm_options

@@ -14,9 +14,7 @@ def bench(tr, repeats: int = 5, options=None, s_guess: float = 5.0, lateral_thru
     """Time `repeats` solves from the same symmetry-breaking straight-line guess. The first call builds
     the nlpsol objects (cold); every timed call reuses them (warm)."""
     options = options or load_options()
-    X, U, s = straight_line_guess(tr.problem, s_guess)
-    U[:, 2] = lateral_thrust
-    z0 = tr.pack(X, U, s)
+    z0 = tr.pack(*straight_line_guess(tr.problem, s_guess, lateral_thrust=lateral_thrust))
     t0 = time.perf_counter()
     first = solve_from(tr, z0, options, "bench")
     cold = time.perf_counter() - t0

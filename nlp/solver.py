@@ -12,8 +12,8 @@ import time
 import casadi as ca
 import numpy as np
 
-from ocp.problem import straight_line_guess
-from ocp.solution import Solution
+from ocp.problem import starting_set
+from ocp.solution import Solution, best_of
 
 from .options import load_options
 
@@ -48,13 +48,8 @@ def _eval_time(stats: dict) -> float:
 
 def guesses(tr, options: dict) -> list:
     """The multi-start set: (label, z0) pairs."""
-    out = []
-    for s in options["multistart"]["s"]:
-        for tz in options["multistart"]["lateral_thrust"]:
-            X, U, s0 = straight_line_guess(tr.problem, s)
-            U[:, 2] = tz
-            out.append((f"line(s={s:g}, Tz={tz:g})", tr.pack(X, U, s0)))
-    return out
+    ms = options["multistart"]
+    return [(label, tr.pack(*g)) for label, g in starting_set(tr.problem, ms["s"], ms["lateral_thrust"])]
 
 
 def _as_z(tr, guess) -> np.ndarray:
@@ -150,17 +145,4 @@ def solve(transcription, guess=None, options=None, warm: bool = False) -> Soluti
         opts = warm_options(options) if warm else options
         return solve_from(transcription, _as_z(transcription, guess), opts, label="warm" if warm else "given")
     runs = [solve_from(transcription, z0, options, label) for label, z0 in guesses(transcription, options)]
-    best = pick_best(runs)
-    best.stats["starts"] = [{"guess": r.guess, "status": r.status, "objective": r.objective,
-                             "iterations": r.stats.get("iterations"), "wall_s": r.stats.get("wall_s")}
-                            for r in runs]
-    best.stats["multistart_wall_s"] = float(sum(r.stats.get("wall_s", 0.0) for r in runs))
-    return best
-
-
-def pick_best(runs: list) -> Solution:
-    ok = [r for r in runs if r.success]
-    if ok:
-        return min(ok, key=lambda r: r.objective)
-    finite = [r for r in runs if math.isfinite(r.objective)]
-    return min(finite, key=lambda r: r.stats.get("max_violation", math.inf)) if finite else runs[0]
+    return best_of(runs, "max_violation")

@@ -139,9 +139,11 @@ def load_problem(path: str | Path = "rocket.toml") -> Problem:
     return p
 
 
-def straight_line_guess(p: Problem, s: float, thrust_scale: float = 1.0):
+def straight_line_guess(p: Problem, s: float, thrust_scale: float = 1.0, lateral_thrust: float = 0.0):
     """X (N x 14), U (N-1 x 3): linear r, v, m between the boundary values, upright attitude,
-    thrust along the body x-axis balancing gravity (never zero, so no norm derivative is NaN)."""
+    thrust along the body x-axis balancing gravity (never zero, so no norm derivative is NaN), plus a
+    constant body-z component `lateral_thrust`. Zero keeps every solver in the plane of the initial
+    state, where this problem's stationary points are saddles (z-mirror symmetry)."""
     N = p.nodes
     t = np.linspace(0.0, 1.0, N)[:, None]
     x0 = np.array(p.x_init)
@@ -156,4 +158,11 @@ def straight_line_guess(p: Problem, s: float, thrust_scale: float = 1.0):
     T = np.clip(thrust_scale * X[:-1, IM] * g, p.T_min, p.T_max)
     U = np.zeros((N - 1, NU))
     U[:, 0] = T
+    U[:, 2] = lateral_thrust
     return X, U, float(s)
+
+
+def starting_set(p: Problem, s_values, lateral_values) -> list:
+    """The deterministic multi-start set both families use: (label, (X, U, s)) per (s, lateral) pair."""
+    return [(f"line(s={s:g}, Tz={tz:g})", straight_line_guess(p, s, lateral_thrust=tz))
+            for s in s_values for tz in lateral_values]

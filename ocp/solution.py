@@ -75,3 +75,18 @@ class Solution:
                    s=float(d["s"]), Y=np.array(d["Y"]), objective=d["objective"], stats=d.get("stats", {}),
                    history=d.get("history", []), options=d.get("options", {}),
                    transcription=d.get("transcription", {}), guess=d.get("guess", ""))
+
+
+def best_of(runs: list, violation_key: str) -> Solution:
+    """The best start of a multi-start run: the lowest objective among successes, else the least
+    violated finite answer. Its stats record every start (`starts`) and their summed wall time."""
+    ok = [r for r in runs if r.success]
+    if ok:
+        best = min(ok, key=lambda r: r.objective)
+    else:
+        finite = [r for r in runs if np.isfinite(r.objective)]
+        best = min(finite, key=lambda r: r.stats.get(violation_key, np.inf)) if finite else runs[0]
+    best.stats["starts"] = [{"guess": r.guess, "status": r.status, "objective": r.objective,
+                             "iterations": r.stats.get("iterations"), "wall_s": r.stats.get("wall_s")} for r in runs]
+    best.stats["multistart_wall_s"] = float(sum(r.stats.get("wall_s", 0.0) for r in runs))
+    return best

@@ -38,8 +38,8 @@ import time
 import cvxpy as cp
 import numpy as np
 
-from ocp.problem import straight_line_guess
-from ocp.solution import Solution
+from ocp.problem import starting_set, straight_line_guess
+from ocp.solution import Solution, best_of
 
 from .build import subproblem_for
 from .options import as_options
@@ -56,8 +56,7 @@ WORSE_STREAK = 5
 def initial_point(transcription, guess, options: dict):
     t = transcription
     if guess is None:
-        X, U, s = straight_line_guess(t.problem, options["s_guess"])
-        U[:, 2] = options["tz_guess"]
+        X, U, s = straight_line_guess(t.problem, options["s_guess"], lateral_thrust=options["tz_guess"])
         return t.pack(X, U, s), f"straight_line(s={options['s_guess']}, Tz={options['tz_guess']:g})"
     if isinstance(guess, tuple):
         if len(guess) not in (3, 4):
@@ -126,20 +125,11 @@ def solve(transcription, guess=None, options=None) -> Solution:
     if guess is not None or not (o["multistart_s"] and o["multistart_lateral"]):
         return solve_from(transcription, guess, o)
     runs = []
-    for s in o["multistart_s"]:
-        for tz in o["multistart_lateral"]:
-            X, U, s0 = straight_line_guess(transcription.problem, s)
-            U[:, 2] = tz
-            sol = solve_from(transcription, (X, U, s0), o)
-            sol.guess = f"line(s={s:g}, Tz={tz:g})"
-            runs.append(sol)
-    ok = [r for r in runs if r.success]
-    best = min(ok, key=lambda r: r.objective) if ok else min(
-        runs, key=lambda r: r.stats.get("max_dyn_violation", np.inf) if np.isfinite(r.objective) else np.inf)
-    best.stats["starts"] = [{"guess": r.guess, "status": r.status, "objective": r.objective,
-                             "iterations": r.stats.get("iterations"), "wall_s": r.stats.get("wall_s")} for r in runs]
-    best.stats["multistart_wall_s"] = float(sum(r.stats.get("wall_s", 0.0) for r in runs))
-    return best
+    for label, g in starting_set(transcription.problem, o["multistart_s"], o["multistart_lateral"]):
+        sol = solve_from(transcription, g, o)
+        sol.guess = label
+        runs.append(sol)
+    return best_of(runs, "max_dyn_violation")
 
 
 def solve_from(transcription, guess=None, options=None) -> Solution:
