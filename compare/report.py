@@ -2,6 +2,8 @@
 Table I, the paper comparison, and the two families side by side."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ocp import methods as M
@@ -9,18 +11,24 @@ from ocp import properties as P
 from ocp.transcription import Transcription
 
 from . import paper
-from .validate import state_distance
+from .validate import same_point, state_distance
 
 
 def _yn(v) -> str:
     return "-" if v is None else ("✓" if v else "×")
 
 
+@functools.lru_cache(maxsize=None)
+def footprint(problem, method: str, lifting: str = "paper") -> dict:
+    """A scheme's footprint, computed once per process (its Hessian structure is the costly part)."""
+    return Transcription(problem, method, lifting=lifting).footprint()
+
+
 def methods_rows(problem, lifting: str = "paper", ids=M.TABLE_ORDER) -> list:
     rows = []
     for i, mid in enumerate(ids, 1):
         pr = P.properties(M.get(mid))
-        fp = Transcription(problem, mid, lifting=lifting).footprint()
+        fp = footprint(problem, mid, lifting)
         rows.append({
             "#": i, "id": mid, "name": pr["name"], "type": pr["type"], "order": pr["order"],
             "stages": pr["stages"], "symplectic": pr["symplectic"], "a_stable": pr["a_stable"],
@@ -72,7 +80,7 @@ def table1(records: list, problem) -> list:
         by.setdefault(r["method"], {})[r["objective"]] = r
     rows = []
     for mid in [m for m in M.TABLE_ORDER if m in by] + [m for m in by if m not in M.TABLE_ORDER]:
-        fp = Transcription(problem, mid).footprint()
+        fp = footprint(problem, mid)
         row = {"id": mid, "name": M.get(mid).name, "vars": fp["vars"], "nnz": fp["nnz"]}
         for obj, rec in by[mid].items():
             cell = {k: rec.get(k) for k in ("status", "success", "objective_value", "m_final", "t_final",
@@ -177,7 +185,7 @@ def side_by_side(ipopt_rows: list, scvx_rows: list, ipopt_records: list, scvx_re
                 sa, sb = a["solution"], b["solution"]
                 dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
                 gap = abs(a["objective_value"] - b["objective_value"]) / max(abs(a["objective_value"]), 1e-12)
-                same = _yn(gap <= tol["optim_same_objective_rtol"] and dist <= tol["optim_same_state_tol"])
+                same = _yn(same_point(gap, dist, tol))
             out.append(f"| {M.get(mid).name} | {obj} | {ma} | {mb} | {_f(a.get('m_final'), 6)} | "
                        f"{_f(b.get('m_final'), 6)} | {same} | {_e(dist)} | {_f(a.get('wall_s'), 2)} | "
                        f"{_f(b.get('wall_s'), 2)} |")

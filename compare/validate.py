@@ -47,6 +47,30 @@ def state_distance(X1, U1, X2, U2) -> float:
     return float(np.max(np.abs(A - B)))
 
 
+# The marks, from the measured numbers: used when a case is judged and when a stored case is re-judged.
+def _optim_mark(m: dict, cfg: dict) -> bool:
+    keys = ("basin_objective_gap", "basin_state_distance", "answer_vs_basin_gap", "answer_vs_basin_distance")
+    if any(m.get(k) is None for k in keys):  # the answer or its basin solve failed
+        return False
+    near = (m["basin_objective_gap"] <= cfg["optim_basin_objective_rtol"]
+            and m["basin_state_distance"] <= cfg["optim_basin_state_tol"])
+    return bool(near and same_point(m["answer_vs_basin_gap"], m["answer_vs_basin_distance"], cfg))
+
+
+def same_point(objective_gap: float, distance: float, cfg: dict) -> bool:
+    """Two answers are the same minimizer (also used to compare the two families)."""
+    return bool(objective_gap <= cfg["optim_same_objective_rtol"] and distance <= cfg["optim_same_state_tol"])
+
+
+def _ol_mark(eps, success, cfg: dict) -> bool:
+    # an answer the optimizer did not converge to is not judged fit to fly, whatever its replay error
+    return bool(eps is not None and success and eps <= cfg["ol_tol"])
+
+
+def _ref_ol_mark(eps, cfg: dict) -> bool:
+    return bool(eps is not None and eps <= cfg["ref_ol_tol"])
+
+
 def _gap_and_distance(a: Solution, X, U, J) -> tuple[float, float]:
     gap = abs(a.objective - J) / max(abs(J), 1e-12)
     return float(gap), state_distance(a.X, a.U, X, U)
@@ -73,31 +97,21 @@ def optimality(sol: Solution, basin: Solution | None, ref: dict, cfg: dict) -> d
     out["basin_objective_gap"], out["basin_state_distance"] = _gap_and_distance(basin, Xr, Ur, Jr)
     out["answer_vs_basin_gap"], out["answer_vs_basin_distance"] = _gap_and_distance(sol, basin.X, basin.U,
                                                                                     basin.objective)
-    near = (out["basin_objective_gap"] <= cfg["optim_basin_objective_rtol"]
-            and out["basin_state_distance"] <= cfg["optim_basin_state_tol"])
-    same = (out["answer_vs_basin_gap"] <= cfg["optim_same_objective_rtol"]
-            and out["answer_vs_basin_distance"] <= cfg["optim_same_state_tol"])
-    out["better_than_basin"] = bool(sol.objective < basin.objective and not same)
-    out["optim"] = bool(near and same)
+    out["better_than_basin"] = bool(sol.objective < basin.objective and not same_point(
+        out["answer_vs_basin_gap"], out["answer_vs_basin_distance"], cfg))
+    out["optim"] = _optim_mark(out, cfg)
     return out
 
 
 def rejudge(rec: dict, cfg: dict) -> dict:
     """Marks of a stored case under the current tolerances, from its stored numbers (no new solve)."""
     rec = dict(rec)
-    keys = ("basin_objective_gap", "basin_state_distance", "answer_vs_basin_gap", "answer_vs_basin_distance")
-    if all(rec.get(k) is not None for k in keys):
-        near = (rec["basin_objective_gap"] <= cfg["optim_basin_objective_rtol"]
-                and rec["basin_state_distance"] <= cfg["optim_basin_state_tol"])
-        same = (rec["answer_vs_basin_gap"] <= cfg["optim_same_objective_rtol"]
-                and rec["answer_vs_basin_distance"] <= cfg["optim_same_state_tol"])
-        rec["optim"] = bool(near and same)
-    elif rec.get("optim") is not None:  # no basin numbers: the answer or its basin solve failed
-        rec["optim"] = False
-    if rec.get("eps_ol") is not None:
-        rec["ol"] = bool(rec["eps_ol"] <= cfg["ol_tol"] and rec.get("success"))
-    if rec.get("eps_ref_ol") is not None:
-        rec["ref_ol"] = bool(rec["eps_ref_ol"] <= cfg["ref_ol_tol"])
+    if rec.get("optim") is not None:  # None: no best-known minimizer to judge against
+        rec["optim"] = _optim_mark(rec, cfg)
+    if "ol" in rec:
+        rec["ol"] = _ol_mark(rec.get("eps_ol"), rec.get("success"), cfg)
+    if "ref_ol" in rec:
+        rec["ref_ol"] = _ref_ol_mark(rec.get("eps_ref_ol"), cfg)
     rec["validation_config"] = cfg
     return rec
 
@@ -108,8 +122,7 @@ def open_loop_check(problem: Problem, sol: Solution, cfg: dict) -> dict:
         return {"ol": False, "eps_ol": None}
     eps, rep = eps_ol(problem, sol.X, sol.U, sol.s, rtol=cfg["replay_rtol"], atol=cfg["replay_atol"])
     drift = quaternion_drift(rep.X)
-    # an answer the optimizer did not converge to is not judged fit to fly, whatever its replay error
-    return {"ol": bool(eps <= cfg["ol_tol"] and sol.success), "eps_ol": float(eps),
+    return {"ol": _ol_mark(eps, sol.success, cfg), "eps_ol": float(eps),
             "ol_qnorm_drift_max": float(np.max(np.abs(drift))),
             "solution_qnorm_drift_max": float(np.max(np.abs(quaternion_drift(sol.X)))),
             "ol_path_violation": {k: v for k, v in max_violation(rep.X, sol.U, sol.s, problem).items()}}
@@ -124,5 +137,5 @@ def ref_open_loop(transcription, ref: dict, cfg: dict) -> dict:
         return {"ref_ol": False, "eps_ref_ol": None, "ref_ol_error": str(exc)}
     r_ref = np.array(ref["X"])[-1, 1:4]
     eps = float(np.linalg.norm(rep.X_nodes[-1, 1:4] - r_ref))
-    return {"ref_ol": bool(eps <= cfg["ref_ol_tol"]), "eps_ref_ol": eps,
+    return {"ref_ol": _ref_ol_mark(eps, cfg), "eps_ref_ol": eps,
             "ref_map_qnorm_drift_max": float(np.max(np.abs(quaternion_drift(rep.X_nodes))))}
