@@ -162,31 +162,40 @@ def paper_comparison(rows: list) -> tuple[str, dict]:
     return "\n".join(lines), summary
 
 
-def side_by_side(ipopt_rows: list, scvx_rows: list, ipopt_records: list, scvx_records: list, tol: dict) -> str:
-    """Both families per scheme and objective, and whether they reached the same minimizer."""
-    ri = {(r["method"], r["objective"]): r for r in ipopt_records}
-    rs = {(r["method"], r["objective"]): r for r in scvx_records}
-    out = ["# Table I — Ipopt and SCvx side by side", "",
-           "Marks are Optim / OL (/ Ref OL for max-fuel), Ipopt first. 'Same minimizer': both converged, "
+def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
+    """Several solvers per scheme and objective (dicts keyed by solver name, first one the baseline), and
+    whether each reached the same minimizer as the first."""
+    names = list(records)
+    base = names[0]
+    by = {n: {(r["method"], r["objective"]): r for r in records[n]} for n in names}
+    lab = [labels.get(n, n) for n in names]
+    out = [f"# Table I — {' and '.join(lab)} side by side", "",
+           f"Marks are Optim / OL (/ Ref OL for max-fuel), {lab[0]} first. 'Same minimizer': both converged, "
            f"objectives within {tol['optim_same_objective_rtol']:g} relative and nodes within "
-           f"{tol['optim_same_state_tol']:g} (mirror-aligned).", "",
-           "| Method | objective | Ipopt marks | SCvx marks | Ipopt m_N | SCvx m_N | same minimizer | node dist. | Ipopt wall s | SCvx wall s |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
-    for mid in [r["id"] for r in ipopt_rows]:
+           f"{tol['optim_same_state_tol']:g} (mirror-aligned)" + (f", each against {lab[0]}" if len(names) > 2 else "")
+           + ".", "",
+           "| Method | objective | " + " | ".join(f"{x} marks" for x in lab) + " | " + " | ".join(f"{x} m_N" for x in lab)
+           + " | same minimizer | node dist. | " + " | ".join(f"{x} wall s" for x in lab) + " |",
+           "|---|---|" + "---|" * (3 * len(names) + 2)]
+    for mid in [r["id"] for r in rows[base]]:
         for obj in ("min-fuel", "max-fuel"):
-            a, b = ri.get((mid, obj)), rs.get((mid, obj))
-            if not a or not b:
+            recs = [by[n].get((mid, obj)) for n in names]
+            if not all(recs):
                 continue
             keys = ("optim", "ol", "ref_ol") if obj == "max-fuel" else ("optim", "ol")
-            ma = " / ".join(_yn(a.get(k)) for k in keys)
-            mb = " / ".join(_yn(b.get(k)) for k in keys)
-            same, dist = "-", None
-            if a.get("success") and b.get("success"):
-                sa, sb = a["solution"], b["solution"]
-                dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
-                gap = abs(a["objective_value"] - b["objective_value"]) / max(abs(a["objective_value"]), 1e-12)
-                same = _yn(same_point(gap, dist, tol))
-            out.append(f"| {M.get(mid).name} | {obj} | {ma} | {mb} | {_f(a.get('m_final'), 6)} | "
-                       f"{_f(b.get('m_final'), 6)} | {same} | {_e(dist)} | {_f(a.get('wall_s'), 2)} | "
-                       f"{_f(b.get('wall_s'), 2)} |")
+            marks = [" / ".join(_yn(r.get(k)) for k in keys) for r in recs]
+            sames, dists = [], []
+            a = recs[0]
+            for b in recs[1:]:
+                same, dist = "-", None
+                if a.get("success") and b.get("success"):
+                    sa, sb = a["solution"], b["solution"]
+                    dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
+                    gap = abs(a["objective_value"] - b["objective_value"]) / max(abs(a["objective_value"]), 1e-12)
+                    same = _yn(same_point(gap, dist, tol))
+                sames.append(same)
+                dists.append(_e(dist))
+            out.append(f"| {M.get(mid).name} | {obj} | " + " | ".join(marks) + " | "
+                       + " | ".join(_f(r.get("m_final"), 6) for r in recs) + f" | {' / '.join(sames)} | "
+                       f"{' / '.join(dists)} | " + " | ".join(_f(r.get("wall_s"), 2) for r in recs) + " |")
     return "\n".join(out)

@@ -15,24 +15,15 @@ from ocp.methods import get as get_method
 from ocp.solution import versions
 from ocp.transcription import Transcription
 
-from . import validate
+from . import solvers, validate
 from .reference import reference_arrays
 
 
 def solver_function(name: str, options=None):
-    """Solution-returning callable of a Transcription for one optimizer family."""
-    if name == "ipopt":
-        import nlp
-
-        opts = options if options is not None else nlp.load_options()
-        return (lambda tr, guess=None, warm=False: nlp.solve(tr, guess=guess, options=opts, warm=warm)), opts
-    if name == "scvx":
-        import scvx
-
-        opts = options if options is not None else scvx.load_options()
-        # SCvx's trust region already keeps a warm start local
-        return (lambda tr, guess=None, warm=False: scvx.solve(tr, guess=guess, options=opts)), opts
-    raise ValueError(f"solver must be 'ipopt' or 'scvx', got {name!r}")
+    """(solve(tr, guess=None, warm=False) -> Solution, options) for a registered solver name."""
+    solver = solvers.get(name)
+    opts = options if options is not None else solver.load_options()
+    return (lambda tr, guess=None, warm=False: solver.solve(tr, guess=guess, options=opts, warm=warm)), opts
 
 
 def case_path(out: Path, solver: str, method: str, objective: str) -> Path:

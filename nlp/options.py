@@ -1,13 +1,23 @@
-"""Ipopt options from `configs/ipopt.toml`, validated with errors that name the key."""
+"""Ipopt options from `configs/ipopt.toml`, validated with errors that name the key.
+
+The multi-start set is not an Ipopt setting: it is the study's, shared by every family, and comes from
+`configs/study.toml` [multistart] (overridable here as `multistart.s` / `multistart.lateral_thrust`).
+"""
 from __future__ import annotations
 
 import copy
 
 from ocp.config import ConfigError, choice, config_path, load_toml, number
+from ocp.solver import multistart_set
 
 
 def load_options(path: str = "ipopt.toml", **overrides) -> dict:
     d = load_toml(config_path(path))
+    if "multistart" in d:
+        raise ConfigError(f"config key 'multistart' does not belong in {path}: the multi-start set is the "
+                          f"study's, in configs/study.toml")
+    s_values, lateral = multistart_set()
+    d["multistart"] = {"s": s_values, "lateral_thrust": lateral}
     for dotted, value in overrides.items():
         node = d
         *head, last = dotted.split(".")

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 
 import casadi as ca
 import numpy as np
 
 from ocp.problem import starting_set
 from ocp.solution import Solution, best_of
+from ocp.solver import as_z
 
 from .options import load_options
 
@@ -32,8 +34,12 @@ def _ipopt_opts(common: dict, phase: dict) -> dict:
     return o
 
 
+# Built nlpsol objects per transcription; the family owns them, and they go when the transcription goes.
+_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 def _solver(tr, name: str, opts: dict) -> ca.Function:
-    cache = tr.__dict__.setdefault("_nlp_cache", {})
+    cache = _CACHE.setdefault(tr, {})
     key = (name, tuple(sorted((k, str(v)) for k, v in opts.items())))
     if key not in cache:
         t0 = time.perf_counter()
@@ -50,17 +56,6 @@ def guesses(tr, options: dict) -> list:
     """The multi-start set: (label, z0) pairs."""
     ms = options["multistart"]
     return [(label, tr.pack(*g)) for label, g in starting_set(tr.problem, ms["s"], ms["lateral_thrust"])]
-
-
-def _as_z(tr, guess) -> np.ndarray:
-    if isinstance(guess, Solution):
-        return tr.pack(guess.X, guess.U, guess.s, guess.Y if guess.Y.size == tr.n_z - tr.ix_Y else None)
-    if isinstance(guess, tuple):
-        return tr.pack(*guess)
-    z = np.asarray(guess, float).ravel()
-    if z.size != tr.n_z:
-        raise ValueError(f"guess has {z.size} entries, the transcription has {tr.n_z} variables")
-    return z
 
 
 def solve_from(tr, z0, options: dict, label: str = "") -> Solution:
@@ -116,10 +111,7 @@ def solve_from(tr, z0, options: dict, label: str = "") -> Solution:
 
 def max_violation(tr, z) -> float:
     """Largest violation of the constraint rows and variable bounds at z."""
-    g = tr.function("g")(z).full().ravel()
-    v = np.concatenate([tr.lbg - g, g - tr.ubg, tr.lbz - z, z - tr.ubz])
-    v = v[np.isfinite(v)]
-    return float(max(0.0, v.max())) if v.size else 0.0
+    return tr.max_violation(z)
 
 
 def _failed(tr, status, options, label) -> Solution:
@@ -143,6 +135,22 @@ def solve(transcription, guess=None, options=None, warm: bool = False) -> Soluti
     options = options if options is not None else load_options()
     if guess is not None:
         opts = warm_options(options) if warm else options
-        return solve_from(transcription, _as_z(transcription, guess), opts, label="warm" if warm else "given")
+        return solve_from(transcription, as_z(transcription, guess), opts, label="warm" if warm else "given")
     runs = [solve_from(transcription, z0, options, label) for label, z0 in guesses(transcription, options)]
     return best_of(runs, "max_violation")
+
+
+class IpoptSolver:
+    """The NLP family behind the `ocp.solver.Solver` interface."""
+
+    name = "ipopt"
+    label = "Ipopt"
+
+    def load_options(self, path: str | None = None, **overrides) -> dict:
+        return load_options(path or "ipopt.toml", **overrides)
+
+    def solve(self, transcription, guess=None, options=None, warm: bool = False) -> Solution:
+        return solve(transcription, guess=guess, options=options, warm=warm)
+
+
+IPOPT = IpoptSolver()

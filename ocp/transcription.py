@@ -316,6 +316,17 @@ class Transcription:
             self._functions[name] = ca.Function(name, [z], [exprs[name]()])
         return self._functions[name]
 
+    def max_violation(self, z) -> float:
+        """Largest violation of the constraint rows and variable bounds at z (the one measure every
+        solver family reports as stats["max_violation"])."""
+        z = np.asarray(z, float)
+        g = self.function("g")(z).full().ravel()
+        v = np.concatenate([self.lbg - g, g - self.ubg, self.lbz - z, z - self.ubz])
+        if not np.all(np.isfinite(z)):
+            return float("nan")
+        v = v[np.isfinite(v)]
+        return float(max(0.0, v.max())) if v.size else 0.0
+
     def footprint(self) -> dict:
         """Variables, constraint-Jacobian and Hessian-of-Lagrangian non-zeros (structural, all of z)."""
         lam = ca.SX.sym("lam", self.g.shape[0])

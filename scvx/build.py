@@ -1,12 +1,14 @@
 """Build once, solve many: one subproblem per transcription (and structural options), cached on it.
 
-The cache lives on the transcription object (`transcription._scvx_cache`), keyed by what changes the
+The cache belongs to this family (a weak map from transcription to its subproblems, so nothing is hung
+on the shared Transcription and a cache goes when its transcription goes), keyed by what changes the
 subproblem's structure: back-end, trust-region norm and scales. Everything else (lambda and weights,
 radius, tolerances, Clarabel settings) is a parameter value or a solver setting and needs no rebuild.
 """
 from __future__ import annotations
 
 import time
+import weakref
 
 import cvxpy as cp
 
@@ -16,6 +18,7 @@ from .conic import ClarabelSubproblem
 from .subproblem import CvxpySubproblem, Layout, all_finite, reference_values
 
 BACKENDS = {"direct": ClarabelSubproblem, "cvxpy": CvxpySubproblem}
+_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def _structure_key(o: dict) -> tuple:
@@ -29,9 +32,7 @@ def subproblem_for(transcription, options: dict):
     Build = layout (CasADi functions, Jacobian block structure) + subproblem construction + one warm-up
     solve at the straight-line guess (CVXPY's DPP compile happens there for the cvxpy back-end).
     """
-    cache = getattr(transcription, "_scvx_cache", None)
-    if cache is None:
-        cache = transcription._scvx_cache = {}
+    cache = _CACHE.setdefault(transcription, {})
     key = _structure_key(options)
     if key not in cache:
         t0 = time.perf_counter()
@@ -48,3 +49,8 @@ def subproblem_for(transcription, options: dict):
                 pass  # the real solve will meet and record it
         cache[key] = (layout, sub, time.perf_counter() - t0)
     return cache[key]
+
+
+def cached_subproblems(transcription) -> dict:
+    """The built subproblems of a transcription, by structure key (empty before the first solve)."""
+    return dict(_CACHE.get(transcription, {}))

@@ -10,6 +10,7 @@ import copy
 import math
 
 from ocp.config import ConfigError, choice, config_path, load_toml, number
+from ocp.solver import multistart_set
 
 # flat name -> TOML key
 KEYS = {
@@ -147,6 +148,11 @@ def load_options(path: str = "scvx.toml", **overrides) -> dict:
     `clarabel={...}` merges into the Clarabel settings table. Raises `ocp.ConfigError` naming the key.
     """
     data = copy.deepcopy(load_toml(config_path(path)))
+    if "multistart" in data:
+        raise ConfigError(f"config key 'multistart' does not belong in {path}: the multi-start set is the "
+                          f"study's, in configs/study.toml")
+    s_values, lateral = multistart_set()
+    data["multistart"] = {"s": s_values, "lateral_thrust": lateral}
     for key, val in overrides.items():
         if key == "clarabel":
             if not isinstance(val, dict):

@@ -261,7 +261,9 @@ def _solution(t, L, z, g, status, iterations, wall, build_s, clarabel_s, history
     parts = t.unpack(z)
     defect = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("nan")
     f = L.objective(z) if np.all(np.isfinite(z)) else float("nan")
+    eval_s = min(wall, 1e-3 * sum(r["linearize_ms"] or 0.0 for r in history))
     stats = {"status": status, "iterations": iterations, "wall_s": wall, "build_s": build_s,
+             "eval_s": eval_s, "other_s": wall - eval_s, "max_violation": t.max_violation(z),
              "time_in_clarabel_s": clarabel_s, "time_outside_clarabel_s": wall - clarabel_s,
              "objective": f, "max_dyn_violation": defect, "m_final": float(parts["X"][-1, 0]),
              "t_final": float(parts["s"]), "backend": backend,
@@ -270,3 +272,22 @@ def _solution(t, L, z, g, status, iterations, wall, build_s, clarabel_s, history
                     success=status == "converged", X=parts["X"], U=parts["U"], s=parts["s"], Y=parts["Y"],
                     objective=f, stats=stats, history=history, options=dict(o), transcription=t.describe(),
                     guess=guess_desc)
+
+
+class ScvxSolver:
+    """The SCvx family behind the `ocp.solver.Solver` interface. `warm` changes nothing: the trust region
+    already keeps a start from a near-minimizer local."""
+
+    name = "scvx"
+    label = "SCvx"
+
+    def load_options(self, path: str | None = None, **overrides) -> dict:
+        from .options import load_options
+
+        return load_options(path or "scvx.toml", **overrides)
+
+    def solve(self, transcription, guess=None, options=None, warm: bool = False) -> Solution:
+        return solve(transcription, guess=guess, options=options)
+
+
+SCVX = ScvxSolver()

@@ -1,7 +1,9 @@
 """The study pipeline end to end on a reduced case: references, a resumable study, reports, the CLI."""
+import dataclasses
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -90,10 +92,9 @@ def test_mirror_images_compare_equal(study):
     assert np.array_equal(Xmm, Xm)
 
 
-def test_methods_command_json():
-    out = subprocess.run([sys.executable, "-m", "compare", "methods", "--json"], capture_output=True, text=True,
-                         check=True, timeout=300)
-    rows = json.loads(out.stdout)
+def test_methods_command_json(capsys):
+    assert main(["methods", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
     by = {r["id"]: r for r in rows}
     assert len(rows) == 14
     for r in rows:
@@ -119,11 +120,13 @@ def test_full_study(tmp_path, solver):
     subprocess.run([sys.executable, "-m", "compare", "--solver", solver, "--out", str(tmp_path)], check=True,
                    timeout=5400)
     table = json.loads((tmp_path / solver / "table1.json").read_text())
-    assert len(table["rows"]) == 14
-    for row in table["rows"]:
-        for obj in ("min_fuel", "max_fuel"):
-            assert row[obj]["status"], (row["id"], obj)
-    assert (tmp_path / solver / "table1.md").read_text().count("|") > 100
+    committed = json.loads((Path(__file__).parent.parent / "results" / solver / "table1.json").read_text())
+    assert [r["id"] for r in table["rows"]] == [r["id"] for r in committed["rows"]] and len(table["rows"]) == 14
+    keys = {"min_fuel": ("optim", "ol"), "max_fuel": ("optim", "ol", "ref_ol")}
+    for row, ref in zip(table["rows"], committed["rows"]):
+        for obj, marks in keys.items():
+            assert row[obj]["status"] == ref[obj]["status"], (row["id"], obj)
+            assert {k: row[obj][k] for k in marks} == {k: ref[obj][k] for k in marks}, (row["id"], obj)
 
 
 def test_rejudge_applies_new_tolerances_without_solving(study):
@@ -134,3 +137,17 @@ def test_rejudge_applies_new_tolerances_without_solving(study):
     assert judged["optim"] is (rec["answer_vs_basin_distance"] == 0.0 and rec["answer_vs_basin_gap"] == 0.0)
     assert judged["ol"] is False and rec["ol"] is True
     assert validate.rejudge(judged, vcfg)["optim"] == rec["optim"]
+
+
+def test_bench_times_both_families_side_by_side(problem):
+    from compare.bench import bench
+
+    p8 = dataclasses.replace(problem, nodes=8)
+    rows = bench(p8, ["ipopt", "scvx"], ["rk4"], repeats=2)
+    assert [(r["method"], r["solver"]) for r in rows] == [("rk4", "ipopt"), ("rk4", "scvx")]
+    for r in rows:
+        assert r["status"] in ("Solve_Succeeded", "converged") and r["success"]
+        assert r["min_s"] <= r["median_s"] <= r["max_s"] and r["repeats"] == 2
+        assert 0.0 < r["eval_share"] < 1.0 and 0.0 < r["other_share"] < 1.0
+        assert r["eval_share"] + r["other_share"] <= 1.0 + 1e-9
+    assert abs(rows[0]["m_final"] - rows[1]["m_final"]) < 1e-3

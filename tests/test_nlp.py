@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import nlp
-from compare.replay import through_map
+from ocp.map_replay import through_map
 from ocp import ConfigError, load_problem, straight_line_guess
 from ocp.transcription import Transcription
 

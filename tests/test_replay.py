@@ -7,6 +7,7 @@ import pytest
 from compare.replay import (MapReplay, Replay, ReplayError, eps_ol, node_defects, open_loop,
                             quaternion_drift, through_map)
 from ocp import load_problem, straight_line_guess
+from ocp.map_replay import interval_functions
 from ocp.methods import ALL_IDS
 from ocp.transcription import Transcription
 
@@ -73,9 +74,9 @@ def test_through_map_reuses_its_functions(problem, guess):
     _, U, s = guess
     tr = Transcription(problem, "gl3")
     first = through_map(tr, U, s)
-    cache = tr._replay_cache
+    cache = interval_functions(tr)
     again = through_map(tr, U, s)
-    assert tr._replay_cache is cache
+    assert interval_functions(tr) is cache and not hasattr(tr, "_replay_cache")
     assert np.array_equal(first.X_nodes, again.X_nodes)
 
 

@@ -14,7 +14,7 @@ from ocp.problem import load_problem, straight_line_guess
 from ocp.solution import Solution
 from ocp.transcription import OBJECTIVES, Transcription
 from scvx.conic import ClarabelSubproblem
-from scvx.build import subproblem_for
+from scvx.build import cached_subproblems, subproblem_for
 from scvx.solver import HISTORY_KEYS
 from scvx.subproblem import CvxpySubproblem
 
@@ -166,17 +166,15 @@ def test_direct_backend_matches_the_cvxpy_dpp_problem(tr_norm):
     assert direct.status == via_cvxpy.status == "converged"
     assert direct.m_final == pytest.approx(via_cvxpy.m_final, abs=1e-6)
     assert np.max(np.abs(direct.X - via_cvxpy.X)) < 1e-4
-    assert len(t._scvx_cache) == 2  # one subproblem per back-end, built once
+    assert len(cached_subproblems(t)) == 2  # one subproblem per back-end, built once
 
 
-def test_build_once_and_bench(rk4_8, rk4_8_solution):
-    cache = dict(rk4_8._scvx_cache)
+def test_build_once(rk4_8, rk4_8_solution):
+    cache = dict(cached_subproblems(rk4_8))
     again = scvx.solve_from(rk4_8)
-    assert rk4_8._scvx_cache == cache and again.stats["build_s"] == rk4_8_solution.stats["build_s"]
+    assert cached_subproblems(rk4_8) == cache and again.stats["build_s"] == rk4_8_solution.stats["build_s"]
     assert again.m_final == pytest.approx(rk4_8_solution.m_final, abs=1e-9)
-    b = scvx.bench(rk4_8, repeats=2)
-    assert b["min_s"] <= b["median_s"] <= b["max_s"] and 0 < b["clarabel_share"] <= 1.5
-    assert b["status"] == "converged"
+    assert not hasattr(rk4_8, "_scvx_cache")  # the family owns its cache, not the shared Transcription
 
 
 def test_multistart_breaks_the_mirror_symmetry_and_keeps_the_best():

@@ -1,0 +1,111 @@
+"""`python -m compare bench`: warm-solve timing of one or more solvers, side by side in one process.
+
+For every scheme the transcription is built once; each solver then makes one untimed cold solve (it builds
+and caches its solver objects: `cold_s`), and the timed repeats are interleaved solver by solver
+(repeat 1 of every solver, then repeat 2, ...) so that a drift of the machine's speed during the run
+hits every family alike and their ratio is measured fairly. Every figure is read from the Solution's
+shared statistics (`ocp.solver.STAT_KEYS`): wall_s (the solve alone), eval_s (function and derivative
+evaluation; SCvx: linearization and assembly), other_s (the rest: Ipopt's linear algebra, Clarabel).
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import time
+
+from ocp import straight_line_guess
+from ocp import methods as M
+from ocp.transcription import Transcription
+
+from . import solvers
+
+COMMAND = "bench"
+HELP = "repeated warm solves of one or more solvers, side by side (median, min, max)"
+
+
+def bench(problem, solver_names, methods, repeats: int = 5, objective: str = "min-fuel", s_guess: float = 5.0,
+          lateral_thrust: float = 0.1, options: dict | None = None) -> list:
+    """One row per (method, solver): median/min/max wall seconds over `repeats`, iterations, shares."""
+    if int(repeats) < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    options = options or {}
+    rows = []
+    for mid in methods:
+        t0 = time.perf_counter()
+        tr = Transcription(problem, mid, objective=objective)
+        build_s = time.perf_counter() - t0
+        guess = straight_line_guess(problem, s_guess, lateral_thrust=lateral_thrust)
+        per = {}
+        for name in solver_names:
+            solver = solvers.get(name)
+            opts = options.get(name) or solver.load_options()
+            t0 = time.perf_counter()
+            first = solver.solve(tr, guess, opts)
+            per[name] = {"solver": solver, "opts": opts, "cold_s": time.perf_counter() - t0,
+                         "first": first, "sols": []}
+        for _ in range(int(repeats)):
+            for name in solver_names:
+                p = per[name]
+                p["sols"].append(p["solver"].solve(tr, guess, p["opts"]))
+        for name in solver_names:
+            p = per[name]
+            sols = p["sols"]
+            walls = [s.stats["wall_s"] for s in sols]
+            last = sols[-1]
+            rows.append({
+                "method": mid, "solver": name, "objective": objective, "repeats": int(repeats),
+                "transcription_build_s": build_s, "cold_s": p["cold_s"], "solver_build_s": p["first"].stats.get("build_s"),
+                "median_s": statistics.median(walls), "min_s": min(walls), "max_s": max(walls),
+                "iterations": last.stats.get("iterations"),
+                "eval_share": statistics.median(s.stats["eval_s"] / s.stats["wall_s"] for s in sols),
+                "other_share": statistics.median(s.stats["other_s"] / s.stats["wall_s"] for s in sols),
+                "status": last.status, "success": last.success, "m_final": last.m_final, "t_final": last.t_final,
+                "max_violation": last.stats.get("max_violation"),
+            })
+    return rows
+
+
+def markdown(rows: list) -> str:
+    out = ["| method | solver | cold s | warm median s | min s | max s | iterations | eval share | rest share "
+           "| status (m_N) | vs first solver |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    first = {}
+    for r in rows:
+        first.setdefault(r["method"], r)
+        ratio = r["median_s"] / first[r["method"]]["median_s"]
+        out.append(f"| {r['method']} | {r['solver']} | {r['cold_s']:.2f} | {r['median_s']:.3f} | {r['min_s']:.3f} "
+                   f"| {r['max_s']:.3f} | {r['iterations']} | {r['eval_share']:.0%} | {r['other_share']:.0%} "
+                   f"| {r['status']} ({r['m_final']:.6f}) | {ratio:.2f}x |")
+    return "\n".join(out)
+
+
+def machine() -> str:
+    return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python "
+            f"{platform.python_version()}, {platform.system()}")
+
+
+def add_arguments(p, csv) -> None:
+    p.add_argument("--solver", type=csv("solver", solvers.names()), default=["ipopt"],
+                   help="comma-separated solvers timed side by side in one run (e.g. ipopt,scvx)")
+    p.add_argument("--methods", type=csv("method", M.ALL_IDS), default=["rk4", "rk6", "gl2", "gl3"])
+    p.add_argument("--objective", choices=("min-fuel", "max-fuel", "feasibility"), default="min-fuel")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--s-guess", type=float, default=5.0, help="t_f of the straight-line guess")
+    p.add_argument("--lateral-thrust", type=float, default=0.1,
+                   help="body-z thrust of the guess; 0 keeps both families in the plane (a saddle)")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON instead of a table")
+
+
+def run(args, problem) -> int:
+    if args.repeats < 1:
+        raise ValueError("--repeats must be at least 1")
+    rows = bench(problem, args.solver, args.methods, args.repeats, args.objective, args.s_guess, args.lateral_thrust)
+    head = (f"bench: {', '.join(args.solver)}, {args.objective}, {args.repeats} warm repeats (interleaved) from the "
+            f"straight-line guess (s = {args.s_guess:g}, lateral thrust {args.lateral_thrust:g}); {machine()}")
+    if args.json:
+        print(json.dumps({"machine": machine(), "command": head, "rows": rows}, indent=1))
+    else:
+        print(head)
+        print(markdown(rows))
+    return 0
