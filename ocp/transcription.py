@@ -87,15 +87,16 @@ class Transcription:
         self.N, self.K = N, K
 
         # --- per-interval plans and the lifted-variable count ------------------------------------
+        self.stage_plan = None  # how each Runge-Kutta stage is represented (None for BDF)
         if isinstance(self.method, M.BDF):
             startup = getattr(p, f"{self.method.id}_startup", "rk4")
             self._startup = M.get(startup)
             self.plans = [("startup" if k < self.method.k - 1 else "bdf") for k in range(K)]
             lift_per = [NX if (project_quaternion and pl == "bdf") else 0 for pl in self.plans]
         else:
-            self._stage = _StagePlan(self.method, lifting)
-            extra = NX if (project_quaternion and self._stage.uses_end) else 0
-            lift_per = [self._stage.n_lifted * NX + extra] * K
+            self.stage_plan = _StagePlan(self.method, lifting)
+            extra = NX if (project_quaternion and self.stage_plan.uses_end) else 0
+            lift_per = [self.stage_plan.n_lifted * NX + extra] * K
         self.lift_per_interval = lift_per
 
         # --- layout -----------------------------------------------------------------------------
@@ -220,7 +221,7 @@ class Transcription:
                 - h * beta * self._f(end, u)
             return ca.vertcat(res, x1 - _project(yv)) if self.project_quaternion else res
 
-        m, plan = self.method, self._stage
+        m, plan = self.method, self.stage_plan
         if plan.kind[0] == "explicit":
             return x1 - P(self._rk_end(m, xk, u, h))
         A, b, c = plan.A, plan.b, plan.c
@@ -265,6 +266,11 @@ class Transcription:
             eqs.append(x1 - P(step))
         return ca.vertcat(*eqs)
 
+    def stage_equation_rows(self) -> int:
+        """How many leading rows of every interval block are stage equations of lifted stages (the
+        defect and any unprojected-end rows follow)."""
+        return NX * self.stage_plan.n_lifted if self.stage_plan is not None else 0
+
     # --- packing -------------------------------------------------------------------------------
     def unpack(self, z) -> dict:
         z = np.asarray(z, float).ravel()
@@ -292,7 +298,7 @@ class Transcription:
                 if self.lift_per_interval[k]:
                     out.append(x1)
                 continue
-            plan = self._stage
+            plan = self.stage_plan
             for i, kind in enumerate(plan.kind):
                 if kind == "lifted":
                     out.append((1 - plan.c[i]) * xk + plan.c[i] * x1)

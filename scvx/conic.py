@@ -109,26 +109,45 @@ class _Rows:
 
 
 class ClarabelSubproblem:
-    """The subproblem as Clarabel data: `set(values)`, then `solve(settings)`."""
+    """The subproblem as Clarabel data: `set(values)`, then `solve(settings)`.
+
+    Built by separate row builders — dynamics, trust region and bounds, path constraints — then stacked
+    (zero rows, nonnegative rows, second-order cones). With `layout.curvature` the objective also gets
+    P = H (upper triangle), whose structure is the union of the interval blocks' dense column sets, the
+    objective's columns and the diagonal (the PTR proximal term), fixed at build time so that every
+    iteration only updates values.
+    """
 
     backend = "direct"
 
     def __init__(self, layout: Layout):
         t0 = time.perf_counter()
-        L = self.L = layout
-        t, p = L.t, L.t.problem
-        nf, nd = L.n_free, L.n_dyn
-        self.n_var = nf + 2 * nd  # + cone auxiliaries, appended below
+        self.L = layout
+        nf, nd = layout.n_free, layout.n_dyn
+        self.n_var = nf + 2 * nd  # + cone auxiliaries, appended by the path rows
         self._next_id = 0
-        zero, nonneg, soc = _Rows(), _Rows(), _Rows()
+        self._rows = {"zero": _Rows(), "nonneg": _Rows(), "soc": _Rows()}
+        self._dynamics_rows()
+        self._trust_region_rows()
+        self._path_rows()
+        self._assemble()
+        self.q = np.zeros(self.n_var)
+        self.q[:nf] = layout.grad_free
+        self.P = self._curvature_pattern() if layout.curvature else sps.csc_matrix((self.n_var, self.n_var))
+        self._solver = None
+        self._settings_key = None
+        self.build_s = time.perf_counter() - t0
 
-        def new_ids(n):
-            ids = np.arange(self._next_id, self._next_id + n)
-            self._next_id += n
-            return ids
+    def _new_ids(self, n):
+        ids = np.arange(self._next_id, self._next_id + n)
+        self._next_id += n
+        return ids
 
-        # dynamics: J z[cols] + nu+ - nu- = -c  (structural nonzeros of J only; the dynamics rows come
-        # first, so b[:nd] = -c)
+    # --- row builders ------------------------------------------------------------------------------
+    def _dynamics_rows(self):
+        """J z[cols] + nu+ - nu- = -c (structural nonzeros of J only; these come first, so b[:nd] = -c
+        and Clarabel's first nd duals are the dynamics multipliers), and nu >= 0."""
+        L, nf, nd = self.L, self.L.n_free, self.L.n_dyn
         jr, jc = [], []
         for k, blk in enumerate(L.lin.blocks):
             r0 = blk.rows.start
@@ -137,36 +156,59 @@ class ClarabelSubproblem:
                 jr.append(r0 + i)
                 jc.append(blk.cols_free[j])
         jr, jc = np.array(jr), np.array(jc)
-        self._jac_ids = new_ids(jr.size)
+        self._jac_ids = self._new_ids(jr.size)
         eye = np.arange(nd)
-        ids_nu = new_ids(2 * nd)
-        zero.add(np.concatenate([jr, eye, eye]), np.concatenate([jc, nf + eye, nf + nd + eye]),
-                 np.concatenate([np.zeros(jr.size), np.ones(nd), -np.ones(nd)]),
-                 np.concatenate([self._jac_ids, ids_nu]), np.zeros(nd), [("zero", nd)])
+        ids_nu = self._new_ids(2 * nd)
+        self._rows["zero"].add(np.concatenate([jr, eye, eye]), np.concatenate([jc, nf + eye, nf + nd + eye]),
+                               np.concatenate([np.zeros(jr.size), np.ones(nd), -np.ones(nd)]),
+                               np.concatenate([self._jac_ids, ids_nu]), np.zeros(nd), [("zero", nd)])
+        two = np.arange(2 * nd)  # nu >= 0:  -nu + s = 0
+        self._rows["nonneg"].add(two, nf + two, -np.ones(2 * nd), self._new_ids(2 * nd), np.zeros(2 * nd),
+                                 [("nonneg", 2 * nd)])
 
-        # nu >= 0:  -nu + s = 0
-        two = np.arange(2 * nd)
-        nonneg.add(two, nf + two, -np.ones(2 * nd), new_ids(2 * nd), np.zeros(2 * nd), [("nonneg", 2 * nd)])
-
-        # bounds and trust region
-        fr = np.arange(nf)
+    def _trust_region_rows(self):
+        """Box: lo <= z <= hi (bounds merged in); 2-norm: the bounds, and one cone on the scaled step."""
+        L, nf = self.L, self.L.n_free
+        nonneg, fr = self._rows["nonneg"], np.arange(nf)
         if L.tr_norm == "inf":
-            self._b_lo = nonneg.add(fr, fr, -np.ones(nf), new_ids(nf), np.zeros(nf), [("nonneg", nf)])
-            self._b_hi = nonneg.add(fr, fr, np.ones(nf), new_ids(nf), np.zeros(nf), [("nonneg", nf)])
-        else:
-            lo_i, hi_i = np.nonzero(np.isfinite(L.lbf))[0], np.nonzero(np.isfinite(L.ubf))[0]
-            if lo_i.size:
-                nonneg.add(np.arange(lo_i.size), lo_i, -np.ones(lo_i.size), new_ids(lo_i.size), -L.lbf[lo_i],
-                           [("nonneg", lo_i.size)])
-            if hi_i.size:
-                nonneg.add(np.arange(hi_i.size), hi_i, np.ones(hi_i.size), new_ids(hi_i.size), L.ubf[hi_i],
-                           [("nonneg", hi_i.size)])
-            # s = [eta; (zbar - z) / scale] in SOC
-            self._b_tr = soc.add(fr + 1, fr, 1.0 / L.scale_free, new_ids(nf), np.zeros(nf + 1), [("soc", nf + 1)])
+            self._b_lo = nonneg.add(fr, fr, -np.ones(nf), self._new_ids(nf), np.zeros(nf), [("nonneg", nf)])
+            self._b_hi = nonneg.add(fr, fr, np.ones(nf), self._new_ids(nf), np.zeros(nf), [("nonneg", nf)])
+            return
+        lo_i, hi_i = np.nonzero(np.isfinite(L.lbf))[0], np.nonzero(np.isfinite(L.ubf))[0]
+        if lo_i.size:
+            nonneg.add(np.arange(lo_i.size), lo_i, -np.ones(lo_i.size), self._new_ids(lo_i.size), -L.lbf[lo_i],
+                       [("nonneg", lo_i.size)])
+        if hi_i.size:
+            nonneg.add(np.arange(hi_i.size), hi_i, np.ones(hi_i.size), self._new_ids(hi_i.size), L.ubf[hi_i],
+                       [("nonneg", hi_i.size)])
+        # s = [eta; (zbar - z) / scale] in SOC
+        self._b_tr = self._rows["soc"].add(fr + 1, fr, 1.0 / L.scale_free, self._new_ids(nf), np.zeros(nf + 1),
+                                           [("soc", nf + 1)])
 
-        # path constraints from their CVXPY renderings
+    def _site_columns(self, T, k):
+        """Global columns of a template's local columns at site k (-1: fixed) and the fixed values."""
+        L, t = self.L, self.L.t
+        base = {"x": t.ix_X + k * NX, "u": t.ix_U + k * NU, "s": t.ix_s}
+        gcol, fixed_val = [], []
+        for kind, i in T.meaning:
+            if kind == "aux":  # a cone auxiliary of this site: a new variable
+                gcol.append(self.n_var)
+                fixed_val.append(None)
+                self.n_var += 1
+                continue
+            zi = base[kind] + i
+            pf = L.pos_free[zi]
+            gcol.append(int(pf) if pf >= 0 else -1)
+            fixed_val.append(None if pf >= 0 else L.zconst[zi])
+        return np.array(gcol), fixed_val
+
+    def _path_rows(self):
+        """Every path constraint from its own CVXPY rendering, compiled once per kind, placed per site."""
+        t, p = self.L.t, self.L.t.problem
         templates = {}
-        self._thrust = []  # (k, entry ids, DA entries (n,3), A0 entries, family, first row, Db (m,3), b0)
+        # per thrust site: (k, entry ids, DA entries (n,3), A0 entries, family, first row, Db (m,3), b0,
+        #                   u component of each entry (-1: not a u column))
+        self._thrust = []
         for con, k in t.path_sites:
             if con.bound_index is not None:
                 continue
@@ -174,19 +216,7 @@ class ClarabelSubproblem:
             if con.name not in templates:
                 templates[con.name] = _Template(con, p, uses_ref)
             T = templates[con.name]
-            base = {"x": t.ix_X + k * NX, "u": t.ix_U + k * NU, "s": t.ix_s}
-            gcol, fixed_val = [], []
-            for kind, i in T.meaning:
-                if kind == "aux":  # a cone auxiliary of this site: a new variable
-                    gcol.append(self.n_var)
-                    fixed_val.append(None)
-                    self.n_var += 1
-                    continue
-                zi = base[kind] + i
-                pf = L.pos_free[zi]
-                gcol.append(int(pf) if pf >= 0 else -1)
-                fixed_val.append(None if pf >= 0 else L.zconst[zi])
-            gcol = np.array(gcol)
+            gcol, fixed_val = self._site_columns(T, k)
             pat = T.pattern()
             # fixed columns fold into b: s = b - A x  ->  b - A[:, j] v
             b_fold = T.b0.copy()
@@ -195,22 +225,23 @@ class ClarabelSubproblem:
                     b_fold -= T.A0[:, j] * v
                     if uses_ref and np.any(T.DA[:, j] != 0):
                         raise SubproblemError(f"'{con.name}' has a reference-dependent fixed column")
+            u_comp = np.array([i if kind == "u" else -1 for kind, i in T.meaning])
             row_start = 0
             for kind, size in T.cones:
                 rows_l = np.arange(row_start, row_start + size)
                 sub = pat[rows_l][:, gcol >= 0]
                 rr, cc_l = np.nonzero(sub)
-                live_cols = np.nonzero(gcol >= 0)[0]
-                cc = live_cols[cc_l]
-                ids = new_ids(rr.size)
-                fam = {"zero": zero, "nonneg": nonneg, "soc": soc}[kind]
-                first = fam.add(rr, gcol[cc], T.A0[rows_l[rr], cc], ids, b_fold[rows_l], [(kind, size)])
+                cc = np.nonzero(gcol >= 0)[0][cc_l]
+                ids = self._new_ids(rr.size)
+                first = self._rows[kind].add(rr, gcol[cc], T.A0[rows_l[rr], cc], ids, b_fold[rows_l], [(kind, size)])
                 if uses_ref:
                     self._thrust.append((k, ids, T.DA[rows_l[rr], cc], T.A0[rows_l[rr], cc], kind, first,
-                                         T.Db[rows_l], b_fold[rows_l]))
+                                         T.Db[rows_l], b_fold[rows_l], u_comp[cc], rr))
                 row_start += size
 
-        # stack the families: zero rows, nonneg rows, SOC rows
+    def _assemble(self):
+        """Stack the families (zero, nonneg, SOC) into one CSC A whose entry ids map to data positions."""
+        zero, nonneg, soc = (self._rows[k] for k in ("zero", "nonneg", "soc"))
         self._fam_offset = {"zero": 0, "nonneg": zero.n, "soc": zero.n + nonneg.n}
         fams = (zero, nonneg, soc)
         offs = (0, zero.n, zero.n + nonneg.n)
@@ -234,12 +265,30 @@ class ClarabelSubproblem:
         self.A = A
         self.b = np.concatenate([np.concatenate(f.b) for f in fams if f.b])
         self.cones = self._merge(sum((f.cones for f in fams), []))
-        self.q = np.zeros(self.n_var)
-        self.q[:nf] = L.grad_free
-        self.P = sps.csc_matrix((self.n_var, self.n_var))
-        self._solver = None
-        self._settings_key = None
-        self.build_s = time.perf_counter() - t0
+
+    def _curvature_pattern(self):
+        """Upper-triangular P over the free variables: each block's dense column set, the objective's
+        columns and the diagonal; `_p_pos[k]` maps block k's upper-triangle entries to P.data."""
+        L, nf = self.L, self.L.n_free
+        sets = [b.cols_free for b in L.lin.blocks]
+        obj = L.pos_free[L.hessian.objective_cols] if L.hessian.objective_cols.size else np.zeros(0, np.int64)
+        keys_all = [np.arange(nf) * (nf + 1)]  # the diagonal, as row * nf + col
+        self._p_tri = []
+        for cols in [*sets, obj]:
+            iu, ju = np.triu_indices(cols.size)
+            r, c = np.minimum(cols[iu], cols[ju]), np.maximum(cols[iu], cols[ju])
+            self._p_tri.append((iu, ju, r * nf + c))
+            keys_all.append(r * nf + c)
+        keys = np.unique(np.concatenate(keys_all))
+        r, c = np.divmod(keys, nf)
+        P = sps.csc_matrix((np.arange(1, keys.size + 1, dtype=float), (r, c)), shape=(self.n_var, self.n_var))
+        pos_of_key = np.rint(P.data).astype(np.int64) - 1  # csc position -> index into `keys`
+        key_to_pos = np.empty(keys.size, np.int64)
+        key_to_pos[pos_of_key] = np.arange(keys.size)
+        self._p_pos = [key_to_pos[np.searchsorted(keys, kk)] for _, _, kk in self._p_tri]
+        self._p_diag = key_to_pos[np.searchsorted(keys, np.arange(nf) * (nf + 1))]
+        P.data[:] = 0.0
+        return P
 
     @staticmethod
     def _merge(cones):
@@ -268,13 +317,31 @@ class ClarabelSubproblem:
             o = self._fam_offset["soc"] + self._b_tr
             b[o] = v["eta"]
             b[o + 1: o + 1 + nf] = v["zbar"] / L.scale_free
-        for k, ids, DA, A0, kind, first, Db, b0 in self._thrust:
+        for k, ids, DA, A0, kind, first, Db, b0, _uc, _rr in self._thrust:
             e = v["thrust_dir"][k]
             data[self._pos[ids]] = A0 + DA @ e
             o = self._fam_offset[kind] + first
             b[o: o + b0.size] = b0 + Db @ e
         self.q[nf:nf + nd] = v["lam"]
         self.q[nf + nd:nf + 2 * nd] = v["lam"]
+        if "q_free" in v:
+            self.q[:nf] = v["q_free"]
+        if L.curvature and "H_blocks" in v:
+            pd = np.zeros(self.P.data.size)
+            for (iu, ju, _), pos, B in zip(self._p_tri, self._p_pos, [*v["H_blocks"], v["H_objective"]]):
+                if B is not None:
+                    np.add.at(pd, pos, B[iu, ju])
+            pd[self._p_diag] += v["H_diag"]
+            self.P.data[:] = pd
+
+    def thrust_rows(self):
+        """(site k, global row, u components, coefficients) of each linearized T_min row, for its dual."""
+        out = []
+        for k, ids, DA, A0, kind, first, Db, b0, uc, rr in self._thrust:
+            for r in np.unique(rr):
+                sel = rr == r
+                out.append((k, self._fam_offset[kind] + first + int(r), uc[sel], self.A.data[self._pos[ids[sel]]]))
+        return out
 
     def _new_settings(self, settings: dict):
         s = clarabel.DefaultSettings()
@@ -296,7 +363,10 @@ class ClarabelSubproblem:
                 self._settings_key = key
             else:
                 t_in = time.perf_counter()
-                self._solver.update(q=self.q, A=self.A.data, b=self.b)
+                if self.L.curvature:
+                    self._solver.update(P=self.P.data, q=self.q, A=self.A.data, b=self.b)
+                else:
+                    self._solver.update(q=self.q, A=self.A.data, b=self.b)
             sol = self._solver.solve()
             inside = time.perf_counter() - t_in
         except Exception as exc:  # Clarabel raises plain exceptions (and panics) on bad data
@@ -310,4 +380,6 @@ class ClarabelSubproblem:
         x = np.asarray(sol.x)
         nf, nd = self.L.n_free, self.L.n_dyn
         nu = float(np.sum(np.abs(x[nf:nf + nd] - x[nf + nd:nf + 2 * nd])))
-        return SubResult(self.L.full(x[:nf]), nu, status, True, clar, inside, call)
+        res = SubResult(self.L.full(x[:nf]), nu, status, True, clar, inside, call)
+        res.duals = np.asarray(sol.z)
+        return res

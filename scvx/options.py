@@ -14,6 +14,13 @@ from ocp.solver import multistart_set
 
 # flat name -> TOML key
 KEYS = {
+    "algorithm": "algorithm.variant",
+    "ptr_weight": "algorithm.ptr_weight",
+    "ptr_step_tol": "algorithm.ptr_step_tol",
+    "ptr_radius": "algorithm.ptr_radius",
+    "noise": "algorithm.noise",
+    "vc_tol": "penalty.vc_tol",
+    "worse_streak": "penalty.worse_streak",
     "backend": "subproblem.backend",
     "lam": "penalty.lambda",
     "lam_increase": "penalty.increase",
@@ -52,6 +59,7 @@ KEYS = {
 }
 TOML_TO_FLAT = {v: k for k, v in KEYS.items()}
 TR_NORMS = ("inf", "2")
+ALGORITHMS = ("scvx", "ptr", "second-order")
 BACKENDS = ("direct", "cvxpy")
 
 
@@ -104,7 +112,17 @@ def validate(data: dict) -> dict:
     _check_unknown(data)
     o = {}
     pos = dict(lo=0.0, lo_open=True)
+    o["algorithm"] = choice(data, "algorithm.variant", ALGORITHMS)
+    o["ptr_weight"] = number(data, "algorithm.ptr_weight", **pos)
+    o["ptr_step_tol"] = number(data, "algorithm.ptr_step_tol", **pos)
+    o["ptr_radius"] = number(data, "algorithm.ptr_radius", **pos)
+    o["noise"] = number(data, "algorithm.noise", 0.0, 1e-6)
     o["backend"] = choice(data, "subproblem.backend", BACKENDS)
+    if o["algorithm"] != "scvx" and o["backend"] != "direct":
+        raise ConfigError(f"config key 'subproblem.backend' must be 'direct' for algorithm.variant = "
+                          f"{o['algorithm']!r} (its quadratic model is assembled as Clarabel data)")
+    o["vc_tol"] = number(data, "penalty.vc_tol", **pos)
+    o["worse_streak"] = number(data, "penalty.worse_streak", 1, 1000, integer=True)
     o["lam"] = number(data, "penalty.lambda", 0.0, lo_open=True)
     o["lam_increase"] = number(data, "penalty.increase", 1.0, lo_open=True)
     o["lam_max_increases"] = number(data, "penalty.max_increases", 0, 100, integer=True)

@@ -1,71 +1,127 @@
-"""The SCvx loop (Mao, Szmuk & Acikmese 2016/2018): linearize, solve the convex subproblem, accept or
-reject by the ratio of actual to predicted reduction of the penalized cost, adapt the trust region.
+"""The SCP loop: SCvx (Mao, Szmuk & Acikmese 2016/2018), its second-order variant, and PTR, as named
+steps over one iteration state.
 
-With f the transcription's objective (linear in z) and g = g_dyn (defects and stage equations):
+With f the transcription's objective and g = g_dyn (defects and stage equations):
 
-    J(z)      = f(z) + sum_i lam_i |g_i(z)|                              penalized cost
-    L(z; zr)  = f(z) + sum_i lam_i |g_i(zr) + dg_i(zr) (z - zr)|         its convex model at zr
+    J(z)      = f(z) + sum_i lam_i |g_i(z)|                                       penalized cost
+    L(z; zr)  = f(zr) + df(zr) dz [+ 1/2 dz^T H dz] + sum_i lam_i |g_i(zr) + dg_i(zr) dz|   its model
     predicted = J(zr) - L(z*; zr),   actual = J(zr) - J(z*),   rho = actual / predicted
 
-lam_i = lambda w_i, w_i the weight of the state component (and of stage equations) row i belongs to;
-all w_i = 1 is the plain lambda ||nu||_1 of Mao et al. The free final time is the dilation s in z.
+lam_i = lambda w_i, w_i the weight of the state component (and of stage equations) row i belongs to.
+The variants (`[algorithm] variant` in configs/scvx.toml) share everything but the model and the step rule:
+
+* "scvx": no H; box trust region of radius eta; accept when rho >= rho0; radius by rho.
+* "second-order": H = block-wise PSD-clipped Hessian of the Lagrangian of the nonconvex rows, with the
+  multipliers of the last accepted subproblem (scvx/curvature.py); otherwise as "scvx".
+* "ptr": no trust-region radius (a wide safety box only); the proximal term w_tr ||dz / scale||^2 in the
+  model; every solved step is taken; converged when the scaled step is below ptr_step_tol and the
+  dynamics hold to feas_tol.
+
+One iteration: `_model` (the parameter values at the reference) -> `_solve_subproblem` -> on failure
+`_after_failure`; else `_evaluate_candidate` -> `_converged`? -> `_accept_or_reject` -> `_update_radius`
+-> `_penalty_safeguard`.
 
 Exact-penalty safeguard (at most lam_max_increases times, lambda *= lam_increase): when the convex
-model keeps virtual control (linearized defect > 1e-6) on a step well inside the region (it had room to
-meet the dynamics and preferred not to: lambda is below a multiplier), when 5 accepted steps in a row
-keep virtual control and increase the defect (the penalized problem is running away from the dynamics),
-or when the region collapses at a point that violates the dynamics (an infeasible stationary point of
-J; the region restarts at eta0).
+model keeps virtual control (linearized defect > vc_tol) on a step well inside the region (it had room to
+meet the dynamics and preferred not to: lambda is below a multiplier), when `worse_streak` accepted steps
+in a row keep virtual control and increase the defect, or when the region collapses at a point that
+violates the dynamics (the region restarts at eta0).
 
-Trust region (rho0 < rho1 < rho2): rho < rho0 reject; rho < rho1 shrink (eta *= shrink); rho >= rho2
-grow (eta = min(grow eta, eta_max)). A failed convex solve (SolverError, or a status other than
-Solved / AlmostSolved) is recorded and answered by shrinking (growing, if Clarabel reports the
-subproblem infeasible, which only a reference outside the convex constraints can cause) and retrying.
+Trust region (rho0 < rho1 < rho2): rho < rho0 reject; rho < rho1 shrink; rho >= rho2 grow. A failed
+convex solve is recorded and answered by shrinking (growing, if Clarabel reports the subproblem
+infeasible, which only a reference outside the convex constraints can cause) and retrying.
 
-Convergence criterion (status "converged"): at the current reference zr the model predicts a reduction
-of at most eps_abs + eps_rel |J(zr)|, AND the returned point satisfies the discrete dynamics to
-||g_dyn||_inf <= feas_tol: the candidate when it does (and J did not rise beyond that tolerance), else
-zr itself. While the prediction is small but the dynamics are not yet met, the iteration goes on. A
-prediction below rounding noise, 1e-12 (1 + |J|), counts as rho = 1 unless J rises beyond that noise.
-Other endings: "trust_region_collapsed" (eta < eta_min), "max_iterations", "subproblem_failed"
-(max_failures consecutive failed solves) and "nonfinite_linearization" (a subproblem parameter is not
-finite: nothing is handed to Clarabel). Every ending returns a Solution; only "converged" is a success.
+Convergence (status "converged"), SCvx variants: at the reference zr the model predicts a reduction of at
+most eps_abs + eps_rel |J(zr)|, AND the returned point satisfies the discrete dynamics to
+||g_dyn||_inf <= feas_tol: the candidate when it does (and J did not rise beyond that tolerance), else zr
+itself. A prediction below rounding noise, noise (1 + |J|), counts as rho = 1 unless J rises beyond it.
+Other endings: "trust_region_collapsed", "max_iterations", "subproblem_failed" (max_failures consecutive
+failed solves), "nonfinite_linearization" (nothing is handed to Clarabel). Every ending returns a
+Solution; only "converged" is a success.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
+from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
 
-from ocp.problem import starting_set, straight_line_guess
+from ocp.problem import NU, starting_set
 from ocp.solution import Solution, best_of
+from ocp.solver import as_z
 
 from .build import subproblem_for
+from .curvature import psd_clip, thrust_min_curvature
 from .options import as_options
 from .subproblem import all_finite, reference_values
 
-# Below this (times 1 + |J|) a predicted reduction is rounding noise and rho is not computed from it.
-NOISE = 1e-12
-# Virtual control above this (inf-norm of the linearized defect) counts as used by the convex model.
-VC_TOL = 1e-6
-# Accepted steps in a row that keep virtual control and increase the defect: lambda is too small.
-WORSE_STREAK = 5
+
+@dataclass
+class IterationRecord:
+    """One row of a Solution's history (None: not computed in that iteration)."""
+    iteration: int
+    objective: float
+    radius: float
+    defect_inf: float
+    lambda_scale: float
+    accepted: bool = False
+    solver_status: str = ""
+    objective_candidate: float | None = None
+    virtual_control: float | None = None
+    nu_l1: float | None = None
+    step: float | None = None
+    radius_next: float | None = None
+    predicted: float | None = None
+    actual: float | None = None
+    rho: float | None = None
+    defect_inf_candidate: float | None = None
+    curvature: float | None = None        # 1/2 dz^T H dz of the step (second-order, PTR)
+    linearize_ms: float | None = None
+    clarabel_ms: float | None = None
+    solve_call_ms: float | None = None
 
 
-def initial_point(transcription, guess, options: dict):
-    t = transcription
-    if guess is None:
-        X, U, s = straight_line_guess(t.problem, options["s_guess"], lateral_thrust=options["tz_guess"])
-        return t.pack(X, U, s), f"straight_line(s={options['s_guess']}, Tz={options['tz_guess']:g})"
-    if isinstance(guess, tuple):
-        if len(guess) not in (3, 4):
-            raise ValueError("a guess tuple is (X, U, s) or (X, U, s, Y)")
-        return t.pack(*guess), "tuple"
-    z = np.asarray(guess, dtype=float).ravel()
-    if z.size != t.n_z:
-        raise ValueError(f"guess vector has {z.size} entries, the transcription has {t.n_z}")
-    return z.copy(), "z"
+HISTORY_KEYS = tuple(f.name for f in dataclasses.fields(IterationRecord))
+
+
+@dataclass
+class IterationState:
+    """Everything the loop carries from one iteration to the next."""
+    z: np.ndarray                 # the reference point
+    g: np.ndarray                 # g_dyn(z)
+    blocks: list                  # Jacobian blocks at z
+    lam: np.ndarray               # per-row penalty weights
+    eta: float                    # trust-region radius
+    J: float = 0.0                # penalized cost at z under lam
+    y: np.ndarray | None = None   # dynamics multipliers (second-order model)
+    mu: dict = field(default_factory=dict)  # T_min multipliers and row scales by site (second-order model)
+    increases: int = 0
+    worse_streak: int = 0
+    failures: int = 0
+    outside: bool = False         # the reference is known to violate the convex constraints
+    lin_s: float = 0.0            # linearization time not yet attributed to an iteration
+    in_clarabel: float = 0.0
+    status: str = "max_iterations"
+    iteration: int = 0
+
+
+@dataclass
+class Candidate:
+    z: np.ndarray
+    g: np.ndarray
+    J: float
+    model: float                  # the model's value at the candidate, virtual control included
+    vc_inf: float
+    predicted: float
+    actual: float
+    rho: float
+    duals: np.ndarray | None
+
+
+def _inf_norm(v):
+    return float(np.max(np.abs(v))) if np.all(np.isfinite(v)) else float("nan")
 
 
 def _lift_thrust(t, z):
@@ -73,7 +129,7 @@ def _lift_thrust(t, z):
     NaN: scale them up to T_min along their direction (the body x-axis when zero). NaN stays NaN."""
     z = z.copy()
     p = t.problem
-    U = z[t.ix_U:t.ix_s].reshape(t.K, 3)
+    U = z[t.ix_U:t.ix_s].reshape(t.K, NU)
     nrm = np.linalg.norm(U, axis=1)
     low = nrm < p.T_min  # False for NaN
     U[low & (nrm > 0)] *= (p.T_min / nrm[low & (nrm > 0)])[:, None]
@@ -82,45 +138,230 @@ def _lift_thrust(t, z):
     return z, int(np.count_nonzero(low))
 
 
-def _step_norm(L, dz, tr_norm):
+def _cost(L, st_lam, z, g):
+    return L.objective(z) + float(st_lam @ np.abs(g))
+
+
+# --- the steps ------------------------------------------------------------------------------------------
+def _start(t, L, guess, o):
+    if guess is None:
+        g0 = o["s_guess"], o["tz_guess"]
+        from ocp.problem import straight_line_guess
+
+        z0 = t.pack(*straight_line_guess(t.problem, g0[0], lateral_thrust=g0[1]))
+        desc = f"straight_line(s={g0[0]}, Tz={g0[1]:g})"
+    else:
+        z0 = as_z(t, guess)
+        desc = {np.ndarray: "z", tuple: "tuple", Solution: "solution"}.get(type(guess), "z")
+    t_lin = time.perf_counter()
+    z, n_low = _lift_thrust(t, L.project(z0))
+    if n_low:
+        desc += f"; thrust raised to T_min on {n_low} interval(s)"
+    g = L.lin.residual(z)
+    st = IterationState(z=z, g=g, blocks=L.lin.jacobian_blocks(z), lam=L.penalty_rows(o), eta=o["eta0"])
+    st.lin_s = time.perf_counter() - t_lin
+    st.J = _cost(L, st.lam, z, g)
+    if o["algorithm"] == "ptr":
+        st.eta = o["ptr_radius"]
+    return st, desc
+
+
+def _curvature_values(L, sub, st, o) -> dict:
+    """q, H blocks and diagonal of the model's quadratic part at the reference (variants with one)."""
+    z, zf = st.z, st.z[L.free]
+    grad = L.gradient(z)[L.free]
+    blocks = [None] * len(L.lin.blocks)
+    H_obj = None
+    diag = np.zeros(L.n_free)
+    if o["algorithm"] == "second-order":
+        y = st.y if st.y is not None else np.zeros(L.n_dyn)
+        blocks = L.hessian.blocks_at(z, y)
+        for k, (site_y, alpha) in st.mu.items():
+            b = L.lin.blocks[k]
+            loc = L.thrust_columns[k]
+            u = z[b.cols[loc]]
+            blocks[k][np.ix_(loc, loc)] += thrust_min_curvature(u, site_y, alpha)
+        blocks = [psd_clip(B) for B in blocks]
+        Hf = L.hessian.objective_at(z)
+        H_obj = psd_clip(Hf) if Hf is not None else None
+    elif o["algorithm"] == "ptr":
+        diag = 2.0 * o["ptr_weight"] / L.scale_free ** 2
+    # q = grad - H zbar on the free variables (H applied block by block)
+    Hz = diag * zf
+    for b, B in zip(L.lin.blocks, blocks):
+        if B is not None:
+            Hz[b.cols_free] += B @ zf[b.cols_free]
+    if H_obj is not None:
+        oc = L.pos_free[L.hessian.objective_cols]
+        Hz[oc] += H_obj @ zf[oc]
+    return {"q_free": grad - Hz, "H_blocks": blocks, "H_objective": H_obj, "H_diag": diag}
+
+
+def _model(L, sub, st, o) -> dict:
+    vals = reference_values(L, st.z, st.g, st.eta, st.lam, st.blocks)
+    vals["q_free"] = L.gradient(st.z)[L.free]
+    if L.curvature:
+        vals.update(_curvature_values(L, sub, st, o))
+    return vals
+
+
+def _quadratic(vals, dzf, L) -> float:
+    """1/2 dz^T H dz of the model at a step (0 without curvature)."""
+    if not L.curvature:
+        return 0.0
+    q = 0.5 * float(np.sum(vals["H_diag"] * dzf * dzf))
+    for b, B in zip(L.lin.blocks, vals["H_blocks"]):
+        if B is not None:
+            d = dzf[b.cols_free]
+            q += 0.5 * float(d @ B @ d)
+    if vals["H_objective"] is not None:
+        d = dzf[L.pos_free[L.hessian.objective_cols]]
+        q += 0.5 * float(d @ vals["H_objective"] @ d)
+    return q
+
+
+def _solve_subproblem(sub, vals, o, st, rec):
+    sub.set(vals)
+    try:
+        r = sub.solve(o["clarabel"])
+    except cp.error.SolverError as exc:
+        rec.solver_status = f"SolverError: {exc}"
+        return None
+    st.in_clarabel += r.inside_s if np.isfinite(r.inside_s) else 0.0
+    rec.clarabel_ms, rec.solve_call_ms, rec.solver_status = 1e3 * r.clarabel_s, 1e3 * r.call_s, r.status
+    return r
+
+
+def _after_failure(st, r, o, rec) -> bool:
+    """Shrink after a failed solve (grow when Clarabel found the subproblem infeasible: only a reference
+    outside the convex constraints causes that, and a larger region can reach them). True: give up."""
+    st.failures += 1
+    st.outside = st.outside or (r is not None and r.infeasible)
+    if r is not None and r.infeasible and st.eta < o["eta_max"]:
+        st.eta = min(st.eta * o["grow"], o["eta_max"])
+    else:
+        st.eta *= o["shrink"]
+    rec.radius_next = st.eta
+    if st.failures >= o["max_failures"]:
+        st.status = "subproblem_failed"
+        return True
+    if st.eta < o["eta_min"]:
+        st.status = "trust_region_collapsed"
+        return True
+    return False
+
+
+def _evaluate_candidate(L, st, r, vals, o, rec) -> Candidate:
+    t_lin = time.perf_counter()
+    zc = L.project(r.z)
+    lin = np.concatenate([J @ zc[b.cols] + c for b, J, c in zip(L.lin.blocks, vals["J"], vals["c"])])
+    vc, vc_inf = float(st.lam @ np.abs(lin)), float(np.max(np.abs(lin)))
+    dz = zc - st.z
+    quad = _quadratic(vals, dz[L.free], L)
+    f_ref = L.objective(st.z)
+    f_model = f_ref + float(L.gradient(st.z) @ dz) + quad if not L.linear_objective else L.objective(zc) + quad
+    g_c = L.lin.residual(zc)
+    J_c = _cost(L, st.lam, zc, g_c)
+    st.lin_s += time.perf_counter() - t_lin
+    predicted = st.J - (f_model + vc)
+    actual = st.J - J_c
+    noise = o["noise"] * (1.0 + abs(st.J))
+    rho = actual / predicted if predicted > noise else (1.0 if actual >= -noise else -np.inf)
     d = dz[L.free] / L.scale_free
-    return float(np.max(np.abs(d))) if tr_norm == "inf" else float(np.linalg.norm(d))
+    rec.objective_candidate, rec.virtual_control, rec.nu_l1 = L.objective(zc), vc, r.nu_l1
+    rec.step = float(np.max(np.abs(d))) if o["tr_norm"] == "inf" else float(np.linalg.norm(d))
+    rec.predicted, rec.actual, rec.rho, rec.defect_inf_candidate = predicted, actual, rho, _inf_norm(g_c)
+    rec.curvature = quad if L.curvature else None
+    return Candidate(z=zc, g=g_c, J=J_c, model=f_model + vc, vc_inf=vc_inf, predicted=predicted, actual=actual,
+                     rho=rho, duals=r.duals)
 
 
-def _linearized_penalty(L, lam, z_new, blocks, offsets):
-    """(sum_i lam_i |linearized g_i|, max_i |linearized g_i|) at z_new."""
-    lin = np.concatenate([J @ z_new[b.cols] + c for b, J, c in zip(L.lin.blocks, blocks, offsets)])
-    return float(lam @ np.abs(lin)), float(np.max(np.abs(lin)))
+def _converged(st, c, o, rec) -> bool:
+    """The convergence test of the module docstring (moves to the candidate when it is the answer)."""
+    feasible_c = bool(np.all(np.isfinite(c.g)) and np.max(np.abs(c.g)) <= o["feas_tol"])
+    if o["algorithm"] == "ptr":
+        if not (rec.step <= o["ptr_step_tol"] and feasible_c):
+            return False
+        _move(st, c, o)
+        rec.accepted, rec.radius_next = True, st.eta
+        return True
+    tol = o["eps_abs"] + o["eps_rel"] * abs(st.J)
+    if c.predicted > tol:
+        return False
+    cand_ok = feasible_c and c.J <= st.J + tol
+    if not (cand_ok or np.max(np.abs(st.g)) <= o["feas_tol"]):
+        return False
+    if cand_ok:
+        st.z, st.g, st.J = c.z, c.g, c.J
+    rec.accepted, rec.radius_next = bool(cand_ok), st.eta
+    return True
 
 
-def _inf_norm(v):
-    return float(np.max(np.abs(v))) if np.all(np.isfinite(v)) else float("nan")
+def _move(st, c, o, L=None):
+    st.z, st.g, st.J = c.z, c.g, c.J
+    if L is not None:
+        t_lin = time.perf_counter()
+        st.blocks = L.lin.jacobian_blocks(st.z)
+        st.lin_s += time.perf_counter() - t_lin
 
 
-HISTORY_KEYS = ("iteration", "objective", "objective_candidate", "virtual_control", "nu_l1", "step", "radius",
-                "radius_next", "predicted", "actual", "rho", "accepted", "defect_inf", "defect_inf_candidate",
-                "linearize_ms", "clarabel_ms", "solve_call_ms", "solver_status", "lambda_scale")
+def _take_multipliers(L, sub, st, c):
+    """The accepted subproblem's duals become the multipliers of the next second-order model."""
+    if c.duals is None:
+        return
+    st.y = c.duals[: L.n_dyn].copy()
+    st.mu = {}
+    for k, row, ucomp, coef in sub.thrust_rows():
+        mu = float(c.duals[row])
+        e = st.z[L.t.ix_U + k * NU: L.t.ix_U + (k + 1) * NU]
+        n = float(np.linalg.norm(e))
+        if mu > 0.0 and n > 0.0:
+            a = np.zeros(NU)
+            a[ucomp[ucomp >= 0]] = coef[ucomp >= 0]
+            alpha = -float(a @ (e / n))  # the row reads -alpha e.u <= -alpha T_min
+            st.mu[k] = (mu, alpha)
 
 
-def _radius_after_failure(r, eta, o):
-    """Shrink after a failed solve; grow instead when Clarabel found the subproblem infeasible, which only
-    a reference outside the convex constraints (a user guess) causes: a larger region can reach them."""
-    if r is not None and r.infeasible and eta < o["eta_max"]:
-        return min(eta * o["grow"], o["eta_max"])
-    return eta * o["shrink"]
+def _accept_or_reject(L, sub, st, c, o) -> bool:
+    # From a reference outside the convex constraints J is blind to that violation: the first solved
+    # step (which restores them) is taken whatever its rho. PTR takes every solved step.
+    if o["algorithm"] == "ptr":
+        accept = bool(np.isfinite(c.J))
+    else:
+        accept = bool(np.isfinite(c.J) and st.outside) or bool(np.isfinite(c.rho) and c.rho >= o["rho0"])
+    st.outside = st.outside and not accept
+    if accept:
+        _move(st, c, o, L)
+        if o["algorithm"] == "second-order":
+            _take_multipliers(L, sub, st, c)
+    return accept
 
 
-def _new_radius(eta, rho, o):
-    if rho < o["rho1"]:
-        return eta * o["shrink"]
-    if rho >= o["rho2"]:
-        return min(eta * o["grow"], o["eta_max"])
-    return eta
+def _update_radius(st, c, o):
+    if o["algorithm"] == "ptr":
+        return
+    if c.rho < o["rho1"]:
+        st.eta *= o["shrink"]
+    elif c.rho >= o["rho2"]:
+        st.eta = min(st.eta * o["grow"], o["eta_max"])
 
 
+def _penalty_safeguard(L, st, c, accept, rec, o):
+    worse = accept and c.vc_inf > o["vc_tol"] and rec.defect_inf_candidate > rec.defect_inf
+    st.worse_streak = st.worse_streak + 1 if worse else 0
+    stuck = st.eta < o["eta_min"] and np.max(np.abs(st.g)) > o["feas_tol"]
+    chose_nu = c.vc_inf > o["vc_tol"] and rec.step < 0.5 * rec.radius
+    if (chose_nu or stuck or st.worse_streak >= o["worse_streak"]) and st.increases < o["lam_max_increases"]:
+        st.increases, st.worse_streak = st.increases + 1, 0
+        st.lam = st.lam * o["lam_increase"]
+        st.J = _cost(L, st.lam, st.z, st.g)  # the same point under the new penalty
+        st.eta = max(st.eta, o["eta0"]) if stuck else st.eta
+
+
+# --- the loop -------------------------------------------------------------------------------------------
 def solve(transcription, guess=None, options=None) -> Solution:
-    """SCvx from `guess`, or, with guess=None and a non-empty [multistart], from every start of that
-    deterministic set, keeping the best converged answer (stats["starts"] lists them all)."""
+    """SCP from `guess`, or, with guess=None, from every start of the study's multi-start set, keeping
+    the best converged answer (stats["starts"] lists them all). Empty multi-start lists: one start."""
     o = as_options(options)
     if guess is not None or not (o["multistart_s"] and o["multistart_lateral"]):
         return solve_from(transcription, guess, o)
@@ -133,144 +374,71 @@ def solve(transcription, guess=None, options=None) -> Solution:
 
 
 def solve_from(transcription, guess=None, options=None) -> Solution:
-    """Solve the transcription's discrete problem by SCvx; always returns a Solution (module docstring).
+    """Solve the transcription's discrete problem by the configured SCP variant; always a Solution.
 
-    guess: None (the straight-line guess with t_f = options s_guess), a flat z vector, or (X, U, s[, Y]).
-    The guess is put into the variable bounds (boundary values exact) and thrust below T_min is raised to it.
-    options: None (configs/scvx.toml) or a dict of overrides by flat name; a full dict from
-    `load_options` or a Solution's `options` works too. The first call on a transcription builds its
-    subproblem (stats["build_s"]); stats["wall_s"] is the solve alone.
+    guess: None (the straight-line guess of [guess]), a flat z, a Solution, or (X, U, s[, Y]). The guess is
+    put into the variable bounds (boundary values exact) and thrust below T_min is raised to it.
+    options: None (configs/scvx.toml) or a dict of overrides by flat name; a full dict from `load_options`
+    or a Solution's `options` works too. The first call on a transcription builds its subproblem
+    (stats["build_s"]); stats["wall_s"] is the solve alone.
     """
     o = as_options(options)
     t = transcription
     L, sub, build_s = subproblem_for(t, o)
     t_start = time.perf_counter()
-    z0, guess_desc = initial_point(t, guess, o)
-    lam, eta, settings = L.penalty_rows(o), o["eta0"], o["clarabel"]
-
-    def cost(zz, gg):
-        return L.objective(zz) + float(lam @ np.abs(gg))
-
-    t_lin = time.perf_counter()
-    z, n_low = _lift_thrust(t, L.project(z0))
-    if n_low:
-        guess_desc += f"; thrust raised to T_min on {n_low} interval(s)"
-    g = L.lin.residual(z)
-    blocks = L.lin.jacobian_blocks(z)
-    lin_s = time.perf_counter() - t_lin
-    J_ref = cost(z, g)
-    history, status, failures, it, in_clarabel = [], "max_iterations", 0, 0, 0.0
-    increases, worse_streak = 0, 0
-    outside = False  # the reference is known to violate the convex constraints (an infeasible subproblem)
+    st, guess_desc = _start(t, L, guess, o)
+    history = []
     for it in range(1, o["max_iter"] + 1):
+        st.iteration = it
         t_lin = time.perf_counter()
-        vals = reference_values(L, z, g, eta, lam, blocks)
-        finite = all_finite(vals)
-        rec = dict.fromkeys(HISTORY_KEYS)  # None: not computed in this iteration
-        rec.update(iteration=it, objective=L.objective(z), radius=eta, accepted=False, defect_inf=_inf_norm(g),
-                   solver_status="", lambda_scale=o["lam_increase"] ** increases)
-        if not finite:
-            rec.update(solver_status="not solved: nonfinite parameters", radius_next=eta,
-                       linearize_ms=1e3 * (lin_s + time.perf_counter() - t_lin))
-            history.append(rec)
-            status = "nonfinite_linearization"
+        vals = _model(L, sub, st, o)
+        rec = IterationRecord(iteration=it, objective=L.objective(st.z), radius=st.eta, defect_inf=_inf_norm(st.g),
+                              lambda_scale=o["lam_increase"] ** st.increases)
+        history.append(rec)
+        if not all_finite(vals):
+            rec.solver_status, rec.radius_next = "not solved: nonfinite parameters", st.eta
+            rec.linearize_ms = 1e3 * (st.lin_s + time.perf_counter() - t_lin)
+            st.status = "nonfinite_linearization"
             break
-        sub.set(vals)
-        rec["linearize_ms"] = 1e3 * (lin_s + time.perf_counter() - t_lin)
-        lin_s = 0.0
-        try:
-            r = sub.solve(settings)
-        except cp.error.SolverError as exc:
-            r = None
-            rec["solver_status"] = f"SolverError: {exc}"
-        if r is not None:
-            in_clarabel += r.inside_s if np.isfinite(r.inside_s) else 0.0
-            rec.update(clarabel_ms=1e3 * r.clarabel_s, solve_call_ms=1e3 * r.call_s, solver_status=r.status)
+        rec.linearize_ms = 1e3 * (st.lin_s + time.perf_counter() - t_lin)
+        st.lin_s = 0.0
+        r = _solve_subproblem(sub, vals, o, st, rec)
         if r is None or not r.ok:
-            failures += 1
-            outside = outside or (r is not None and r.infeasible)
-            eta = _radius_after_failure(r, eta, o)
-            rec["radius_next"] = eta
-            history.append(rec)
-            if failures >= o["max_failures"]:
-                status = "subproblem_failed"
-                break
-            if eta < o["eta_min"]:
-                status = "trust_region_collapsed"
+            if _after_failure(st, r, o, rec):
                 break
             continue
-        failures = 0
-
-        t_lin = time.perf_counter()
-        zc = L.project(r.z)
-        vc, vc_inf = _linearized_penalty(L, lam, zc, blocks, vals["c"])
-        f_c = L.objective(zc)
-        predicted = J_ref - (f_c + vc)
-        g_c = L.lin.residual(zc)
-        J_c = cost(zc, g_c)
-        actual = J_ref - J_c
-        lin_s += time.perf_counter() - t_lin
-        tol = o["eps_abs"] + o["eps_rel"] * abs(J_ref)
-        noise = NOISE * (1.0 + abs(J_ref))
-        rho = actual / predicted if predicted > noise else (1.0 if actual >= -noise else -np.inf)
-        rec.update(objective_candidate=f_c, virtual_control=vc, nu_l1=r.nu_l1,
-                   step=_step_norm(L, zc - z, o["tr_norm"]), predicted=predicted, actual=actual, rho=rho,
-                   defect_inf_candidate=_inf_norm(g_c))
-
-        if predicted <= tol:
-            cand_ok = np.all(np.isfinite(g_c)) and np.max(np.abs(g_c)) <= o["feas_tol"] and J_c <= J_ref + tol
-            if cand_ok or np.max(np.abs(g)) <= o["feas_tol"]:
-                if cand_ok:
-                    z, g, J_ref = zc, g_c, J_c
-                rec.update(accepted=bool(cand_ok), radius_next=eta)
-                history.append(rec)
-                status = "converged"
-                break
-        # From a reference outside the convex constraints J is blind to that violation: the first solved
-        # step (which restores them) is taken whatever its rho.
-        accept = bool(np.isfinite(J_c) and outside) or bool(np.isfinite(rho) and rho >= o["rho0"])
-        outside = outside and not accept
-        if accept:
-            t_lin = time.perf_counter()
-            z, g, J_ref = zc, g_c, J_c
-            blocks = L.lin.jacobian_blocks(z)
-            lin_s += time.perf_counter() - t_lin
-        eta = _new_radius(eta, rho, o)
-        # exact-penalty safeguard (module docstring)
-        worse = accept and vc_inf > VC_TOL and rec["defect_inf_candidate"] > rec["defect_inf"]
-        worse_streak = worse_streak + 1 if worse else 0
-        stuck = eta < o["eta_min"] and np.max(np.abs(g)) > o["feas_tol"]
-        chose_nu = vc_inf > VC_TOL and rec["step"] < 0.5 * rec["radius"]
-        if (chose_nu or stuck or worse_streak >= WORSE_STREAK) and increases < o["lam_max_increases"]:
-            increases, worse_streak = increases + 1, 0
-            lam = lam * o["lam_increase"]
-            J_ref = cost(z, g)  # the same point under the new penalty
-            eta = max(eta, o["eta0"]) if stuck else eta
-        rec.update(accepted=accept, radius_next=eta, lambda_scale=o["lam_increase"] ** increases)
-        history.append(rec)
-        if eta < o["eta_min"]:
-            status = "trust_region_collapsed"
+        st.failures = 0
+        c = _evaluate_candidate(L, st, r, vals, o, rec)
+        if _converged(st, c, o, rec):
+            st.status = "converged"
+            break
+        accept = _accept_or_reject(L, sub, st, c, o)
+        _update_radius(st, c, o)
+        _penalty_safeguard(L, st, c, accept, rec, o)
+        rec.accepted, rec.radius_next = accept, st.eta
+        rec.lambda_scale = o["lam_increase"] ** st.increases
+        if st.eta < o["eta_min"]:
+            st.status = "trust_region_collapsed"
             break
     wall = time.perf_counter() - t_start
-    return _solution(t, L, z, g, status, it, wall, build_s, in_clarabel, history, o, guess_desc, sub.backend,
-                     increases)
+    return _solution(t, L, st, wall, build_s, history, o, guess_desc, sub.backend)
 
 
-def _solution(t, L, z, g, status, iterations, wall, build_s, clarabel_s, history, o, guess_desc, backend,
-              increases):
-    parts = t.unpack(z)
-    defect = float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else float("nan")
-    f = L.objective(z) if np.all(np.isfinite(z)) else float("nan")
-    eval_s = min(wall, 1e-3 * sum(r["linearize_ms"] or 0.0 for r in history))
-    stats = {"status": status, "iterations": iterations, "wall_s": wall, "build_s": build_s,
-             "eval_s": eval_s, "other_s": wall - eval_s, "max_violation": t.max_violation(z),
-             "time_in_clarabel_s": clarabel_s, "time_outside_clarabel_s": wall - clarabel_s,
+def _solution(t, L, st, wall, build_s, history, o, guess_desc, backend):
+    parts = t.unpack(st.z)
+    defect = _inf_norm(st.g)
+    f = L.objective(st.z) if np.all(np.isfinite(st.z)) else float("nan")
+    rows = [dataclasses.asdict(r) for r in history]
+    eval_s = min(wall, 1e-3 * sum(r["linearize_ms"] or 0.0 for r in rows))
+    stats = {"status": st.status, "iterations": st.iteration, "wall_s": wall, "build_s": build_s,
+             "eval_s": eval_s, "other_s": wall - eval_s, "max_violation": t.max_violation(st.z),
+             "time_in_clarabel_s": st.in_clarabel, "time_outside_clarabel_s": wall - st.in_clarabel,
              "objective": f, "max_dyn_violation": defect, "m_final": float(parts["X"][-1, 0]),
-             "t_final": float(parts["s"]), "backend": backend,
-             "penalty_increases": increases, "lambda_final": o["lam"] * o["lam_increase"] ** increases}
-    return Solution(method=t.method.id, solver="scvx", objective_name=t.objective_name, status=status,
-                    success=status == "converged", X=parts["X"], U=parts["U"], s=parts["s"], Y=parts["Y"],
-                    objective=f, stats=stats, history=history, options=dict(o), transcription=t.describe(),
+             "t_final": float(parts["s"]), "backend": backend, "algorithm": o["algorithm"],
+             "penalty_increases": st.increases, "lambda_final": o["lam"] * o["lam_increase"] ** st.increases}
+    return Solution(method=t.method.id, solver="scvx", objective_name=t.objective_name, status=st.status,
+                    success=st.status == "converged", X=parts["X"], U=parts["U"], s=parts["s"], Y=parts["Y"],
+                    objective=f, stats=stats, history=rows, options=dict(o), transcription=t.describe(),
                     guess=guess_desc)
 
 

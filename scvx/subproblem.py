@@ -33,12 +33,14 @@ from __future__ import annotations
 import time
 import warnings
 
+import casadi as ca
 import cvxpy as cp
 import numpy as np
 import scipy.sparse as sps
 
-from ocp.problem import NU, NX
+from ocp.problem import IM, IQ, IR, IV, IW, NU, NX
 
+from .curvature import LagrangianHessian
 from .linearize import DynamicsLinearization
 
 # CVXPY DPP tensors wider than this (see module docstring) are refused rather than left to exhaust memory.
@@ -49,11 +51,17 @@ class SubproblemError(RuntimeError):
     """The subproblem cannot be built (not a solver failure)."""
 
 
+def per_state_group(values) -> np.ndarray:
+    """A 14-vector from one value per state group (m, r, v, q, omega)."""
+    xs = np.empty(NX)
+    for sl, v in zip((IM, IR, IV, IQ, IW), values):
+        xs[sl] = v
+    return xs
+
+
 def scale_vector(t, o: dict) -> np.ndarray:
     """Typical magnitude of every entry of z (states and lifted stages by state group)."""
-    xs = np.empty(NX)
-    xs[0], xs[1:4], xs[4:7], xs[7:11], xs[11:14] = (o["scale_m"], o["scale_r"], o["scale_v"], o["scale_q"],
-                                                     o["scale_omega"])
+    xs = per_state_group([o[k] for k in ("scale_m", "scale_r", "scale_v", "scale_q", "scale_omega")])
     sc = np.empty(t.n_z)
     sc[t.ix_X:t.ix_U] = np.tile(xs, t.N)
     sc[t.ix_U:t.ix_s] = o["scale_thrust"]
@@ -82,26 +90,36 @@ class Layout:
         self.lbf, self.ubf = t.lbz[self.free], t.ubz[self.free]
         self.scale_free = self.scale[self.free]
         self.lin = DynamicsLinearization(t, self.free)
+        self.control_sites = sorted(k for con, k in t.path_sites if con.name == "thrust_min")
+        # A linear objective (min-fuel, max-fuel, feasibility) is its gradient at 0; any other is evaluated.
+        self.linear_objective = ca.hessian(t.f, t.z)[0].nnz() == 0
         grad = np.asarray(t.function("grad_f")(np.zeros(t.n_z))).ravel()
         self.grad = grad
         self.grad_free = grad[self.free]
-        self.control_sites = sorted(k for con, k in t.path_sites if con.name == "thrust_min")
+        # the second-order model and PTR's proximal term add a quadratic objective to the subproblem
+        self.curvature = options["algorithm"] != "scvx"
+        self.hessian = LagrangianHessian(t, self.lin.blocks, self.free) if self.curvature else None
+        # where u_k sits among the columns of interval block k (for T_min's curvature)
+        self.thrust_columns = {}
+        for k in self.control_sites:
+            cols = self.lin.blocks[k].cols
+            u_idx = np.arange(t.ix_U + k * NU, t.ix_U + (k + 1) * NU)
+            loc = np.searchsorted(cols, u_idx)
+            if np.any(loc >= cols.size) or not np.array_equal(cols[np.minimum(loc, cols.size - 1)], u_idx):
+                raise SubproblemError(f"interval block {k} does not contain its control u_{k}")
+            self.thrust_columns[k] = loc
         # every dynamics equation is a 14-vector (defect, stage equation, unprojected end): row i of a block
         # belongs to state component i mod 14
         self.row_component = np.concatenate([np.arange(sl.stop - sl.start) % NX for sl in t.dyn_slices])
-        # Stage equations of lifted Runge-Kutta stages come first in each block (Transcription's stage plan;
-        # `_stage` is its only record of how many there are). Their multipliers are O(h b_i) times the
-        # defect multipliers, so they take their own weight.
-        plan = getattr(t, "_stage", None)
-        n_stage_rows = NX * plan.n_lifted if plan is not None else 0
+        # Stage equations of lifted Runge-Kutta stages come first in each block. Their multipliers are
+        # O(h b_i) times the defect multipliers, so they take their own weight.
+        n_stage_rows = t.stage_equation_rows()
         self.row_is_stage = np.concatenate([np.arange(sl.stop - sl.start) < n_stage_rows for sl in t.dyn_slices])
         self.n_free, self.n_dyn = self.free.size, t.n_dyn
 
     def penalty_rows(self, options: dict) -> np.ndarray:
         """lam_i = lambda w_i for every dynamics equation (not cached: options may differ per solve)."""
-        w = np.empty(NX)
-        w[0], w[1:4], w[4:7], w[7:11], w[11:14] = (options["weight_m"], options["weight_r"], options["weight_v"],
-                                                    options["weight_q"], options["weight_omega"])
+        w = per_state_group([options[k] for k in ("weight_m", "weight_r", "weight_v", "weight_q", "weight_omega")])
         return options["lam"] * w[self.row_component] * np.where(self.row_is_stage, options["weight_stage"], 1.0)
 
     def full(self, zf: np.ndarray) -> np.ndarray:
@@ -117,7 +135,14 @@ class Layout:
         return z
 
     def objective(self, z: np.ndarray) -> float:
-        return float(self.grad @ z)
+        if self.linear_objective:
+            return float(self.grad @ z)
+        return float(self.t.function("f")(z))
+
+    def gradient(self, z: np.ndarray) -> np.ndarray:
+        if self.linear_objective:
+            return self.grad
+        return np.asarray(self.t.function("grad_f")(z)).ravel()
 
 
 def reference_values(L: Layout, z, g, eta: float, lam: np.ndarray, blocks=None) -> dict:
@@ -168,11 +193,12 @@ INFEASIBLE = ("infeasible", "infeasible_inaccurate", "PrimalInfeasible", "Almost
 class SubResult:
     """One convex solve: z (None on failure), ||nu||_1, status, ok, Clarabel's own solve time, the wall
     time spent inside Clarabel (data update + solve), and the whole solve call (CVXPY included)."""
-    __slots__ = ("z", "nu_l1", "status", "ok", "clarabel_s", "inside_s", "call_s")
+    __slots__ = ("z", "nu_l1", "status", "ok", "clarabel_s", "inside_s", "call_s", "duals")
 
     def __init__(self, z, nu_l1, status, ok, clarabel_s, inside_s, call_s):
         self.z, self.nu_l1, self.status, self.ok = z, nu_l1, status, ok
         self.clarabel_s, self.inside_s, self.call_s = clarabel_s, inside_s, call_s
+        self.duals = None  # Clarabel's dual vector (direct back-end), for the second-order model
 
     @property
     def infeasible(self) -> bool:
@@ -187,6 +213,9 @@ class CvxpySubproblem:
     def __init__(self, layout: Layout):
         t0 = time.perf_counter()
         L = self.L = layout
+        if L.curvature or not L.linear_objective:
+            raise SubproblemError("the cvxpy back-end takes the first-order SCvx with a linear objective only; "
+                                  "use backend = \"direct\"")
         t, p = L.t, L.t.problem
         nf, nd = L.n_free, L.n_dyn
         self.zf = zf = cp.Variable(nf, name="z_free")

@@ -391,7 +391,7 @@ def test_paper_and_minimal_liftings_give_the_same_map(trans, guess, mid):
     assert np.max(np.abs(rp.X_nodes - rm.X_nodes)) <= 1e-10
     assert np.max(np.abs(rp.X_nodes[-1] - X0[0])) > 1.0  # it moved
     # the paper solution satisfies the minimal transcription's dynamics (its lifted stages carried over)
-    kinds_p, kinds_m = trp._stage.kind, trm._stage.kind
+    kinds_p, kinds_m = trp.stage_plan.kind, trm.stage_plan.kind
     lifted_p = [i for i, kd in enumerate(kinds_p) if kd == "lifted"]
     lifted_m = [i for i, kd in enumerate(kinds_m) if kd == "lifted"]
     Yp = rp.Y.reshape(K, len(lifted_p), NX)

@@ -1,0 +1,89 @@
+"""Curvature for the convex model: the Hessian of the Lagrangian of the nonconvex rows, block by block,
+made positive semidefinite.
+
+With y the multipliers of the linearized dynamics rows and mu those of the linearized T_min rows (both
+Clarabel duals of the previous subproblem), the second-order model adds 1/2 dz^T H dz with
+
+    H = sum_k PSD( H_k ),   H_k = d2/dz_k2 [ y_k . g_k(z) ] + mu_k * d2/du_k2 [ alpha_k (T_min - |u_k|) ]
+                                  + (the objective's share, see below)
+
+where z_k are the columns of interval block k (x_k, x_{k+1}, u_k, s, its lifted stages). Each interval
+couples only its own columns, so H_k is a small dense matrix (32 x 32 for an explicit scheme, 60 x 60
+for GL2), and the model's curvature keeps the transcription's block-banded sparsity.
+
+PSD repair by eigenvalue clipping of each block (negative eigenvalues set to zero, the eigenvectors
+kept): it is the closest PSD matrix in the Frobenius norm, so a block that is already PSD is left exactly
+as it is (checked first, no round-off from a reconstruction) and positive curvature is never damped. We
+chose it over a damped (shifted) block update because a shift adds curvature in every direction of a
+block — including the ones the exact Hessian says are flat, which are exactly the valleys SCvx crawls
+along — while clipping only drops the directions in which a convex model cannot follow the Hessian.
+The trust region and the exact-penalty safeguard remain the globalization.
+
+The objective's Hessian (zero for min-fuel, max-fuel and feasibility; not zero for a nonlinear objective
+such as J_r) is one more block on its own structural columns, repaired the same way.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+def psd_clip(B: np.ndarray, tol: float = 0.0) -> np.ndarray:
+    """The nearest symmetric PSD matrix to B (Frobenius norm): eigenvalues below `tol` clipped to 0.
+
+    A block whose smallest eigenvalue is already >= -tol is returned unchanged (symmetrized only)."""
+    B = 0.5 * (B + B.T)
+    w, V = np.linalg.eigh(B)
+    if w.size == 0 or w[0] >= -tol:
+        return B
+    w = np.where(w > tol, w, 0.0)
+    return (V * w) @ V.T
+
+
+class LagrangianHessian:
+    """Per-block exact Hessians of y_k . g_k and of the objective, as CasADi functions of (z, y)."""
+
+    def __init__(self, transcription, blocks, free: np.ndarray):
+        t = transcription
+        z = t.z
+        g = t.g[: t.n_dyn]
+        self.blocks = blocks
+        y = ca.SX.sym("y", t.n_dyn)
+        outs = []
+        for b in blocks:
+            zc = ca.vertcat(*[z[int(i)] for i in b.cols])
+            yk = y[b.rows]
+            outs.append(ca.hessian(ca.dot(yk, g[b.rows]), zc)[0])
+        self.block_fun = ca.Function("hess_blocks", [z, y], outs)
+        # the objective's curvature on its structural free columns (empty for a linear objective)
+        hf = ca.hessian(t.f, z)[0]
+        sp = hf.sparsity()
+        rows, cols = (np.asarray(v, np.int64) for v in sp.get_triplet())
+        is_free = np.zeros(t.n_z, bool)
+        is_free[free] = True
+        ocols = np.unique(np.concatenate([rows, cols])) if rows.size else np.zeros(0, np.int64)
+        self.objective_cols = ocols[is_free[ocols]]
+        if self.objective_cols.size:
+            zc = ca.vertcat(*[z[int(i)] for i in self.objective_cols])
+            self.objective_fun = ca.Function("hess_f", [z], [ca.hessian(t.f, zc)[0]])
+        else:
+            self.objective_fun = None
+
+    def blocks_at(self, z: np.ndarray, y: np.ndarray) -> list[np.ndarray]:
+        """Dense exact block Hessians H_k (rows and columns: the block's columns, in order)."""
+        return [np.asarray(m.full()) for m in self.block_fun(z, y)]
+
+    def objective_at(self, z: np.ndarray) -> np.ndarray | None:
+        return None if self.objective_fun is None else np.asarray(self.objective_fun(z).full())
+
+
+def thrust_min_curvature(u: np.ndarray, mu: float, alpha: float) -> np.ndarray:
+    """mu * Hessian of alpha (T_min - |u|) at u: -mu alpha (I - e e^T) / |u| (negative semidefinite).
+
+    The linearized row is alpha (T_min - e . u) <= 0 with e = u / |u|; alpha is the row's scale in the
+    compiled cone data."""
+    n = float(np.linalg.norm(u))
+    if n == 0.0 or mu == 0.0:
+        return np.zeros((u.size, u.size))
+    e = u / n
+    return -mu * alpha * (np.eye(u.size) - np.outer(e, e)) / n
