@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ocp.problem import NU, starting_set
 from ocp.solution import Solution, best_of
@@ -78,6 +79,8 @@ class IterationRecord:
     rho: float | None = None
     defect_inf_candidate: float | None = None
     curvature: float | None = None        # 1/2 dz^T H dz of the step (second-order, PTR)
+    sigma: float | None = None            # second-order: augmentation weight (-1: blocks clipped instead)
+    delta: float | None = None            # second-order: shift of the Hessian
     linearize_ms: float | None = None
     clarabel_ms: float | None = None
     solve_call_ms: float | None = None
@@ -105,6 +108,8 @@ class IterationState:
     in_clarabel: float = 0.0
     status: str = "max_iterations"
     iteration: int = 0
+    sigma: float = 0.0            # quadratic penalty weight in the merit (second-order model)
+    active_bounds: np.ndarray | None = None  # 1.0 where a variable bound was active in the last subproblem
 
 
 @dataclass
@@ -138,8 +143,9 @@ def _lift_thrust(t, z):
     return z, int(np.count_nonzero(low))
 
 
-def _cost(L, st_lam, z, g):
-    return L.objective(z) + float(st_lam @ np.abs(g))
+def _cost(L, lam, z, g, sigma=0.0):
+    """The merit function: f + sum lam_i |g_i| (+ 1/2 sigma ||g||^2 under the second-order model)."""
+    return L.objective(z) + float(lam @ np.abs(g)) + 0.5 * sigma * float(g @ g)
 
 
 # --- the steps ------------------------------------------------------------------------------------------
@@ -160,60 +166,120 @@ def _start(t, L, guess, o):
     g = L.lin.residual(z)
     st = IterationState(z=z, g=g, blocks=L.lin.jacobian_blocks(z), lam=L.penalty_rows(o), eta=o["eta0"])
     st.lin_s = time.perf_counter() - t_lin
-    st.J = _cost(L, st.lam, z, g)
+    st.sigma = o["sigma"] if o["algorithm"] == "second-order" else 0.0
+    st.J = _cost(L, st.lam, z, g, st.sigma)
     if o["algorithm"] == "ptr":
         st.eta = o["ptr_radius"]
     return st, desc
 
 
-def _curvature_values(L, sub, st, o) -> dict:
-    """q, H blocks and diagonal of the model's quadratic part at the reference (variants with one)."""
-    z, zf = st.z, st.z[L.free]
-    grad = L.gradient(z)[L.free]
-    blocks = [None] * len(L.lin.blocks)
-    H_obj = None
-    diag = np.zeros(L.n_free)
+def _convexified_hessian(L, st, vals, o, rec):
+    """P's blocks: B_k = H_k + sigma J_k^T J_k (H_k the exact Lagrangian Hessian of interval k, T_min
+    curvature included), made positive semidefinite by `hessian_repair`:
+
+    * "clip": each B_k clipped to its nearest PSD matrix (eigenvalues below 0 set to 0). The sigma term
+      gives every direction that violates the block's linearized dynamics positive curvature first, so
+      clipping only drops negative curvature inside the block's own null space;
+    * "shift": B_k kept exact and a shift delta D (D = 1/scale^2) added, delta raised from delta0 by
+      sigma_increase until the assembled free-variable matrix has a Cholesky factor (Ipopt's inertia
+      correction, with a definiteness test in place of the inertia).
+
+    On the subproblem's feasible set J dz + g = -nu, so the sigma term is 1/2 sigma ||nu||^2, matched in
+    the merit function (`_cost`): it leaves the step unchanged where no virtual control is needed.
+    """
+    z = st.z
+    y = st.y if st.y is not None else np.zeros(L.n_dyn)
+    H = L.hessian.blocks_at(z, y)
+    sigma = o["sigma"]
+    for k, (mu, alpha) in st.mu.items():
+        loc = L.thrust_columns[k]
+        u = z[L.lin.blocks[k].cols[loc]]
+        H[k][np.ix_(loc, loc)] += thrust_min_curvature(u, mu, alpha)
+        e = u / np.linalg.norm(u)
+        H[k][np.ix_(loc, loc)] += o["sigma_active"] * np.outer(e, e)  # stay on the active T_min face
+    Hf = L.hessian.objective_at(z)
+    B = [Hk + sigma * (J.T @ J) for Hk, J in zip(H, vals["J"])]
+    nf = L.n_free
+    delta = 0.0
+    if o["hessian_repair"] == "clip":
+        B = [psd_clip(Bk) for Bk in B]
+        Hf = psd_clip(Hf) if Hf is not None else None
+    elif o["hessian_repair"] == "global-clip":
+        full = np.zeros((nf, nf))
+        for b, Bk in zip(L.lin.blocks, B):
+            full[np.ix_(b.cols_free, b.cols_free)] += Bk
+        if Hf is not None:
+            oc = L.pos_free[L.hessian.objective_cols]
+            full[np.ix_(oc, oc)] += Hf
+        B = [psd_clip(full)] + [np.zeros((0, 0))] * (len(B) - 1)
+        Hf = None
+    else:
+        D = 1.0 / L.scale_free ** 2
+        full = np.zeros((nf, nf))
+        for b, Bk in zip(L.lin.blocks, B):
+            full[np.ix_(b.cols_free, b.cols_free)] += Bk
+        if Hf is not None:
+            oc = L.pos_free[L.hessian.objective_cols]
+            full[np.ix_(oc, oc)] += Hf
+        scale = max(1.0, float(np.max(np.abs(np.diag(full)))))
+        while True:
+            try:
+                np.linalg.cholesky(full + np.diag(delta * D))
+                break
+            except np.linalg.LinAlgError:
+                delta = o["delta0"] * scale if delta == 0.0 else delta * o["sigma_increase"]
+    rec.sigma, rec.delta = sigma, delta
+    extra_q = np.zeros(nf)
+    for b, J in zip(L.lin.blocks, vals["J"]):
+        extra_q[b.cols_free] += sigma * (J.T @ st.g[b.rows])
+    diag = delta * D if delta else np.zeros(nf)
+    if st.active_bounds is not None:
+        diag = diag + o["sigma_active"] * st.active_bounds / L.scale_free ** 2
+    return B, Hf, diag, extra_q
+
+
+def _curvature_values(L, st, vals, o, rec) -> dict:
+    """q, P blocks and diagonal of the model's quadratic part at the reference (variants with one)."""
+    zf = st.z[L.free]
+    grad = L.gradient(st.z)[L.free]
+    blocks, H_obj, diag, extra_q = [None] * len(L.lin.blocks), None, np.zeros(L.n_free), np.zeros(L.n_free)
     if o["algorithm"] == "second-order":
-        y = st.y if st.y is not None else np.zeros(L.n_dyn)
-        blocks = L.hessian.blocks_at(z, y)
-        for k, (site_y, alpha) in st.mu.items():
-            b = L.lin.blocks[k]
-            loc = L.thrust_columns[k]
-            u = z[b.cols[loc]]
-            blocks[k][np.ix_(loc, loc)] += thrust_min_curvature(u, site_y, alpha)
-        blocks = [psd_clip(B) for B in blocks]
-        Hf = L.hessian.objective_at(z)
-        H_obj = psd_clip(Hf) if Hf is not None else None
+        blocks, H_obj, diag, extra_q = _convexified_hessian(L, st, vals, o, rec)
     elif o["algorithm"] == "ptr":
         diag = 2.0 * o["ptr_weight"] / L.scale_free ** 2
-    # q = grad - H zbar on the free variables (H applied block by block)
-    Hz = diag * zf
-    for b, B in zip(L.lin.blocks, blocks):
+    # q = grad - P zbar (+ sigma J^T g) on the free variables, P applied block by block
+    Pz = diag * zf
+    for cols, B in zip(L.curvature_sets, blocks):
         if B is not None:
-            Hz[b.cols_free] += B @ zf[b.cols_free]
+            Pz[cols] += B @ zf[cols]
     if H_obj is not None:
         oc = L.pos_free[L.hessian.objective_cols]
-        Hz[oc] += H_obj @ zf[oc]
-    return {"q_free": grad - Hz, "H_blocks": blocks, "H_objective": H_obj, "H_diag": diag}
+        Pz[oc] += H_obj @ zf[oc]
+    return {"q_free": grad - Pz + extra_q, "H_blocks": blocks, "H_objective": H_obj, "H_diag": diag,
+            "sigma": rec.sigma or 0.0}
 
 
-def _model(L, sub, st, o) -> dict:
+def _model(L, st, o, rec) -> dict:
     vals = reference_values(L, st.z, st.g, st.eta, st.lam, st.blocks)
     vals["q_free"] = L.gradient(st.z)[L.free]
     if L.curvature:
-        vals.update(_curvature_values(L, sub, st, o))
+        vals.update(_curvature_values(L, st, vals, o, rec))
     return vals
 
 
 def _quadratic(vals, dzf, L) -> float:
-    """1/2 dz^T H dz of the model at a step (0 without curvature)."""
+    """1/2 dz^T (H + delta D) dz of the model at a step, without the 1/2 sigma ||J dz||^2 part (with the
+    q term it is 1/2 sigma ||nu||^2, counted with the virtual control); 0 without curvature."""
     if not L.curvature:
         return 0.0
     q = 0.5 * float(np.sum(vals["H_diag"] * dzf * dzf))
-    for b, B in zip(L.lin.blocks, vals["H_blocks"]):
+    for cols, B in zip(L.curvature_sets, vals["H_blocks"]):
         if B is not None:
-            d = dzf[b.cols_free]
+            d = dzf[cols]
             q += 0.5 * float(d @ B @ d)
+    for b, J in zip(L.lin.blocks, vals["J"]):  # the sigma part is virtual control, counted in vc
+        Jd = J @ dzf[b.cols_free]
+        q -= 0.5 * vals["sigma"] * float(Jd @ Jd)
     if vals["H_objective"] is not None:
         d = dzf[L.pos_free[L.hessian.objective_cols]]
         q += 0.5 * float(d @ vals["H_objective"] @ d)
@@ -255,13 +321,13 @@ def _evaluate_candidate(L, st, r, vals, o, rec) -> Candidate:
     t_lin = time.perf_counter()
     zc = L.project(r.z)
     lin = np.concatenate([J @ zc[b.cols] + c for b, J, c in zip(L.lin.blocks, vals["J"], vals["c"])])
-    vc, vc_inf = float(st.lam @ np.abs(lin)), float(np.max(np.abs(lin)))
+    vc, vc_inf = float(st.lam @ np.abs(lin)) + 0.5 * st.sigma * float(lin @ lin), float(np.max(np.abs(lin)))
     dz = zc - st.z
     quad = _quadratic(vals, dz[L.free], L)
     f_ref = L.objective(st.z)
     f_model = f_ref + float(L.gradient(st.z) @ dz) + quad if not L.linear_objective else L.objective(zc) + quad
     g_c = L.lin.residual(zc)
-    J_c = _cost(L, st.lam, zc, g_c)
+    J_c = _cost(L, st.lam, zc, g_c, st.sigma)
     st.lin_s += time.perf_counter() - t_lin
     predicted = st.J - (f_model + vc)
     actual = st.J - J_c
@@ -310,6 +376,7 @@ def _take_multipliers(L, sub, st, c):
     if c.duals is None:
         return
     st.y = c.duals[: L.n_dyn].copy()
+    st.active_bounds = sub.active_bounds(c.duals, c.z[L.free])
     st.mu = {}
     for k, row, ucomp, coef in sub.thrust_rows():
         mu = float(c.duals[row])
@@ -354,7 +421,7 @@ def _penalty_safeguard(L, st, c, accept, rec, o):
     if (chose_nu or stuck or st.worse_streak >= o["worse_streak"]) and st.increases < o["lam_max_increases"]:
         st.increases, st.worse_streak = st.increases + 1, 0
         st.lam = st.lam * o["lam_increase"]
-        st.J = _cost(L, st.lam, st.z, st.g)  # the same point under the new penalty
+        st.J = _cost(L, st.lam, st.z, st.g, st.sigma)  # the same point under the new penalty
         st.eta = max(st.eta, o["eta0"]) if stuck else st.eta
 
 
@@ -383,6 +450,13 @@ def solve_from(transcription, guess=None, options=None) -> Solution:
     (stats["build_s"]); stats["wall_s"] is the solve alone.
     """
     o = as_options(options)
+    # The dense algebra here is small (blocks, one Cholesky of the free-variable Hessian): a multithreaded
+    # BLAS only adds contention, 100x slower on a loaded 2-core machine (measured), so one thread.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _solve_from(transcription, guess, o)
+
+
+def _solve_from(transcription, guess, o) -> Solution:
     t = transcription
     L, sub, build_s = subproblem_for(t, o)
     t_start = time.perf_counter()
@@ -391,10 +465,10 @@ def solve_from(transcription, guess=None, options=None) -> Solution:
     for it in range(1, o["max_iter"] + 1):
         st.iteration = it
         t_lin = time.perf_counter()
-        vals = _model(L, sub, st, o)
         rec = IterationRecord(iteration=it, objective=L.objective(st.z), radius=st.eta, defect_inf=_inf_norm(st.g),
                               lambda_scale=o["lam_increase"] ** st.increases)
         history.append(rec)
+        vals = _model(L, st, o, rec)
         if not all_finite(vals):
             rec.solver_status, rec.radius_next = "not solved: nonfinite parameters", st.eta
             rec.linearize_ms = 1e3 * (st.lin_s + time.perf_counter() - t_lin)

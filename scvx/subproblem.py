@@ -98,6 +98,11 @@ class Layout:
         self.grad_free = grad[self.free]
         # the second-order model and PTR's proximal term add a quadratic objective to the subproblem
         self.curvature = options["algorithm"] != "scvx"
+        self.dense_curvature = self.curvature and options["hessian_repair"] == "global-clip"
+        # the column sets of P's dense blocks: one per interval block, or one over all free variables
+        self.curvature_sets = [b.cols_free for b in self.lin.blocks]
+        if self.dense_curvature:
+            self.curvature_sets = [np.arange(self.free.size)] + [np.zeros(0, np.int64)] * (len(self.lin.blocks) - 1)
         self.hessian = LagrangianHessian(t, self.lin.blocks, self.free) if self.curvature else None
         # where u_k sits among the columns of interval block k (for T_min's curvature)
         self.thrust_columns = {}
