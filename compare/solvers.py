@@ -14,6 +14,7 @@ from ocp.solver import Solver
 REGISTRY = {
     "ipopt": "nlp.solver:IPOPT",
     "scvx": "scvx.solver:SCVX",
+    "pipeline": "compare.pipeline:PIPELINE",
 }
 
 
