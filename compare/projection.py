@@ -1,0 +1,115 @@
+"""Quaternion projection P o Psi (paper Sec. V-A, Fig. 3): max-fuel solved with `project_quaternion=True`
+and judged exactly as a Table I case is (`compare.study.run_case`: multi-start answer, the scheme's own
+minimizer in the best-known basin, Optim, OL, Ref OL), beside the stored unprojected case.
+
+Each case is written atomically to `<out>/<solver>/<method>_max-fuel_projected[_warm].json` as it finishes
+and reused unless `force`. `start="best-known"` solves one warm start from the best-known minimizer instead
+of the multi-start set (used for SCvx, whose max-fuel multi-start is slow); the case name says so.
+"""
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from pathlib import Path
+
+from ocp.solution import versions
+from ocp.transcription import Transcription
+
+from . import solvers, validate
+from .reference import reference_arrays
+from .study import _write_json, case_path
+
+STARTS = ("multistart", "best-known")
+# what the comparison shows for every case, projected and unprojected alike
+SUMMARY_KEYS = ("status", "success", "m_final", "fuel_used", "t_final", "objective_gap", "signed_objective_gap",
+                "state_distance", "optim", "eps_ol", "ol", "eps_ref_ol", "ref_ol", "solution_qnorm_drift_max",
+                "ref_map_qnorm_drift_max", "iterations", "wall_s")
+
+
+def projected_path(out: Path, solver: str, method: str, start: str = "multistart") -> Path:
+    tail = "" if start == "multistart" else "_warm"
+    return Path(out) / solver / f"{method}_max-fuel_projected{tail}.json"
+
+
+def solve_projected(problem, solver_name: str, method: str, ref: dict, vcfg: dict, start: str = "multistart") -> dict:
+    if start not in STARTS:
+        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
+    solver = solvers.get(solver_name)
+    opts = solver.load_options()
+    t0 = time.perf_counter()
+    tr = Transcription(problem, method, objective="max-fuel", project_quaternion=True)
+    build_s = time.perf_counter() - t0
+    r = reference_arrays(ref)
+    rec = {"method": method, "objective": "max-fuel", "solver": solver_name, "project_quaternion": True,
+           "start": start, "transcription_build_s": build_s, "vars": tr.n_z}
+    try:
+        warm = (r["X"], r["U"], r["s"])
+        sol = solver.solve(tr, guess=None if start == "multistart" else warm, options=opts,
+                           warm=start == "best-known")
+        basin = sol if start == "best-known" else solver.solve(tr, guess=warm, options=opts, warm=True)
+    except Exception as exc:  # recorded, never lost
+        rec.update({"status": f"exception: {exc}", "success": False, "traceback": traceback.format_exc()})
+        return rec
+    rec.update({"status": sol.status, "success": sol.success, "objective_value": sol.objective,
+                "m_final": sol.m_final, "t_final": sol.t_final, "iterations": sol.stats.get("iterations"),
+                "wall_s": sol.stats.get("multistart_wall_s", sol.stats.get("wall_s"))})
+    rec.update(validate.optimality(sol, basin, r, vcfg))
+    rec.update(validate.open_loop_check(problem, sol, vcfg))
+    rec.update(validate.ref_open_loop(tr, r, vcfg))
+    rec["basin_solution"] = {"status": basin.status, "objective": basin.objective, "m_final": basin.m_final,
+                             "t_final": basin.t_final, "X": basin.X.tolist(), "U": basin.U.tolist()}
+    rec["solution"] = sol.to_dict()
+    rec["problem"] = problem.to_dict()
+    rec["validation_config"] = vcfg
+    rec["solver_options"] = opts
+    rec["versions"] = versions()
+    return rec
+
+
+def run_projection(problem, solver_name: str, methods, ref: dict, vcfg: dict, out: Path, start: str = "multistart",
+                   force: bool = False, progress=print) -> dict:
+    """{method: record} for the projected cases, solving only those without a finished file."""
+    recs = {}
+    for m in methods:
+        path = projected_path(out, solver_name, m, start)
+        if path.is_file() and not force:
+            with open(path) as fh:
+                recs[m] = validate.rejudge(json.load(fh), vcfg)
+            progress(f"projection {solver_name} {m} ({start}): reused {path}")
+            continue
+        t0 = time.perf_counter()
+        rec = solve_projected(problem, solver_name, m, ref, vcfg, start)
+        _write_json(path, rec)
+        progress(f"projection {solver_name} {m} ({start}): {rec['status']}, m_N = {rec.get('m_final', float('nan')):.6f}, "
+                 f"optim = {rec.get('optim')}, eps_OL = {rec.get('eps_ol')} ({time.perf_counter() - t0:.1f} s)")
+        recs[m] = rec
+    return recs
+
+
+def summary(rec: dict | None, m_init: float) -> dict | None:
+    if rec is None:
+        return None
+    out = {k: rec.get(k) for k in SUMMARY_KEYS}
+    if rec.get("m_final") is not None:
+        out["fuel_used"] = m_init - rec["m_final"]
+    return out
+
+
+def compare_case(results: Path, solver_name: str, method: str, projected: dict | None, m_init: float) -> dict:
+    """{"unprojected": stored Table I case, "projected": ...} as summaries, and the ratios between them."""
+    p = case_path(results, solver_name, method, "max-fuel")
+    unproj = None
+    if p.is_file():
+        with open(p) as fh:
+            unproj = json.load(fh)
+    a, b = summary(unproj, m_init), summary(projected, m_init)
+    out = {"unprojected": a, "projected": b}
+    if a and b:
+        def ratio(key):
+            x, y = a.get(key), b.get(key)
+            return float(x / y) if isinstance(x, (int, float)) and isinstance(y, (int, float)) and y else None
+        # unprojected over projected: > 1 means projection reduced the quantity by that factor
+        out["ratio_unprojected_over_projected"] = {k: ratio(k) for k in (
+            "m_final", "fuel_used", "objective_gap", "eps_ol", "eps_ref_ol", "state_distance")}
+    return out
