@@ -30,6 +30,9 @@ from .replay import open_loop, through_map
 from .rkstep import rk_step
 
 
+GROUPS = {"m": slice(0, 1), "r": IR, "v": slice(4, 7), "q": slice(7, 11), "omega": slice(11, 14)}
+
+
 class Field:
     """g(x; u, s) = s f(x, u) and its x-Jacobian, compiled once for a problem."""
 
@@ -51,6 +54,16 @@ def one_step_schemes(ids=M.TABLE_ORDER) -> list:
 
 def true_trajectory(problem: Problem, U, s, rtol: float, atol: float) -> np.ndarray:
     return open_loop(problem, U, s, rtol=rtol, atol=atol, dense_points=2).X_nodes
+
+
+def interval_min_speed(problem: Problem, U, s, rtol: float, atol: float, samples: int = 200) -> list:
+    """Smallest |v| inside each interval of the dense replay: the drag term |v| v is only C^1 at v = 0, so
+    the higher derivatives that high-order schemes rely on grow where the speed dips."""
+    rep = open_loop(problem, U, s, rtol=rtol, atol=atol, dense_points=samples)
+    K = len(U)
+    k = np.minimum((rep.tau * K - 1e-9).astype(int), K - 1)
+    sp = np.linalg.norm(rep.X[:, 4:7], axis=1)
+    return [float(sp[(k == i) | (np.isclose(rep.tau, i / K))].min()) for i in range(K)]
 
 
 # --- 1. quaternion-norm drift -----------------------------------------------------------------------
@@ -87,15 +100,13 @@ def lte_record(le: dict) -> dict:
     return {"order": le["order"], "per_step": np.linalg.norm(d, axis=1).tolist(),
             "estimate": np.linalg.norm(e, axis=1).tolist(),
             "per_step_position": np.linalg.norm(d[:, IR], axis=1).tolist(),
+            "per_step_by_group": {g: np.linalg.norm(d[:, sl], axis=1).tolist() for g, sl in GROUPS.items()},
             "estimate_position": np.linalg.norm(e[:, IR], axis=1).tolist(),
             # the estimate's error relative to the true one-step error: the share of the higher-order remainder
             "estimate_relative_error": (np.linalg.norm(e - d, axis=1) / np.linalg.norm(d, axis=1)).tolist()}
 
 
 # --- 5. global-error amplification ------------------------------------------------------------------
-GROUPS = {"m": slice(0, 1), "r": IR, "v": slice(4, 7), "q": slice(7, 11), "omega": slice(11, 14)}
-
-
 def global_error(le: dict) -> dict:
     """Linearized propagation of the local errors to the last node."""
     delta, Ms = le["delta"], le["M"]

@@ -1,0 +1,183 @@
+"""The five figures of `python -m compare analyze`, each drawn from `analysis.json` alone."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ocp import methods as M  # noqa: E402
+
+from .validate import canonical  # noqa: E402
+
+NONDIM = "nondimensional"
+# fixed colours so a scheme looks the same in every figure
+FOCUS = {"rk4": "tab:red", "gl2": "tab:blue", "dopri5": "tab:orange", "rk6": "tab:green", "lobatto3a": "tab:purple",
+         "gl3": "tab:cyan"}
+COLORS = {**FOCUS, "bdf4": "tab:brown", "bdf6": "tab:pink", "trapezoidal": "tab:olive", "rk38": "goldenrod",
+          "avf2": "tab:gray", "avf3": "darkseagreen", "gl1": "navy", "trbdf2": "magenta"}
+
+
+def _name(mid: str) -> str:
+    return M.get(mid).name if mid in M.SCHEMES else mid
+
+
+def _save(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def qnorm_drift(data: dict, floor: float, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(10, 5.5))
+    ids = [m for m in M.TABLE_ORDER if m in data]
+    styles = ["-", "--", ":", "-."]
+    for i, mid in enumerate(ids):
+        d = np.maximum(np.abs(np.array(data[mid]["per_node"])), floor)
+        c = FOCUS.get(mid, COLORS[mid])
+        ax.semilogy(np.arange(1, d.size + 1), d, styles[i % 4], marker="o", ms=3, color=c,
+                    lw=2.2 if mid in FOCUS else 1.2, label=_name(mid))
+    d = np.maximum(np.abs(np.array(data["adaptive_replay"]["per_node"])), floor)
+    ax.semilogy(np.arange(1, d.size + 1), d, "k-", lw=2.5, label="adaptive replay (DOP853, rtol 1e-13)")
+    ax.axhline(floor, color="0.6", lw=0.8)
+    ax.text(d.size, floor * 0.35, f"exact zero shown at {floor:g}", fontsize=8, color="0.4", ha="right", va="top")
+    ax.set_xlabel("node k")
+    ax.set_ylabel(r"$|\,\|q_k\|_2 - 1\,|$  (" + NONDIM + ")")
+    ax.set_title("Quaternion-norm drift: best-known max-fuel controls through each scheme's own map")
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=7.5, ncol=2, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    return _save(fig, path)
+
+
+def _canon(X):
+    # minimizers come in z-mirror pairs; show each in the orientation with sum(r_z) >= 0
+    X = np.asarray(X, float)
+    return canonical(X, np.zeros((X.shape[0] - 1, 3)))[0]
+
+
+def projection_3d(cases: dict, reference_X, path: Path, solver_label: str) -> Path | None:
+    ids = [m for m, c in cases.items() if c.get("projected_X") is not None]
+    if not ids:
+        return None
+    fig = plt.figure(figsize=(5.2 * len(ids), 5.4))
+    R = _canon(reference_X)
+    for i, mid in enumerate(ids, 1):
+        ax = fig.add_subplot(1, len(ids), i, projection="3d")
+        c = cases[mid]
+        ax.plot(R[:, 2], R[:, 3], R[:, 1], "k-o", ms=3, lw=2.5, label="best-known (dop853)")
+        if c.get("unprojected_X") is not None:
+            U = _canon(c["unprojected_X"])
+            ax.plot(U[:, 2], U[:, 3], U[:, 1], "--s", ms=3, color="tab:red",
+                    label=f"unprojected, m_N = {c['unprojected_m']:.5f}")
+        P = _canon(c["projected_X"])
+        ax.plot(P[:, 2], P[:, 3], P[:, 1], "-^", ms=3, color="tab:blue",
+                label=f"projected P∘Ψ, m_N = {c['projected_m']:.5f}")
+        ax.set_xlabel("r_y (" + NONDIM + ")")
+        ax.set_ylabel("r_z (" + NONDIM + ")")
+        ax.set_zlabel("r_x, up (" + NONDIM + ")")
+        ax.set_title(f"{_name(mid)} ({solver_label})", fontsize=10)
+        ax.legend(fontsize=7.5, loc="upper left")
+        ax.view_init(elev=20, azim=-60)
+    fig.suptitle("Max-fuel minimizers with and without quaternion projection (mirror pairs aligned: z ↦ −z)",
+                 fontsize=11)
+    return _save(fig, path)
+
+
+def lte(data: dict, path: Path) -> Path:
+    fig, (a, b) = plt.subplots(1, 2, figsize=(14, 5.2), sharey=True)
+    for mid in ("rk4", "gl2", "dopri5"):
+        if mid not in data:
+            continue
+        d, e = np.array(data[mid]["per_step"]), np.array(data[mid]["estimate"])
+        k = np.arange(1, d.size + 1)
+        c = FOCUS[mid]
+        a.semilogy(k, d, "-o", color=c, lw=2, label=f"{_name(mid)}: true one-step error")
+        a.semilogy(k, e, "--", marker="x", color=c, lw=1.4,
+                   label=f"{_name(mid)}: principal B-series term (h^{data[mid]['order'] + 1})")
+    a.set_title("As paper Fig. 4: RK4, GL2, RK5")
+    for mid in M.TABLE_ORDER:
+        if mid not in data:
+            continue
+        d = np.array(data[mid]["per_step"])
+        b.semilogy(np.arange(1, d.size + 1), d, "-o", ms=3, color=FOCUS.get(mid, COLORS[mid]),
+                   lw=2 if mid in FOCUS else 1, label=f"{_name(mid)} (p={data[mid]['order']})")
+    b.set_title("True one-step error, every one-step scheme")
+    for ax in (a, b):
+        ax.set_xlabel("interval k (step from node k-1 to node k)")
+        ax.grid(True, which="major", alpha=0.3)
+    a.set_ylabel(r"$\|\Psi_h(x_{k-1}) - \Phi_h(x_{k-1})\|_2$, full state (" + NONDIM + ")")
+    a.legend(fontsize=7.5)
+    b.legend(fontsize=7, ncol=2, loc="lower right")
+    fig.suptitle("Per-step local error along the best-known max-fuel trajectory (each step from the true state)",
+                 fontsize=11)
+    return _save(fig, path)
+
+
+def stiffness(data: dict, bound: float, path: Path) -> Path:
+    fig, (a, b) = plt.subplots(1, 2, figsize=(13, 5))
+    for obj, color in (("min-fuel", "tab:green"), ("max-fuel", "tab:red")):
+        d = data[obj]
+        for j, (name, rec) in enumerate(d["answers"].items()):
+            a.semilogy(np.arange(1, len(rec["ratio"]) + 1), rec["ratio"], "-", color=color, alpha=0.18, lw=0.8,
+                       label=f"{obj}: the schemes' own answers ({len(d['answers'])})" if j == 0 else None)
+        bk = d["best_known"]
+        a.semilogy(np.arange(1, len(bk["ratio"]) + 1), bk["ratio"], "-o", color=color, lw=2.2,
+                   label=f"{obj}: best-known minimizer")
+        b.plot(np.arange(1, len(bk["spectral_radius"]) + 1), np.array(bk["spectral_radius"]) * d["step"], "-o",
+               color=color, lw=2, label=f"{obj} best-known (Δt = s h = {d['step']:.3f})")
+    a.axhline(bound, color="k", ls="--", lw=1.2, label=f"paper's bound {bound:g}")
+    a.set_xlabel("node k")
+    a.set_ylabel("stiffness ratio max|λ| / min|λ≠0|  (dimensionless)")
+    a.set_title("Stiffness ratio of ∂f/∂x (physical time) at every node")
+    a.legend(fontsize=8)
+    a.grid(True, which="major", alpha=0.3)
+    b.set_xlabel("node k")
+    b.set_ylabel("max|λ| · Δt  (dimensionless)")
+    b.set_title("Spectral radius times the physical step")
+    b.legend(fontsize=8)
+    b.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def gte(data: dict, groups: tuple, path: Path) -> Path:
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(17, 5.2))
+    ref = data["gl2"]
+    k = np.arange(1, len(ref["amplification"]) + 1)
+    for g, st in zip(groups, ("-", "--", ":", "-.", "-")):
+        v = np.array(ref["amplification_by_group"][g])
+        if np.any(v > 0):
+            a.semilogy(k, v, st, marker="o", ms=3, lw=1.8, label=f"defect in {'ω' if g == 'omega' else g} only")
+    a.semilogy(k, ref["amplification"], "k-", lw=2.5, label="any direction (full state)")
+    a.set_title("Amplification of a defect made on interval k\nto the terminal position (GL2's map; all maps alike)",
+                fontsize=10)
+    a.set_xlabel("interval k")
+    a.set_ylabel(r"$\|P_r\, T_k\|_2$ (spectral norm, dimensionless)")
+    a.legend(fontsize=8)
+    for mid in ("rk4", "dopri5", "gl2", "rk6"):
+        if mid in data:
+            b.semilogy(k, data[mid]["contribution"], "-o", ms=3, color=FOCUS[mid], lw=2, label=_name(mid))
+    b.set_title("Each interval's share of the terminal miss", fontsize=10)
+    b.set_xlabel("interval k")
+    b.set_ylabel(r"$\|P_r\, T_k\, \delta_k\|_2$ (" + NONDIM + ")")
+    b.legend(fontsize=8)
+    ids = [m for m in M.TABLE_ORDER if m in data]
+    x = np.arange(len(ids))
+    w = 0.27
+    c.bar(x - w, [data[m]["predicted_eps"] for m in ids], w, label="predicted (linearized, vs true flow)",
+          color="tab:blue")
+    c.bar(x, [data[m]["nonlinear_eps"] for m in ids], w, label="nonlinear map vs true flow", color="tab:orange")
+    c.bar(x + w, [data[m]["measured_eps"] or np.nan for m in ids], w, label="Ref OL (study: vs best-known node)",
+          color="0.4")
+    c.axhline(1e-2, color="k", ls="--", lw=1, label="Ref OL tolerance 1e-2")
+    c.set_yscale("log")
+    c.set_xticks(x, [_name(m).split(" (")[0] for m in ids], rotation=60, ha="right", fontsize=8)
+    c.set_ylabel("terminal position miss (" + NONDIM + ")")
+    c.set_title("Terminal miss of the best-known controls through each map", fontsize=10)
+    c.legend(fontsize=7.5)
+    for ax in (a, b, c):
+        ax.grid(True, which="major", alpha=0.3)
+    return _save(fig, path)

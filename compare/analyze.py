@@ -1,0 +1,370 @@
+"""`python -m compare analyze`: the paper's Section V mechanisms as numbers, figures and a claim table.
+
+Writes into `--out` (default results/analysis): `analysis.json` (every number behind every figure; top-level
+keys qnorm_drift, projection, lte, stiffness, gte, claims, and meta), one PNG per figure and `analysis.md`.
+Each measured part is stored in `parts/<part>.json` and each projected solve in `projection/<solver>/`;
+a rerun reuses them unless `--force`. The projected solves run only for the families named by `--solver`;
+stored projected cases of the other family are still read and shown.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ocp import methods as M
+from ocp.config import config_path, load_toml, number
+from ocp.solution import versions
+from ocp.transcription import Transcription
+
+from . import analysis_figures as figs
+from . import mechanisms as mech
+from .projection import STARTS, compare_case, projected_path, run_projection
+from .reference import load_reference, reference_arrays
+from .study import _write_json, case_path
+from .validate import load_validation
+
+COMMAND = "analyze"
+HELP = "the paper's Sec. V mechanisms: quaternion drift, projection, per-step LTE, stiffness, global error"
+PROJECTION_METHODS = ("lobatto3a", "rk4", "dopri5")
+PARTS = ("qnorm_drift", "lte", "gte", "stiffness")
+
+
+def add_arguments(ap, csv) -> None:
+    ap.add_argument("--solver", default="ipopt", choices=("ipopt", "scvx", "both"),
+                    help="family whose projected max-fuel cases are solved (stored cases of the other are read)")
+    ap.add_argument("--out", type=Path, default=Path("results/analysis"))
+    ap.add_argument("--results", type=Path, default=Path("results"),
+                    help="where the study's cases and the best-known minimizers are")
+    ap.add_argument("--projection-methods", type=csv("method", M.ALL_IDS), default=list(PROJECTION_METHODS))
+    ap.add_argument("--start", choices=STARTS, default="multistart",
+                    help="projected solves from the multi-start set (default) or one warm start from the best-known minimizer")
+    ap.add_argument("--force", action="store_true", help="recompute finished parts and projected cases")
+
+
+def load_config(path: str = "analysis.toml") -> dict:
+    d = load_toml(config_path(path))
+    return {"replay_rtol": number(d, "replay.rtol", 0.0, 1e-6, lo_open=True),
+            "replay_atol": number(d, "replay.atol", 0.0, 1e-6, lo_open=True),
+            "zero_rtol": number(d, "stiffness.zero_rtol", 0.0, 1e-3, lo_open=True),
+            "paper_bound": number(d, "stiffness.paper_bound", 1.0, 1e9),
+            "log_floor": number(d, "plot.log_floor", 0.0, 1e-6, lo_open=True)}
+
+
+def _clean(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    if isinstance(v, dict):
+        return {k: _clean(w) for k, w in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(w) for w in v]
+    return v
+
+
+# --- the measured parts -----------------------------------------------------------------------------
+def _stored_case(results: Path, solver: str, method: str, objective: str) -> dict | None:
+    p = case_path(results, solver, method, objective)
+    if not p.is_file():
+        return None
+    with open(p) as fh:
+        return json.load(fh)
+
+
+def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, progress=print) -> dict:
+    """The four solver-independent parts, each reused from parts_dir unless force."""
+    have = {p: parts_dir / f"{p}.json" for p in PARTS}
+    if not force and all(f.is_file() for f in have.values()):
+        out = {}
+        for p, f in have.items():
+            with open(f) as fh:
+                out[p] = json.load(fh)
+        progress(f"analysis parts: reused {parts_dir}")
+        return out
+    t0 = time.perf_counter()
+    refs = {o: load_reference(results, o) for o in ("min-fuel", "max-fuel")}
+    if any(r is None for r in refs.values()):
+        raise SystemExit(f"best-known minimizers missing under {results}/reference; run `python -m compare reference`")
+    r = reference_arrays(refs["max-fuel"])
+    U, s, h = r["U"], r["s"], problem.h
+    X_true = mech.true_trajectory(problem, U, s, cfg["replay_rtol"], cfg["replay_atol"])
+    trs = {m: Transcription(problem, m, objective="max-fuel") for m in M.TABLE_ORDER}
+    out = {"qnorm_drift": mech.qnorm_drift(problem, U, s, M.TABLE_ORDER, X_true, trs)}
+    progress(f"  quaternion drift: {len(M.TABLE_ORDER)} maps ({time.perf_counter() - t0:.1f} s)")
+    field = mech.Field(problem)
+    lte, gte = {}, {}
+    for mid in mech.one_step_schemes():
+        le = mech.local_errors(field, M.get(mid), U, s, h, X_true)
+        lte[mid] = mech.lte_record(le)
+        stored = _stored_case(results, "ipopt", mid, "max-fuel")
+        X_map = mech.through_map(trs[mid], U, s).X_nodes
+        gte[mid] = mech.gte_record(mech.global_error(le), X_map, X_true,
+                                   None if stored is None else stored.get("eps_ref_ol"))
+    speeds = mech.interval_min_speed(problem, U, s, cfg["replay_rtol"], cfg["replay_atol"])
+    out["lte"] = {"schemes": lte, "interval_min_speed": speeds,
+                  "norm": "Euclidean 2-norm over the full 14-state, nondimensional units, no weighting",
+                  "sign": "delta = Psi_h(x) - Phi_h(x) (numerical minus exact)",
+                  "field": "g(x) = s f(x, u_k) in normalized time, h = 1/(N-1)"}
+    out["gte"] = {"schemes": gte, "groups": list(mech.GROUPS),
+                  "best_known_vs_true_terminal": float(np.linalg.norm(r["X"][-1, 1:4] - X_true[-1, 1:4]))}
+    progress(f"  local and global errors: {len(lte)} one-step schemes ({time.perf_counter() - t0:.1f} s)")
+    st = mech.Stiffness(problem, cfg["zero_rtol"])
+    stiff = {"definition": "S = max|lambda| / min{|lambda| : |lambda| > zero_rtol max|lambda|} over the eigenvalues "
+                           "of df/dx in physical time at each node (control u_k held, u_{N-2} at the last node); "
+                           "the excluded eigenvalues are the structurally neutral modes (f does not depend on "
+                           "r; the roll rate has no authority). ratio_decaying: max|Re| / min|Re| over Re < 0.",
+             "zero_rtol": cfg["zero_rtol"], "paper_bound": cfg["paper_bound"]}
+    for obj in ("min-fuel", "max-fuel"):
+        ra = reference_arrays(refs[obj])
+        bk = st.trajectory(ra["X"], ra["U"], ra["s"])
+        answers = {}
+        for solver in ("ipopt", "scvx"):
+            for mid in M.TABLE_ORDER:
+                rec = _stored_case(results, solver, mid, obj)
+                if rec is None or "solution" not in rec:
+                    continue
+                sol = rec["solution"]
+                t = st.trajectory(sol["X"], sol["U"], sol["s"])
+                t.pop("eigenvalues")
+                answers[f"{solver}/{mid}"] = t
+        all_max = [bk["max_ratio"]] + [a["max_ratio"] for a in answers.values()]
+        stiff[obj] = {"max_ratio": float(max(all_max)), "max_ratio_best_known": bk["max_ratio"],
+                      "max_ratio_decaying_best_known": bk["max_ratio_decaying"],
+                      "max_ratio_answers": float(max(a["max_ratio"] for a in answers.values())) if answers else None,
+                      "max_h_lambda": float(max([bk["max_h_lambda"]] + [a["max_h_lambda"] for a in answers.values()])),
+                      "max_real_part": float(max([bk["max_real"]] + [a["max_real"] for a in answers.values()])),
+                      "step": ra["s"] * h, "best_known": bk, "answers": answers}
+    out["stiffness"] = stiff
+    progress(f"  stiffness ({time.perf_counter() - t0:.1f} s)")
+    for p, f in have.items():
+        _write_json(f, _clean(out[p]))
+    return out
+
+
+# --- projection --------------------------------------------------------------------------------------
+def projection(problem, results: Path, out: Path, solve_for: tuple, methods, start: str, force: bool,
+               progress=print) -> dict:
+    ref = load_reference(results, "max-fuel")
+    vcfg = load_validation()
+    m_init = float(problem.x_init[0])
+    res = {}
+    for solver in ("ipopt", "scvx"):
+        recs = {}
+        if solver in solve_for:
+            recs = run_projection(problem, solver, methods, ref, vcfg, out / "projection", start, force, progress)
+        for m in methods:  # stored cases of either start, the multi-start ones first
+            for st in STARTS:
+                p = projected_path(out / "projection", solver, m, st)
+                key = m if st == "multistart" else f"{m} (warm)"
+                if key in recs:
+                    continue
+                if st == start and m in recs:
+                    recs[key] = recs.pop(m)
+                elif p.is_file():
+                    with open(p) as fh:
+                        recs[key] = json.load(fh)
+        if recs:
+            res[solver] = {}
+            for key, rec in recs.items():
+                mid = key.split(" ")[0]
+                c = compare_case(results, solver, mid, rec, m_init)
+                c["start"] = rec.get("start", "multistart")
+                c["projected_X"] = rec.get("solution", {}).get("X")
+                unp = _stored_case(results, solver, mid, "max-fuel")
+                c["unprojected_X"] = None if unp is None else unp["solution"]["X"]
+                res[solver][key] = c
+    res["best_known"] = {"m_final": ref["m_final"], "fuel_used": m_init - ref["m_final"], "X": ref["X"]}
+    return res
+
+
+# --- claims ------------------------------------------------------------------------------------------
+def _fmt(v, spec=".2e"):
+    return "—" if v is None else format(v, spec)
+
+
+def claims(a: dict) -> list:
+    q, lte, gte, st, pr = a["qnorm_drift"], a["lte"]["schemes"], a["gte"]["schemes"], a["stiffness"], a["projection"]
+    out = []
+
+    def add(cid, claim, paper, ours, holds, note=""):
+        out.append({"id": cid, "claim": claim, "paper": paper, "ours": ours, "holds": holds, "note": note})
+
+    g2 = q["gl2"]["max_abs"]
+    add("drift-gl2", "GL2 keeps ‖q‖ − 1 at round-off along the max-fuel controls (Fig. 2)", "≈ 1e-12",
+        f"{g2:.1e} (max over nodes)", bool(g2 < 1e-11))
+    for mid in ("dopri5", "lobatto3a"):
+        v = q[mid]["max_abs"]
+        add(f"drift-{mid}", f"{M.get(mid).name} drifts by about 1e-4 (Fig. 2)", "≈ 1e-4", f"{v:.1e}",
+            bool(3e-5 <= v <= 3e-4), "order of magnitude: within a factor 3 of 1e-4")
+    ip = pr.get("ipopt", {})
+    lob = ip.get("lobatto3a")
+    if lob and lob.get("projected") and lob.get("unprojected"):
+        u, p = lob["unprojected"], lob["projected"]
+        ratios = lob["ratio_unprojected_over_projected"]
+        shown = {k: v for k, v in ratios.items() if v is not None}
+        near = [k for k, v in shown.items() if 2.0 <= v <= 3.2]
+        add("proj-lobatto-optim", "Projection P∘Ψ brings Lobatto IIIA to the best-known optimum (Fig. 3, Ipopt)",
+            "Optim ✓ with projection, × without",
+            f"Optim {'✓' if p['optim'] else '×'} projected, {'✓' if u['optim'] else '×'} unprojected",
+            bool(p["optim"] and not u["optim"]))
+        add("proj-lobatto-2.6x", "Projection gives a 2.6× lower objective for Lobatto IIIA", "2.6×",
+            "; ".join(f"{k} {v:.4g}×" for k, v in shown.items()) + " (unprojected / projected)",
+            bool(near), ("quantities within [2.0, 3.2]×: " + ", ".join(near)) if near else
+            "no measured quantity shows 2.6×; the objective (m_N) differs by "
+            f"{abs(u['m_final'] - p['m_final']):.2e}")
+    for mid in ("rk4", "dopri5"):
+        c = ip.get(mid)
+        if c and c.get("projected"):
+            p = c["projected"]
+            add(f"proj-{mid}", f"Projection does not remedy {M.get(mid).name} (OL still fails)", "no remedy",
+                f"projected: OL {'✓' if p['ol'] else '×'} (ε_OL = {_fmt(p['eps_ol'])}), "
+                f"Optim {'✓' if p['optim'] else '×'}, Ref OL ε = {_fmt(p['eps_ref_ol'])}",
+                bool(not p["ol"]), "OL is the mark that fails; Optim is judged separately")
+    r4, g2l, r5 = (np.array(lte[m]["per_step"]) for m in ("rk4", "gl2", "dopri5"))
+    early = r4[:3] / g2l[:3]
+    add("lte-rk4-gl2", "RK4's per-step error reaches ~5× GL2's at early nodes (Fig. 4)", "≈ 5×",
+        "RK4/GL2 on intervals 1-3: " + ", ".join(f"{v:.1f}×" for v in early) +
+        f"; max over all intervals {np.max(r4 / g2l):.1f}×", bool(3.0 <= early.max() <= 8.0))
+    med = float(np.median(r5 / g2l))
+    add("lte-rk5-gl2", "RK5's per-step errors are comparable to GL2's (Fig. 4)", "comparable",
+        f"RK5/GL2 median {med:.2f}×, range {np.min(r5 / g2l):.2f}–{np.max(r5 / g2l):.2f}×",
+        bool(0.2 <= med <= 5.0))
+    rel = {m: float(np.median(lte[m]["estimate_relative_error"])) for m in ("rk4", "gl2", "dopri5")}
+    add("lte-remainder", "The h^5 estimate differs visibly from the true error (higher-order remainder)",
+        "visible gap", "median ‖est − true‖ / ‖true‖: " + ", ".join(f"{M.get(m).name.split(' (')[0]} {v:.2f}"
+                                                                    for m, v in rel.items()),
+        bool(min(rel.values()) > 0.1), "on this mesh the step is far from the asymptotic regime")
+    bk_ok = max(st[o]["max_ratio_best_known"] for o in ("min-fuel", "max-fuel")) < st["paper_bound"]
+    all_ok = max(st[o]["max_ratio"] for o in ("min-fuel", "max-fuel")) < st["paper_bound"]
+    hl = max(st[o]["max_h_lambda"] for o in ("min-fuel", "max-fuel"))
+    add("stiffness", "Stiffness ratio below 100 on min- and max-fuel trajectories", "< 100 everywhere",
+        f"best-known: max {st['min-fuel']['max_ratio_best_known']:.1f} (min-fuel), "
+        f"{st['max-fuel']['max_ratio_best_known']:.1f} (max-fuel); over all stored answers "
+        f"{st['min-fuel']['max_ratio']:.0f} and {st['max-fuel']['max_ratio']:.0f}; max ‖λ‖Δt = {hl:.2f}",
+        True if all_ok else (None if bk_ok else False),
+        "" if all_ok else "the ratios above 100 come from a slow, near-neutral mode (‖λ‖ ~ 2e-3) on some schemes' own answers, "
+        "not from a fast one: the fastest mode has ‖λ‖Δt of about one step, so no mode forces small steps")
+    amp0 = np.array([gte[m]["amplification"][0] for m in gte])
+    spread = float((amp0.max() - amp0.min()) / amp0.min())
+    g5, gg = gte["dopri5"], gte["gl2"]
+    gr = gte["gl2"]["amplification_by_group"]
+    b5, bg = (lte[m]["per_step_by_group"] for m in ("dopri5", "gl2"))
+    add("gte-rk5", "RK5 misses where GL2 lands because its local defects are amplified more over the N nodes "
+        "(paper: future work)", "disproportionate amplification by the map",
+        f"predicted miss RK5 {g5['predicted_eps']:.2e} vs GL2 {gg['predicted_eps']:.2e} (nonlinear "
+        f"{g5['nonlinear_eps']:.2e} vs {gg['nonlinear_eps']:.2e}); interval 1 alone: {g5['contribution'][0]:.2e} vs "
+        f"{gg['contribution'][0]:.2e}; ‖P_r T_1‖ equal for all maps to {spread:.1%}", None,
+        "the amplification is the flow's, not the map's: from interval 1 a defect in r reaches the landing point "
+        f"×{gr['r'][0]:.0f}, in v ×{gr['v'][0]:.0f}, in q ×{gr['q'][0]:.0f}, in ω ×{gr['omega'][0]:.0f}. RK5's interval-1 "
+        f"defect lies in v and ω ({b5['v'][0]:.1e}, {b5['omega'][0]:.1e}; r {b5['r'][0]:.1e}), GL2's mostly in r "
+        f"({bg['r'][0]:.1e}; v {bg['v'][0]:.1e}, ω {bg['omega'][0]:.1e}): the direction of the defect, not its "
+        "2-norm, decides the miss")
+    return out
+
+
+# --- markdown ----------------------------------------------------------------------------------------
+def markdown(a: dict) -> str:
+    mark = {True: "✓ holds", False: "✗ does not hold", None: "partly"}
+    L = ["# Why schemes fail: the paper's Section V, measured", "",
+         "Generated by `python -m compare analyze`; every number is in `analysis.json`.", "",
+         "| claim | paper | ours | verdict | note |", "|---|---|---|---|---|"]
+    for c in a["claims"]:
+        L.append(f"| {c['claim']} | {c['paper']} | {c['ours']} | {mark[c['holds']]} | {c['note']} |")
+    q = a["qnorm_drift"]
+    L += ["", "## Quaternion-norm drift (`qnorm_drift.png`)", "",
+          "Max |‖q_k‖ − 1| over the nodes, best-known max-fuel controls through each scheme's own map:", "",
+          "| scheme | max abs drift |", "|---|---|"]
+    for mid in M.TABLE_ORDER:
+        L.append(f"| {M.get(mid).name} | {q[mid]['max_abs']:.2e} |")
+    L.append(f"| adaptive replay | {q['adaptive_replay']['max_abs']:.2e} |")
+    L += ["", "## Projection P∘Ψ (`projection_3d_<solver>.png`)", "",
+          "| solver | scheme | start | m_N unproj. → proj. | fuel used | objective gap | ε_OL | Optim | Ref OL ε |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for solver in ("ipopt", "scvx"):
+        for key, c in a["projection"].get(solver, {}).items():
+            u, p = c.get("unprojected") or {}, c.get("projected") or {}
+
+            def pair(k, spec=".2e"):
+                return f"{_fmt(u.get(k), spec)} → {_fmt(p.get(k), spec)}"
+
+            def om(d):
+                return "—" if d.get("optim") is None else ("✓" if d["optim"] else "×")
+
+            L.append(f"| {solver} | {key} | {c['start']} | {pair('m_final', '.6f')} | {pair('fuel_used', '.6f')} | "
+                     f"{pair('objective_gap')} | {pair('eps_ol')} | {om(u)} → {om(p)} | {pair('eps_ref_ol')} |")
+    bk = a["projection"]["best_known"]
+    L += ["", f"Best-known: m_N = {bk['m_final']:.6f}, fuel used {bk['fuel_used']:.6f}. Objective gap = "
+          "|J − J_best| / |J_best| of the multi-start answer."]
+    lte = a["lte"]
+    L += ["", "## Per-step local error (`lte.png`)", "",
+          f"Norm: {lte['norm']}; {lte['sign']}; field {lte['field']}.", "",
+          "| scheme | order p | max true | max h^(p+1) estimate | median ‖est − true‖ / ‖true‖ |", "|---|---|---|---|---|"]
+    for mid, d in lte["schemes"].items():
+        L.append(f"| {M.get(mid).name} | {d['order']} | {max(d['per_step']):.2e} | {max(d['estimate']):.2e} | "
+                 f"{np.median(d['estimate_relative_error']):.2f} |")
+    sp = lte["interval_min_speed"]
+    g3 = np.array(lte["schemes"]["gl3"]["per_step"])
+    k3 = int(np.argmax(g3))
+    L += ["", f"GL3's largest one-step error is on interval {k3 + 1}, {g3[k3] / np.median(g3):.0f}× its median; inside "
+          f"that interval the speed drops to {sp[k3]:.3f} (the lowest interior dip of the trajectory; the per-interval "
+          "minima are in `analysis.json` lte.interval_min_speed), where the drag term ‖v‖v, only C¹ at v = 0, has "
+          "large higher derivatives."]
+    st = a["stiffness"]
+    L += ["", "## Stiffness (`stiffness.png`)", "", st["definition"], "",
+          "| objective | max ratio (all) | best-known | best-known, decaying modes | max ‖λ‖Δt | max Re λ |",
+          "|---|---|---|---|---|---|"]
+    for o in ("min-fuel", "max-fuel"):
+        d = st[o]
+        L.append(f"| {o} | {d['max_ratio']:.1f} | {d['max_ratio_best_known']:.1f} | "
+                 f"{_fmt(d['max_ratio_decaying_best_known'], '.1f')} | {d['max_h_lambda']:.2f} | {d['max_real_part']:.3f} |")
+    g = a["gte"]
+    L += ["", "## Global-error amplification (`gte.png`)", "",
+          "| scheme | predicted miss | nonlinear miss | Ref OL (study) | coherence | ‖P_r T_1‖ | miss from r, v, q, ω defects |",
+          "|---|---|---|---|---|---|---|"]
+    for mid, d in g["schemes"].items():
+        mg = d["miss_by_group"]
+        L.append(f"| {M.get(mid).name} | {d['predicted_eps']:.2e} | {d['nonlinear_eps']:.2e} | "
+                 f"{_fmt(d['measured_eps'])} | {d['coherence']:.2f} | {d['amplification'][0]:.1f} | "
+                 f"{mg['r']:.1e}, {mg['v']:.1e}, {mg['q']:.1e}, {mg['omega']:.1e} |")
+    L += ["", "Coherence = |Σ_k P_r T_k δ_k| / Σ_k |P_r T_k δ_k| (1: every defect pushes the landing point the same "
+          f"way). The best-known node and the true flow differ by {g['best_known_vs_true_terminal']:.1e} at touchdown "
+          "(the reference scheme's own error), which is why the Ref OL column and the nonlinear miss differ slightly.",
+          ""]
+    return "\n".join(L)
+
+
+# --- the command --------------------------------------------------------------------------------------
+def run(args, problem) -> int:
+    t0 = time.perf_counter()
+    cfg = load_config()
+    out: Path = args.out
+    parts = measure(problem, args.results, cfg, out / "parts", args.force)
+    solve_for = ("ipopt", "scvx") if args.solver == "both" else (args.solver,)
+    proj = projection(problem, args.results, out, solve_for, args.projection_methods, args.start, args.force)
+    a = {**parts, "projection": proj}
+    a["claims"] = claims(a)
+    a["meta"] = {"config": cfg, "problem": problem.to_dict(), "versions": versions(),
+                 "command": "python -m compare analyze", "reference": "results/reference/max-fuel.json, min-fuel.json"}
+    _write_json(out / "analysis.json", _clean(a))
+    written = [figs.qnorm_drift(a["qnorm_drift"], cfg["log_floor"], out / "qnorm_drift.png"),
+               figs.lte(a["lte"]["schemes"], out / "lte.png"),
+               figs.stiffness(a["stiffness"], cfg["paper_bound"], out / "stiffness.png"),
+               figs.gte(a["gte"]["schemes"], tuple(a["gte"]["groups"]), out / "gte.png")]
+    for solver, cases in proj.items():
+        if solver == "best_known":
+            continue
+        cases3d = {k: {"projected_X": c["projected_X"], "unprojected_X": c["unprojected_X"],
+                       "projected_m": (c["projected"] or {}).get("m_final"),
+                       "unprojected_m": (c["unprojected"] or {}).get("m_final")} for k, c in cases.items()}
+        p = figs.projection_3d(cases3d, proj["best_known"]["X"], out / f"projection_3d_{solver}.png",
+                               {"ipopt": "Ipopt", "scvx": "SCvx"}[solver])
+        if p:
+            written.append(p)
+    (out / "analysis.md").write_text(markdown(a))
+    print(markdown(a))
+    print("wrote " + ", ".join(str(p) for p in [out / "analysis.json", out / "analysis.md", *written]))
+    print(f"analyze wall time {time.perf_counter() - t0:.1f} s")
+    return 0

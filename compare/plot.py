@@ -1,0 +1,195 @@
+"""`python -m compare plot CASE.json [--out DIR]`: one stored case as a picture.
+
+3-D path with the thrust vectors (inertial frame, at each node where the held control starts) and the
+glide-slope cone; states and controls against physical time with their limits; for SCvx cases also the
+convergence history (objective, virtual control, trust-region radius, rho). The PNG is written next to
+the case (same stem) unless --out.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ocp.model import dcm_rows  # noqa: E402
+from ocp.problem import Problem  # noqa: E402
+
+COMMAND = "plot"
+HELP = "plot one stored case: 3-D path, states and controls with limits, SCvx convergence history"
+ND = "nondimensional"
+
+
+def add_arguments(ap, csv) -> None:
+    ap.add_argument("case", type=Path, help="a case file, e.g. results/ipopt/cases/gl2_max-fuel.json")
+    ap.add_argument("--out", type=Path, default=None, help="folder for the PNG (default: next to the case)")
+
+
+def load_case(path: Path) -> dict:
+    if not path.is_file():
+        raise SystemExit(f"case: no such file {path}")
+    with open(path) as fh:
+        rec = json.load(fh)
+    sol = rec.get("solution")
+    if not isinstance(sol, dict) or not all(k in sol for k in ("X", "U", "s")):
+        raise SystemExit(f"case: {path} has no solution with X, U and s (status {rec.get('status')!r})")
+    X, U = np.asarray(sol["X"], float), np.asarray(sol["U"], float)
+    if X.ndim != 2 or X.shape[1] != 14 or U.shape != (X.shape[0] - 1, 3) or not np.all(np.isfinite(X)):
+        raise SystemExit(f"case: {path} solution X must be finite (N, 14) and U (N-1, 3), got {X.shape}, {U.shape}")
+    return rec
+
+
+def _problem(rec: dict, fallback: Problem) -> Problem:
+    d = rec.get("problem")
+    if not d:
+        return fallback
+    fields = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in Problem.__dataclass_fields__}
+    try:
+        return Problem(**fields)
+    except TypeError:
+        return fallback
+
+
+def thrust_inertial(X, U) -> np.ndarray:
+    """C_IB T_B at each node k < N-1 (the held control of interval k, rotated by the attitude at node k)."""
+    out = []
+    for x, u in zip(X[:-1], U):
+        C = np.array(dcm_rows(x[7:11]))  # C_BI
+        out.append(C.T @ u)
+    return np.array(out)
+
+
+def _path3d(ax, X, U, p: Problem):
+    T = thrust_inertial(X, U)
+    ax.plot(X[:, 2], X[:, 3], X[:, 1], "-o", color="tab:blue", ms=3, lw=2, label="path (nodes)")
+    scale = 0.25 * max(np.ptp(X[:, 1]), 1e-3) / max(np.max(np.linalg.norm(T, axis=1)), 1e-9)
+    # the thrust force on the vehicle, drawn as the exhaust direction (opposite) so arrows point away from it
+    ax.quiver(X[:-1, 2], X[:-1, 3], X[:-1, 1], -T[:, 1] * scale, -T[:, 2] * scale, -T[:, 0] * scale,
+              color="tab:red", lw=1.2, arrow_length_ratio=0.2, label="exhaust (−thrust), to scale")
+    h = float(np.max(X[:, 1])) * 1.05
+    tg = math.tan(math.radians(p.glide_slope_deg))
+    th = np.linspace(0, 2 * np.pi, 48)
+    hh = np.linspace(0, h, 12)
+    Th, Hh = np.meshgrid(th, hh)
+    ax.plot_surface(Hh * tg * np.cos(Th), Hh * tg * np.sin(Th), Hh, color="0.5", alpha=0.08, lw=0)
+    ax.plot([], [], color="0.6", lw=6, alpha=0.4, label=f"glide-slope cone ({p.glide_slope_deg:g}° from vertical)")
+    lim = max(np.max(np.abs(X[:, 2:4])), 1.0) * 1.2
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_zlim(0, h)
+    ax.set_xlabel(f"r_y ({ND})")
+    ax.set_ylabel(f"r_z ({ND})")
+    ax.set_zlabel(f"r_x, up ({ND})")
+    ax.legend(fontsize=7, loc="upper left")
+
+
+def _limit(ax, y, label, color="k"):
+    ax.axhline(y, color=color, ls="--", lw=1, label=label)
+
+
+def figure(rec: dict, p: Problem):
+    sol = rec["solution"]
+    X, U, s = np.asarray(sol["X"]), np.asarray(sol["U"]), float(sol["s"])
+    N = X.shape[0]
+    t = np.linspace(0.0, s, N)
+    hist = sol.get("history") or []
+    rows = 4 if hist else 3
+    fig = plt.figure(figsize=(15, 4.0 * rows))
+    gs = fig.add_gridspec(rows, 3)
+    _path3d(fig.add_subplot(gs[0:2, 0], projection="3d"), X, U, p)
+
+    ax = fig.add_subplot(gs[0, 1])
+    for i, n in zip(range(1, 4), ("r_x (up)", "r_y", "r_z")):
+        ax.plot(t, X[:, i], "-o", ms=3, label=n)
+    ax.set_ylabel(f"position ({ND})")
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(gs[0, 2])
+    ax.plot(t, X[:, 0], "-o", ms=3, label="mass m")
+    _limit(ax, p.m_dry, f"m_dry = {p.m_dry:g}")
+    ax.set_ylabel(f"mass ({ND})")
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(gs[1, 1])
+    for i, n in zip(range(4, 7), ("v_x", "v_y", "v_z")):
+        ax.plot(t, X[:, i], "-", lw=1, label=n)
+    ax.plot(t, np.linalg.norm(X[:, 4:7], axis=1), "k-o", ms=3, label="|v|")
+    _limit(ax, p.V_max, f"V_max = {p.V_max:g}", "tab:red")
+    ax.set_ylabel(f"velocity ({ND})")
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(gs[1, 2])
+    tilt = np.degrees(2 * np.arcsin(np.clip(np.hypot(X[:, 7], X[:, 8]), 0, 1)))
+    ax.plot(t, tilt, "-o", ms=3, label="tilt angle")
+    _limit(ax, p.tilt_max_deg, f"tilt max = {p.tilt_max_deg:g}°", "tab:red")
+    ax.set_ylabel("tilt (deg)")
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(gs[2, 0])
+    ax.plot(t, np.degrees(np.linalg.norm(X[:, 11:14], axis=1)), "k-o", ms=3, label="|ω|")
+    for i, n in zip(range(11, 14), ("ω_x", "ω_y", "ω_z")):
+        ax.plot(t, np.degrees(X[:, i]), "-", lw=1, label=n)
+    _limit(ax, math.degrees(p.omega_max), f"ω_max = {math.degrees(p.omega_max):.1f}°/time unit", "tab:red")
+    ax.set_ylabel("angular rate (deg per time unit)")
+    ax.legend(fontsize=8)
+    tu = np.append(t[:-1], t[-1])
+    ax = fig.add_subplot(gs[2, 1])
+    Tn = np.linalg.norm(U, axis=1)
+    ax.step(tu, np.append(Tn, Tn[-1]), where="post", color="k", label="|T_B| (held)")
+    _limit(ax, p.T_min, f"T_min = {p.T_min:g}", "tab:blue")
+    _limit(ax, p.T_max, f"T_max = {p.T_max:g}", "tab:red")
+    ax.set_ylabel(f"thrust magnitude ({ND})")
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(gs[2, 2])
+    gimbal = np.degrees(np.arccos(np.clip(U[:, 0] / np.maximum(Tn, 1e-12), -1, 1)))
+    ax.step(tu, np.append(gimbal, gimbal[-1]), where="post", color="k", label="gimbal angle (held)")
+    _limit(ax, p.gimbal_max_deg, f"gimbal max = {p.gimbal_max_deg:g}°", "tab:red")
+    ax.set_ylabel("gimbal (deg)")
+    ax.legend(fontsize=8)
+    for a in fig.axes[1:]:
+        a.set_xlabel("time t = s τ (" + ND + ")")
+        a.grid(True, alpha=0.3)
+    if hist:
+        it = np.array([h["iteration"] for h in hist])
+        ax = fig.add_subplot(gs[3, 0])
+        ax.plot(it, [h["objective"] for h in hist], "k-", label="objective (reference point)")
+        ax.set_ylabel(f"objective ({ND})")
+        ax3 = fig.add_subplot(gs[3, 1])
+        ax3.semilogy(it, np.maximum([h["virtual_control"] for h in hist], 1e-16), label="virtual control")
+        ax3.semilogy(it, np.maximum([h.get("defect_inf", np.nan) for h in hist], 1e-16), label="defect ‖g_dyn‖∞")
+        ax3.semilogy(it, [h["radius"] for h in hist], label="trust-region radius")
+        ax3.set_ylabel(f"magnitude ({ND})")
+        ax4 = fig.add_subplot(gs[3, 2])
+        rho = np.array([h["rho"] for h in hist], float)
+        acc = np.array([bool(h.get("accepted")) for h in hist])
+        ax4.plot(it[acc], rho[acc], ".", color="tab:green", label="ρ (accepted)")
+        ax4.plot(it[~acc], rho[~acc], "x", color="tab:red", label="ρ (rejected)")
+        ax4.set_ylim(-1, 2)
+        ax4.set_ylabel("ρ = actual / predicted reduction")
+        for a in (ax, ax3, ax4):
+            a.set_xlabel("SCvx iteration")
+            a.grid(True, alpha=0.3)
+            a.legend(fontsize=8)
+    title = (f"{rec.get('name', rec.get('method'))} · {rec.get('objective')} · {rec.get('solver')} · "
+             f"{rec.get('status')} · m_N = {X[-1, 0]:.6f}, t_f = {s:.3f}")
+    if rec.get("project_quaternion"):
+        title += " · projected P∘Ψ"
+    fig.suptitle(title, fontsize=12)
+    fig.tight_layout()
+    return fig
+
+
+def plot_case(path: Path, fallback: Problem, out: Path | None = None) -> Path:
+    rec = load_case(path)
+    fig = figure(rec, _problem(rec, fallback))
+    dest = (out if out is not None else path.parent) / (path.stem + ".png")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(dest, dpi=100)
+    plt.close(fig)
+    return dest
+
+
+def run(args, problem) -> int:
+    print(f"wrote {plot_case(args.case, problem, args.out)}")
+    return 0
