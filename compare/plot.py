@@ -72,13 +72,13 @@ def _path3d(ax, X, U, p: Problem):
     ax.quiver(X[:-1, 2], X[:-1, 3], X[:-1, 1], -T[:, 1] * scale, -T[:, 2] * scale, -T[:, 0] * scale,
               color="tab:red", lw=1.2, arrow_length_ratio=0.2, label="exhaust (−thrust), to scale")
     h = float(np.max(X[:, 1])) * 1.05
+    lim = max(np.max(np.abs(X[:, 2:4])), 1.0) * 1.2
     tg = math.tan(math.radians(p.glide_slope_deg))
     th = np.linspace(0, 2 * np.pi, 48)
-    hh = np.linspace(0, h, 12)
+    hh = np.linspace(0, min(h, lim / tg), 12)  # the cone up to where it leaves the box
     Th, Hh = np.meshgrid(th, hh)
     ax.plot_surface(Hh * tg * np.cos(Th), Hh * tg * np.sin(Th), Hh, color="0.5", alpha=0.08, lw=0)
     ax.plot([], [], color="0.6", lw=6, alpha=0.4, label=f"glide-slope cone ({p.glide_slope_deg:g}° from vertical)")
-    lim = max(np.max(np.abs(X[:, 2:4])), 1.0) * 1.2
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
     ax.set_zlim(0, h)
@@ -99,8 +99,8 @@ def figure(rec: dict, p: Problem):
     t = np.linspace(0.0, s, N)
     hist = sol.get("history") or []
     rows = 4 if hist else 3
-    fig = plt.figure(figsize=(15, 4.0 * rows))
-    gs = fig.add_gridspec(rows, 3)
+    fig = plt.figure(figsize=(17, 4.0 * rows))
+    gs = fig.add_gridspec(rows, 3, width_ratios=(1.4, 1, 1))
     _path3d(fig.add_subplot(gs[0:2, 0], projection="3d"), X, U, p)
 
     ax = fig.add_subplot(gs[0, 1])
@@ -183,7 +183,9 @@ def figure(rec: dict, p: Problem):
 def plot_case(path: Path, fallback: Problem, out: Path | None = None) -> Path:
     rec = load_case(path)
     fig = figure(rec, _problem(rec, fallback))
-    dest = (out if out is not None else path.parent) / (path.stem + ".png")
+    # next to the case its stem is unique; in another folder the solver name keeps the families apart
+    name = path.stem + ".png" if out is None else f"{rec.get('solver', 'case')}_{path.stem}.png"
+    dest = (out if out is not None else path.parent) / name
     dest.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(dest, dpi=100)
     plt.close(fig)

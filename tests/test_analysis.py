@@ -116,3 +116,22 @@ def test_stiffness_ratio_of_a_linear_system():
     assert out["ratio"] == pytest.approx(np.sqrt(404.0), rel=1e-12)
     assert out["ratio_decaying"] == pytest.approx(10.0, rel=1e-12)
     assert spectrum_summary(np.diag([-1.0, -1000.0]), 1e-9)["ratio"] == pytest.approx(1000.0)
+
+
+def test_plot_command_writes_a_png_for_a_stored_case(tmp_path):
+    import json
+    from pathlib import Path
+
+    from compare.plot import plot_case
+    from ocp import load_problem
+
+    src = Path(__file__).resolve().parents[1] / "results" / "scvx" / "cases" / "rk4_min-fuel.json"
+    rec = json.loads(src.read_text())
+    case = tmp_path / "case.json"
+    case.write_text(json.dumps(rec))
+    out = plot_case(case, load_problem())
+    assert out == tmp_path / "case.png" and out.stat().st_size > 10_000
+    rec["solution"]["X"] = rec["solution"]["X"][:-1]  # malformed: one node short
+    case.write_text(json.dumps(rec))
+    with pytest.raises(SystemExit, match="solution X must be"):
+        plot_case(case, load_problem())
