@@ -245,7 +245,7 @@ def claims(a: dict) -> list:
         f"{st['max-fuel']['max_ratio_best_known']:.1f} (max-fuel); over all stored answers "
         f"{st['min-fuel']['max_ratio']:.0f} and {st['max-fuel']['max_ratio']:.0f}; max ‖λ‖Δt = {hl:.2f}",
         True if all_ok else (None if bk_ok else False),
-        "" if all_ok else "the ratios above 100 come from a slow, near-neutral mode (‖λ‖ ~ 2e-3) on some schemes' own answers, "
+        "" if all_ok else "the ratios above 100 come from a slow, near-neutral mode (‖λ‖ of 1e-3 to 1e-2) on some schemes' own answers, "
         "not from a fast one: the fastest mode has ‖λ‖Δt of about one step, so no mode forces small steps")
     amp0 = np.array([gte[m]["amplification"][0] for m in gte])
     spread = float((amp0.max() - amp0.min()) / amp0.min())
