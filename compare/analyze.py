@@ -53,6 +53,11 @@ def load_config(path: str = "analysis.toml") -> dict:
             "log_floor": number(d, "plot.log_floor", 0.0, 1e-6, lo_open=True)}
 
 
+def _ids(d: dict) -> list:
+    """The scheme entries of a part, in Table I order (parts also carry their conventions as other keys)."""
+    return [m for m in M.TABLE_ORDER if m in d]
+
+
 def _clean(v):
     if isinstance(v, np.ndarray):
         return v.tolist()
@@ -104,11 +109,11 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
         gte[mid] = mech.gte_record(mech.global_error(le), X_map, X_true,
                                    None if stored is None else stored.get("eps_ref_ol"))
     speeds = mech.interval_min_speed(problem, U, s, cfg["replay_rtol"], cfg["replay_atol"])
-    out["lte"] = {"schemes": lte, "interval_min_speed": speeds,
+    out["lte"] = {**lte, "interval_min_speed": speeds,
                   "norm": "Euclidean 2-norm over the full 14-state, nondimensional units, no weighting",
                   "sign": "delta = Psi_h(x) - Phi_h(x) (numerical minus exact)",
                   "field": "g(x) = s f(x, u_k) in normalized time, h = 1/(N-1)"}
-    out["gte"] = {"schemes": gte, "groups": list(mech.GROUPS),
+    out["gte"] = {**gte, "groups": list(mech.GROUPS),
                   "best_known_vs_true_terminal": float(np.linalg.norm(r["X"][-1, 1:4] - X_true[-1, 1:4]))}
     progress(f"  local and global errors: {len(lte)} one-step schemes ({time.perf_counter() - t0:.1f} s)")
     st = mech.Stiffness(problem, cfg["zero_rtol"])
@@ -176,6 +181,10 @@ def projection(problem, results: Path, out: Path, solve_for: tuple, methods, sta
                 unp = _stored_case(results, solver, mid, "max-fuel")
                 c["unprojected_X"] = None if unp is None else unp["solution"]["X"]
                 res[solver][key] = c
+    # projection[id] = {"unprojected", "projected", ...}: the NLP family's multi-start cases, as in Table I
+    for key, c in res.get("ipopt", {}).items():
+        if key in M.SCHEMES:
+            res[key] = {**c, "solver": "ipopt"}
     res["best_known"] = {"m_final": ref["m_final"], "fuel_used": m_init - ref["m_final"], "X": ref["X"]}
     return res
 
@@ -186,7 +195,7 @@ def _fmt(v, spec=".2e"):
 
 
 def claims(a: dict) -> list:
-    q, lte, gte, st, pr = a["qnorm_drift"], a["lte"]["schemes"], a["gte"]["schemes"], a["stiffness"], a["projection"]
+    q, lte, gte, st, pr = a["qnorm_drift"], a["lte"], a["gte"], a["stiffness"], a["projection"]
     out = []
 
     def add(cid, claim, paper, ours, holds, note=""):
@@ -247,7 +256,7 @@ def claims(a: dict) -> list:
         True if all_ok else (None if bk_ok else False),
         "" if all_ok else "the ratios above 100 come from a slow, near-neutral mode (‖λ‖ of 1e-3 to 1e-2) on some schemes' own answers, "
         "not from a fast one: the fastest mode has ‖λ‖Δt of about one step, so no mode forces small steps")
-    amp0 = np.array([gte[m]["amplification"][0] for m in gte])
+    amp0 = np.array([gte[m]["amplification"][0] for m in _ids(gte)])
     spread = float((amp0.max() - amp0.min()) / amp0.min())
     g5, gg = gte["dopri5"], gte["gl2"]
     gr = gte["gl2"]["amplification_by_group"]
@@ -302,11 +311,12 @@ def markdown(a: dict) -> str:
     L += ["", "## Per-step local error (`lte.png`)", "",
           f"Norm: {lte['norm']}; {lte['sign']}; field {lte['field']}.", "",
           "| scheme | order p | max true | max h^(p+1) estimate | median ‖est − true‖ / ‖true‖ |", "|---|---|---|---|---|"]
-    for mid, d in lte["schemes"].items():
+    for mid in _ids(lte):
+        d = lte[mid]
         L.append(f"| {M.get(mid).name} | {d['order']} | {max(d['per_step']):.2e} | {max(d['estimate']):.2e} | "
                  f"{np.median(d['estimate_relative_error']):.2f} |")
     sp = lte["interval_min_speed"]
-    g3 = np.array(lte["schemes"]["gl3"]["per_step"])
+    g3 = np.array(lte["gl3"]["per_step"])
     k3 = int(np.argmax(g3))
     L += ["", f"GL3's largest one-step error is on interval {k3 + 1}, {g3[k3] / np.median(g3):.0f}× its median; inside "
           f"that interval the speed drops to {sp[k3]:.3f} (the lowest interior dip of the trajectory; the per-interval "
@@ -324,7 +334,8 @@ def markdown(a: dict) -> str:
     L += ["", "## Global-error amplification (`gte.png`)", "",
           "| scheme | predicted miss | nonlinear miss | Ref OL (study) | coherence | ‖P_r T_1‖ | miss from r, v, q, ω defects |",
           "|---|---|---|---|---|---|---|"]
-    for mid, d in g["schemes"].items():
+    for mid in _ids(g):
+        d = g[mid]
         mg = d["miss_by_group"]
         L.append(f"| {M.get(mid).name} | {d['predicted_eps']:.2e} | {d['nonlinear_eps']:.2e} | "
                  f"{_fmt(d['measured_eps'])} | {d['coherence']:.2f} | {d['amplification'][0]:.1f} | "
@@ -350,11 +361,12 @@ def run(args, problem) -> int:
                  "command": "python -m compare analyze", "reference": "results/reference/max-fuel.json, min-fuel.json"}
     _write_json(out / "analysis.json", _clean(a))
     written = [figs.qnorm_drift(a["qnorm_drift"], cfg["log_floor"], out / "qnorm_drift.png"),
-               figs.lte(a["lte"]["schemes"], out / "lte.png"),
+               figs.lte(a["lte"], out / "lte.png"),
                figs.stiffness(a["stiffness"], cfg["paper_bound"], out / "stiffness.png"),
-               figs.gte(a["gte"]["schemes"], tuple(a["gte"]["groups"]), out / "gte.png")]
-    for solver, cases in proj.items():
-        if solver == "best_known":
+               figs.gte(a["gte"], tuple(a["gte"]["groups"]), out / "gte.png")]
+    for solver in ("ipopt", "scvx"):
+        cases = proj.get(solver)
+        if not cases:
             continue
         cases3d = {k: {"projected_X": c["projected_X"], "unprojected_X": c["unprojected_X"],
                        "projected_m": (c["projected"] or {}).get("m_final"),

@@ -135,3 +135,22 @@ def test_plot_command_writes_a_png_for_a_stored_case(tmp_path):
     case.write_text(json.dumps(rec))
     with pytest.raises(SystemExit, match="solution X must be"):
         plot_case(case, load_problem())
+
+
+@pytest.mark.parametrize("mid", ["rk4", "gl2", "lobatto3a"])
+def test_rk_step_is_the_transcription_map(mid):
+    # the analysis steps from arbitrary states with compare.rkstep; it must be the scheme's own map
+    import dataclasses
+
+    from compare.mechanisms import Field
+    from ocp import load_problem, straight_line_guess
+    from ocp.map_replay import through_map
+    from ocp.transcription import Transcription
+
+    p = dataclasses.replace(load_problem(), nodes=5)
+    _X, U, s = straight_line_guess(p, 6.0, lateral_thrust=0.2)
+    X = through_map(Transcription(p, mid, objective="max-fuel"), U, s).X_nodes
+    field = Field(p)
+    for k in range(p.intervals):
+        g, dg = field.held(U[k], s)
+        np.testing.assert_allclose(rk_step(M.get(mid), g, X[k], p.h, dg), X[k + 1], rtol=0, atol=1e-11)
