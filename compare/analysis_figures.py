@@ -79,11 +79,16 @@ def projection_3d(cases: dict, reference_X, path: Path, solver_label: str) -> Pa
         ax.set_xlabel("r_y (" + NONDIM + ")")
         ax.set_ylabel("r_z (" + NONDIM + ")")
         ax.set_zlabel("r_x, up (" + NONDIM + ")")
-        ax.set_title(f"{_name(mid)} ({solver_label})", fontsize=10)
+        base = mid.split(" ")[0]
+        title = f"{_name(base)} ({solver_label})"
+        if base != mid:  # a warm-started projected case beside the multi-start unprojected one
+            title += "\nprojected: one warm start from the best-known;\nunprojected: the study's multi-start answer"
+        ax.set_title(title, fontsize=10)
         ax.legend(fontsize=7.5, loc="upper left")
         ax.view_init(elev=20, azim=-60)
+    warm = any(" " in m for m in ids)  # three-line subplot titles need the headline higher up
     fig.suptitle("Max-fuel minimizers with and without quaternion projection (mirror pairs aligned: z ↦ −z)",
-                 fontsize=11)
+                 fontsize=11, y=1.08 if warm else 1.0)
     return _save(fig, path)
 
 

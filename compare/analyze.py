@@ -231,7 +231,10 @@ def claims(a: dict) -> list:
             add(f"proj-{mid}", f"Projection does not remedy {M.get(mid).name} (OL still fails)", "no remedy",
                 f"projected: OL {'✓' if p['ol'] else '×'} (ε_OL = {_fmt(p['eps_ol'])}), "
                 f"Optim {'✓' if p['optim'] else '×'}, Ref OL ε = {_fmt(p['eps_ref_ol'])}",
-                bool(not p["ol"]), "OL is the mark that fails; Optim is judged separately")
+                bool(not p["ol"]),
+                f"OL still fails, but Optim is remedied: the scheme's own minimizer in the best-known basin moves from "
+                f"{_fmt(c['unprojected'].get('basin_state_distance'), '.3f')} to {_fmt(p.get('basin_state_distance'), '.3f')} "
+                "(max node distance) of the best-known one")
     r4, g2l, r5 = (np.array(lte[m]["per_step"]) for m in ("rk4", "gl2", "dopri5"))
     early = r4[:3] / g2l[:3]
     add("lte-rk4-gl2", "RK4's per-step error reaches ~5× GL2's at early nodes (Fig. 4)", "≈ 5×",
@@ -290,8 +293,8 @@ def markdown(a: dict) -> str:
         L.append(f"| {M.get(mid).name} | {q[mid]['max_abs']:.2e} |")
     L.append(f"| adaptive replay | {q['adaptive_replay']['max_abs']:.2e} |")
     L += ["", "## Projection P∘Ψ (`projection_3d_<solver>.png`)", "",
-          "| solver | scheme | start | m_N unproj. → proj. | fuel used | objective gap | ε_OL | Optim | Ref OL ε |",
-          "|---|---|---|---|---|---|---|---|---|"]
+          "| solver | scheme | projected from | m_N unproj. → proj. | fuel used | objective gap | basin node distance | ε_OL | Optim | Ref OL ε |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
     for solver in ("ipopt", "scvx"):
         for key, c in a["projection"].get(solver, {}).items():
             u, p = c.get("unprojected") or {}, c.get("projected") or {}
@@ -303,10 +306,15 @@ def markdown(a: dict) -> str:
                 return "—" if d.get("optim") is None else ("✓" if d["optim"] else "×")
 
             L.append(f"| {solver} | {key} | {c['start']} | {pair('m_final', '.6f')} | {pair('fuel_used', '.6f')} | "
-                     f"{pair('objective_gap')} | {pair('eps_ol')} | {om(u)} → {om(p)} | {pair('eps_ref_ol')} |")
+                     f"{pair('objective_gap')} | {pair('basin_state_distance', '.3f')} | {pair('eps_ol')} | {om(u)} → {om(p)} | {pair('eps_ref_ol')} |")
     bk = a["projection"]["best_known"]
     L += ["", f"Best-known: m_N = {bk['m_final']:.6f}, fuel used {bk['fuel_used']:.6f}. Objective gap = "
-          "|J − J_best| / |J_best| of the multi-start answer."]
+          "|J − J_best| / |J_best| of the answer. The unprojected side is always the study's multi-start case; "
+          "a projected case 'from best-known' is one warm start from the best-known minimizer, so that row "
+          "compares a warm start with a multi-start answer. Basin node distance: max node distance (mirror-aligned) "
+          "between the scheme's own minimizer in the best-known basin and the best-known one; Optim needs it "
+          f"≤ {load_validation()['optim_basin_state_tol']:g} and the objective gap ≤ "
+          f"{load_validation()['optim_basin_objective_rtol']:g}."]
     lte = a["lte"]
     L += ["", "## Per-step local error (`lte.png`)", "",
           f"Norm: {lte['norm']}; {lte['sign']}; field {lte['field']}.", "",
@@ -318,10 +326,15 @@ def markdown(a: dict) -> str:
     sp = lte["interval_min_speed"]
     g3 = np.array(lte["gl3"]["per_step"])
     k3 = int(np.argmax(g3))
-    L += ["", f"GL3's largest one-step error is on interval {k3 + 1}, {g3[k3] / np.median(g3):.0f}× its median; inside "
-          f"that interval the speed drops to {sp[k3]:.3f} (the lowest interior dip of the trajectory; the per-interval "
-          "minima are in `analysis.json` lte.interval_min_speed), where the drag term ‖v‖v, only C¹ at v = 0, has "
-          "large higher derivatives."]
+    e3 = np.array(lte["gl3"]["estimate"])
+    L += ["", f"GL3's largest one-step error is on interval {k3 + 1}, {g3[k3] / np.median(g3):.0f}× its median and "
+          f"{g3[k3] / e3[k3]:.0f}× its own principal h^7 term there, so higher-order terms dominate that step. It "
+          f"coincides with the lowest interior speed of the trajectory, {sp[k3]:.3f} inside that interval (per-interval "
+          "minima in `analysis.json` lte.interval_min_speed), where the drag ‖v‖v, only C¹ at v = 0, has large "
+          "higher derivatives.", "",
+          "BDF4 and BDF6 are multistep: their error is not a one-step B-series, so they appear in the drift only. "
+          "The paper's Definition 1 writes δ = Φ − Ψ (exact − numerical) while its B-series formula has "
+          "Φ(t) − 1/γ(t), i.e. numerical − exact; we use the latter throughout (the norms do not depend on it)."]
     st = a["stiffness"]
     L += ["", "## Stiffness (`stiffness.png`)", "", st["definition"], "",
           "| objective | max ratio (all) | best-known | best-known, decaying modes | max ‖λ‖Δt | max Re λ |",

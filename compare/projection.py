@@ -23,7 +23,7 @@ from .study import _write_json, case_path
 STARTS = ("multistart", "best-known")
 # what the comparison shows for every case, projected and unprojected alike
 SUMMARY_KEYS = ("status", "success", "m_final", "fuel_used", "t_final", "objective_gap", "signed_objective_gap",
-                "state_distance", "optim", "eps_ol", "ol", "eps_ref_ol", "ref_ol", "solution_qnorm_drift_max",
+                "state_distance", "basin_objective_gap", "basin_state_distance", "optim", "eps_ol", "ol", "eps_ref_ol", "ref_ol", "solution_qnorm_drift_max",
                 "ref_map_qnorm_drift_max", "iterations", "wall_s")
 
 
@@ -111,5 +111,5 @@ def compare_case(results: Path, solver_name: str, method: str, projected: dict |
             return float(x / y) if isinstance(x, (int, float)) and isinstance(y, (int, float)) and y else None
         # unprojected over projected: > 1 means projection reduced the quantity by that factor
         out["ratio_unprojected_over_projected"] = {k: ratio(k) for k in (
-            "m_final", "fuel_used", "objective_gap", "eps_ol", "eps_ref_ol", "state_distance")}
+            "m_final", "fuel_used", "objective_gap", "eps_ol", "eps_ref_ol", "state_distance", "basin_state_distance")}
     return out
