@@ -24,7 +24,7 @@ from . import mechanisms as mech
 from .projection import STARTS, compare_case, projected_path, run_projection
 from .reference import load_reference, reference_arrays
 from .study import _write_json, case_path
-from .validate import load_validation
+from .validate import load_validation, same_point, state_distance
 
 COMMAND = "analyze"
 HELP = "the paper's Sec. V mechanisms: quaternion drift, projection, per-step LTE, stiffness, global error"
@@ -71,6 +71,11 @@ def _clean(v):
 
 
 # --- the measured parts -----------------------------------------------------------------------------
+def _load(path: Path) -> dict:
+    with open(path) as fh:
+        return json.load(fh)
+
+
 def _stored_case(results: Path, solver: str, method: str, objective: str) -> dict | None:
     p = case_path(results, solver, method, objective)
     if not p.is_file():
@@ -181,6 +186,20 @@ def projection(problem, results: Path, out: Path, solve_for: tuple, methods, sta
                 unp = _stored_case(results, solver, mid, "max-fuel")
                 c["unprojected_X"] = None if unp is None else unp["solution"]["X"]
                 res[solver][key] = c
+    # the SCvx projected answers against Ipopt's projected answer of the same scheme (same discrete problem)
+    for key, c in res.get("scvx", {}).items():
+        other = res.get("ipopt", {}).get(key.split(" ")[0])
+        if other and other.get("projected_X") and c.get("projected_X"):
+            a_rec = _load(projected_path(out / "projection", "scvx", key.split(" ")[0], c["start"]))
+            b_rec = _load(projected_path(out / "projection", "ipopt", key.split(" ")[0], "multistart"))
+            sa, sb = a_rec["solution"], b_rec["solution"]
+            c["vs_ipopt_projected"] = {
+                "objective_gap": abs(sa["objective"] - sb["objective"]) / abs(sb["objective"]),
+                "state_distance": state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]),
+                                                 np.array(sb["U"])),
+                "same_point": same_point(abs(sa["objective"] - sb["objective"]) / abs(sb["objective"]),
+                                         state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]),
+                                                        np.array(sb["U"])), vcfg)}
     # projection[id] = {"unprojected", "projected", ...}: the NLP family's multi-start cases, as in Table I
     for key, c in res.get("ipopt", {}).items():
         if key in M.SCHEMES:
@@ -307,6 +326,12 @@ def markdown(a: dict) -> str:
 
             L.append(f"| {solver} | {key} | {c['start']} | {pair('m_final', '.6f')} | {pair('fuel_used', '.6f')} | "
                      f"{pair('objective_gap')} | {pair('basin_state_distance', '.3f')} | {pair('eps_ol')} | {om(u)} → {om(p)} | {pair('eps_ref_ol')} |")
+    for key, c in a["projection"].get("scvx", {}).items():
+        v = c.get("vs_ipopt_projected")
+        if v:
+            L += ["", f"SCvx {key} against Ipopt's projected {key.split(' ')[0]}: objective within "
+                  f"{v['objective_gap']:.1e}, nodes {v['state_distance']:.3f} apart (same point by the study's rule: "
+                  f"{'yes' if v['same_point'] else 'no'})."]
     bk = a["projection"]["best_known"]
     L += ["", f"Best-known: m_N = {bk['m_final']:.6f}, fuel used {bk['fuel_used']:.6f}. Objective gap = "
           "|J − J_best| / |J_best| of the answer. The unprojected side is always the study's multi-start case; "
