@@ -30,6 +30,8 @@ COMMAND = "analyze"
 HELP = "the paper's Sec. V mechanisms: quaternion drift, projection, per-step LTE, stiffness, global error"
 PROJECTION_METHODS = ("lobatto3a", "rk4", "dopri5")
 PARTS = ("qnorm_drift", "lte", "gte", "stiffness")
+# Bumped whenever what a part holds changes, so that stored parts of an older layout are measured again.
+PARTS_FORMAT = 2
 
 
 def add_arguments(ap, csv) -> None:
@@ -88,12 +90,11 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
     """The four solver-independent parts, each reused from parts_dir unless force."""
     have = {p: parts_dir / f"{p}.json" for p in PARTS}
     if not force and all(f.is_file() for f in have.values()):
-        out = {}
-        for p, f in have.items():
-            with open(f) as fh:
-                out[p] = json.load(fh)
-        progress(f"analysis parts: reused {parts_dir}")
-        return out
+        out = {p: _load(f) for p, f in have.items()}
+        if all(out[p].get("config") == cfg and out[p].get("format") == PARTS_FORMAT for p in PARTS):
+            progress(f"analysis parts: reused {parts_dir}")
+            return out
+        progress("analysis parts: stored under other settings or an older layout, measuring again")
     t0 = time.perf_counter()
     refs = {o: load_reference(results, o) for o in ("min-fuel", "max-fuel")}
     if any(r is None for r in refs.values()):
@@ -113,8 +114,11 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
         X_map = mech.through_map(trs[mid], U, s).X_nodes
         gte[mid] = mech.gte_record(mech.global_error(le), X_map, X_true,
                                    None if stored is None else stored.get("eps_ref_ol"))
+    # the estimate as h -> 0 on the rocket field itself, from the true states of intervals 1 and 6
+    conv = {mid: {str(k + 1): mech.estimate_convergence(field, M.get(mid), X_true[k], U[k], s, h) for k in (0, 5)}
+            for mid in ("rk4", "gl2", "dopri5")}
     speeds = mech.interval_min_speed(problem, U, s, cfg["replay_rtol"], cfg["replay_atol"])
-    out["lte"] = {**lte, "interval_min_speed": speeds,
+    out["lte"] = {**lte, "interval_min_speed": speeds, "estimate_convergence": conv,
                   "norm": "Euclidean 2-norm over the full 14-state, nondimensional units, no weighting",
                   "sign": "delta = Psi_h(x) - Phi_h(x) (numerical minus exact)",
                   "field": "g(x) = s f(x, u_k) in normalized time, h = 1/(N-1)"}
@@ -150,6 +154,7 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
     out["stiffness"] = stiff
     progress(f"  stiffness ({time.perf_counter() - t0:.1f} s)")
     for p, f in have.items():
+        out[p]["config"], out[p]["format"] = cfg, PARTS_FORMAT
         _write_json(f, _clean(out[p]))
     return out
 
@@ -351,6 +356,13 @@ def markdown(a: dict) -> str:
     sp = lte["interval_min_speed"]
     g3 = np.array(lte["gl3"]["per_step"])
     k3 = int(np.argmax(g3))
+    L += ["", "The principal term on the rocket field as the step is halved from h = 1/14 (relative deviation "
+          "‖est − true‖ / ‖true‖ of one step from the true state; it must fall like h):", "",
+          "| scheme | interval | " + " | ".join(f"h/{2 ** j}" if j else "h" for j in range(6)) + " |",
+          "|---|---|" + "---|" * 6]
+    for mid, per in lte["estimate_convergence"].items():
+        for k, d in per.items():
+            L.append(f"| {M.get(mid).name} | {k} | " + " | ".join(f"{v:.3f}" for v in d["relative_deviation"]) + " |")
     e3 = np.array(lte["gl3"]["estimate"])
     L += ["", f"GL3's largest one-step error is on interval {k3 + 1}, {g3[k3] / np.median(g3):.0f}× its median and "
           f"{g3[k3] / e3[k3]:.0f}× its own principal h^7 term there, so higher-order terms dominate that step. It "

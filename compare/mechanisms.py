@@ -27,7 +27,7 @@ from ocp.transcription import Transcription
 
 from .bseries import ElementaryDifferentials, principal_error
 from .replay import open_loop, through_map
-from .rkstep import rk_step
+from .rkstep import fine_flow, rk_step
 
 
 GROUPS = {"m": slice(0, 1), "r": IR, "v": slice(4, 7), "q": slice(7, 11), "omega": slice(11, 14)}
@@ -93,6 +93,24 @@ def local_errors(field: Field, method, U, s, h: float, X_true: np.ndarray) -> di
         deltas[k] = x1 - X_true[k + 1]
         ests[k] = principal_error(method, field.g, X_true[k], h, field.diffs, params=(U[k], s))
     return {"delta": deltas, "estimate": ests, "M": Ms, "order": rk_order(method)}
+
+
+def estimate_convergence(field: Field, method, x, u, s, h: float, halvings: int = 5) -> dict:
+    """||estimate - true|| / ||true|| of one step from x as h is halved: it must fall like h (the first
+    neglected B-series order) if the elementary differentials are right; its size at the mesh's own h says
+    how far that step is from the asymptotic regime."""
+    import casadi as ca
+
+    xs = ca.SX.sym("x", NX)
+    g = ca.Function("g", [xs], [field.g(xs, u, s)])
+    hs, dev = [], []
+    for j in range(halvings + 1):
+        hj = h / 2 ** j
+        d = rk_step(method, g, x, hj) - fine_flow(g, x, hj, substeps=32)
+        e = principal_error(method, field.g, x, hj, field.diffs, params=(u, s))
+        hs.append(hj)
+        dev.append(float(np.linalg.norm(e - d) / np.linalg.norm(d)))
+    return {"h": hs, "relative_deviation": dev}
 
 
 def lte_record(le: dict) -> dict:

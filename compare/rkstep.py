@@ -3,10 +3,11 @@
 Used by the mechanism analysis (per-step local error, global-error linearization) and its tests, so that
 a step can start from any state (the reference state of each node) without building a transcription.
 The map is the same as the transcription's (tests hold the two together): stage slopes K_i = g(Y_i),
-Y_i = x + h sum_j a_ij K_j, solved by Newton's method on all stages at once (explicit tableaux converge in
-one pass because the Newton matrix is then block lower triangular with identity diagonal).
+Y_i = x + h sum_j a_ij K_j, computed in order for explicit tableaux and by Newton's method on all stages at
+once otherwise.
 
-`g` is a CasADi Function x -> g(x) (the held control and the dilation s are baked in by the caller).
+`g` is a callable x -> g(x) (a CasADi Function of x alone, or a closure that holds the control and the
+dilation s); `dg` its Jacobian, built by AD when g is a CasADi Function and dg is not given.
 """
 from __future__ import annotations
 
