@@ -244,7 +244,7 @@ def claims(a: dict) -> list:
             f"Optim {'✓' if p['optim'] else '×'} projected, {'✓' if u['optim'] else '×'} unprojected",
             bool(p["optim"] and not u["optim"]))
         add("proj-lobatto-2.6x", "Projection gives a 2.6× lower objective for Lobatto IIIA", "2.6×",
-            "; ".join(f"{k} {v:.4g}×" for k, v in shown.items()) + " (unprojected / projected)",
+            "; ".join(f"{k} {v:.5g}×" for k, v in shown.items()) + " (unprojected / projected)",
             bool(near), ("quantities within [2.0, 3.2]×: " + ", ".join(near)) if near else
             "no measured quantity shows 2.6×; the objective (m_N) differs by "
             f"{abs(u['m_final'] - p['m_final']):.2e}")
