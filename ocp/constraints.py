@@ -51,10 +51,27 @@ def _sumsq(v, idx):
     return sum(v[i] * v[i] for i in idx)
 
 
+# The glide-slope cone has its apex at the landing site p.r_final, not at the origin: a diverted target
+# (Problem.with_target) moves the cone with it. A zero site component is not subtracted at all, so the
+# nominal problem (site at the origin) keeps exactly the expressions it always had.
+def _rel(x, i, p):
+    """Position component x[i] (i = 1, 2, 3) measured from the landing site."""
+    c = p.r_final[i - 1]
+    return x[i] if c == 0.0 else x[i] - c
+
+
+def _cvx_glide_slope(x, p):
+    site = np.asarray(p.r_final, float)
+    if not np.any(site):
+        return [cp.norm(x[2:4]) <= _tan(p.glide_slope_deg) * x[1]]
+    return [cp.norm(x[2:4] - site[1:]) <= _tan(p.glide_slope_deg) * (x[1] - site[0])]
+
+
 # --- numpy: the paper's g_d (feasible where <= 0) --------------------------------------------------
 _RESIDUAL = {
     "dry_mass": lambda x, u, s, p: p.m_dry - x[0],
-    "glide_slope": lambda x, u, s, p: math.hypot(x[2], x[3]) - x[1] * _tan(p.glide_slope_deg),
+    "glide_slope": lambda x, u, s, p: (math.hypot(_rel(x, 2, p), _rel(x, 3, p))
+                                       - _rel(x, 1, p) * _tan(p.glide_slope_deg)),
     "tilt": lambda x, u, s, p: math.hypot(x[7], x[8]) - math.sin(math.radians(p.tilt_max_deg) / 2),
     "angular_rate": lambda x, u, s, p: float(np.linalg.norm(x[11:14])) - p.omega_max,
     "thrust_max": lambda x, u, s, p: float(np.linalg.norm(u)) - p.T_max,
@@ -68,9 +85,10 @@ _RESIDUAL = {
 # --- CasADi: smooth rows (expr, lb, ub) --------------------------------------------------------------
 _CASADI = {
     "dry_mass": lambda x, u, s, p: [(x[0], p.m_dry, INF)],
-    # |r_yz| <= r_x tan(gs)  <=>  r_x >= 0 and r_x^2 tan^2 - |r_yz|^2 >= 0
-    "glide_slope": lambda x, u, s, p: [(x[1], 0.0, INF),
-                                       (x[1] * x[1] * _tan(p.glide_slope_deg) ** 2 - _sumsq(x, (2, 3)), 0.0, INF)],
+    # |r_yz - site_yz| <= (r_x - site_x) tan(gs)  <=>  r_x - site_x >= 0 and (r_x - site_x)^2 tan^2 - |..|^2 >= 0
+    "glide_slope": lambda x, u, s, p: [(_rel(x, 1, p), 0.0, INF),
+                                       (_rel(x, 1, p) * _rel(x, 1, p) * _tan(p.glide_slope_deg) ** 2
+                                        - _rel(x, 2, p) * _rel(x, 2, p) - _rel(x, 3, p) * _rel(x, 3, p), 0.0, INF)],
     "tilt": lambda x, u, s, p: [(_sumsq(x, (7, 8)), -INF, math.sin(math.radians(p.tilt_max_deg) / 2) ** 2)],
     "angular_rate": lambda x, u, s, p: [(_sumsq(x, (11, 12, 13)), -INF, p.omega_max ** 2)],
     "thrust_max": lambda x, u, s, p: [(_sumsq(u, (0, 1, 2)), -INF, p.T_max ** 2)],
@@ -93,7 +111,7 @@ def _cvx_thrust_min(x, u, s, p, ref):
 
 _CVXPY = {
     "dry_mass": lambda x, u, s, p, ref: [x[0] >= p.m_dry],
-    "glide_slope": lambda x, u, s, p, ref: [cp.norm(x[2:4]) <= _tan(p.glide_slope_deg) * x[1]],
+    "glide_slope": lambda x, u, s, p, ref: _cvx_glide_slope(x, p),
     "tilt": lambda x, u, s, p, ref: [cp.norm(x[7:9]) <= math.sin(math.radians(p.tilt_max_deg) / 2)],
     "angular_rate": lambda x, u, s, p, ref: [cp.norm(x[11:14]) <= p.omega_max],
     "thrust_max": lambda x, u, s, p, ref: [cp.norm(u) <= p.T_max],

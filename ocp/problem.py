@@ -82,7 +82,8 @@ class Problem:
         return {i: v for i, v in enumerate(self.x_init)}
 
     def with_target(self, r_final) -> "Problem":
-        """The same problem with another landing site (used by the divert benchmark)."""
+        """The same problem with another landing site (used by the divert benchmark). The terminal
+        position and the glide-slope cone (apex at r_final, `ocp.constraints`) move with it."""
         return replace(self, r_final=tuple(float(v) for v in r_final))
 
     def to_dict(self) -> dict:
