@@ -14,6 +14,7 @@ from ocp.solver import Solver
 REGISTRY = {
     "ipopt": "nlp.solver:IPOPT",
     "scvx": "scvx.solver:SCVX",
+    "fatrop": "nlp.fatrop:FATROP",
 }
 
 

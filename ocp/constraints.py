@@ -88,7 +88,7 @@ _CASADI = {
     # |r_yz - site_yz| <= (r_x - site_x) tan(gs)  <=>  r_x - site_x >= 0 and (r_x - site_x)^2 tan^2 - |..|^2 >= 0
     "glide_slope": lambda x, u, s, p: [(_rel(x, 1, p), 0.0, INF),
                                        (_rel(x, 1, p) * _rel(x, 1, p) * _tan(p.glide_slope_deg) ** 2
-                                        - _rel(x, 2, p) * _rel(x, 2, p) - _rel(x, 3, p) * _rel(x, 3, p), 0.0, INF)],
+                                        - sum(_rel(x, i, p) * _rel(x, i, p) for i in (2, 3)), 0.0, INF)],
     "tilt": lambda x, u, s, p: [(_sumsq(x, (7, 8)), -INF, math.sin(math.radians(p.tilt_max_deg) / 2) ** 2)],
     "angular_rate": lambda x, u, s, p: [(_sumsq(x, (11, 12, 13)), -INF, p.omega_max ** 2)],
     "thrust_max": lambda x, u, s, p: [(_sumsq(u, (0, 1, 2)), -INF, p.T_max ** 2)],

@@ -1,0 +1,297 @@
+"""`python -m compare divert`: the lateral-divert feasibility benchmark (paper Sec. V-C) under several
+solvers.
+
+For every site of `configs/divert.toml` (a landing target moved across range), every scheme and every
+solver: the feasibility problem (zero objective) from the one default guess. Per case: the transcription
+build and the solver's cold solve (which builds its solver objects) apart, then warm repeats of the same
+solve (median, min, max of the solve's wall time, split into function/derivative evaluation and the rest
+from the Solution's shared statistics), iterations, status, t_f and the open-loop landing error
+eps_OL = |r_OL(t_f) - r_site| (controls replayed through the continuous dynamics).
+
+Each case is written to `<out>/cases/<site>_<method>_<solver>.json` when it finishes (atomic rename) and
+reused by a rerun unless `--force`; `divert.json`, `divert.md` and the figures are rebuilt from the case
+files every run.
+"""
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from ocp import methods as M
+from ocp.config import ConfigError, config_path, load_toml, number
+from ocp.problem import IR, straight_line_guess
+from ocp.solution import versions
+from ocp.transcription import Transcription
+
+from . import solvers
+from .replay import open_loop
+from .validate import load_validation
+
+COMMAND = "divert"
+HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or more solvers"
+
+ROW_KEYS = ("site", "distance", "method", "solver", "status", "feasible", "iterations", "wall_s", "eval_s",
+            "other_s", "eps_ol", "t_final")
+
+
+# --- configuration ------------------------------------------------------------------------------
+def load_divert(path: str = "divert.toml") -> dict:
+    d = load_toml(config_path(path))
+    dist = d.get("sites", {}).get("distances")
+    if not isinstance(dist, list) or not dist:
+        raise ConfigError(f"config key 'sites.distances' in {path} must be a non-empty list of numbers")
+    for i, _ in enumerate(dist):
+        number({"v": dist[i]}, "v", 0.0)  # finite, >= 0
+    if sorted(dist) != dist or len(set(dist)) != len(dist):
+        raise ConfigError(f"config key 'sites.distances' in {path} must be strictly increasing, got {dist}")
+    out = {
+        "sites": [{"site": f"D{i + 1}", "distance": float(v)} for i, v in enumerate(dist)],
+        "guess_s": number(d, "guess.s", 0.0, lo_open=True),
+        "guess_lateral_thrust": number(d, "guess.lateral_thrust"),
+        "repeats": number(d, "timing.repeats", 1, 1000, integer=True),
+        "limit": {k: d.get("limit", {}).get(k) for k in ("method", "solver")},
+    }
+    for key in ("lo", "hi", "tol"):
+        out["limit"][key] = number(d, f"limit.{key}", 0.0, lo_open=(key == "tol"))
+    if out["limit"]["lo"] >= out["limit"]["hi"]:
+        raise ConfigError(f"config key 'limit.lo' must be below 'limit.hi' in {path}")
+    st = d.get("study", {})
+    for key, allowed in (("methods", M.ALL_IDS), ("solvers", solvers.names()), ("scaling_methods", M.ALL_IDS)):
+        vals = st.get(key)
+        if not isinstance(vals, list) or not vals or any(v not in allowed for v in vals):
+            raise ConfigError(f"config key 'study.{key}' in {path} must be a non-empty list from {', '.join(allowed)}")
+        out[key] = list(vals)
+    tm = st.get("trajectory_method")
+    if tm not in M.ALL_IDS:
+        raise ConfigError(f"config key 'study.trajectory_method' = {tm!r} must be one of {', '.join(M.ALL_IDS)}")
+    out["trajectory_method"] = tm
+    if out["limit"]["method"] not in M.ALL_IDS or out["limit"]["solver"] not in solvers.names():
+        raise ConfigError(f"config keys 'limit.method' / 'limit.solver' in {path} must name a scheme and a solver")
+    return out
+
+
+def site_problem(problem, distance: float):
+    """The problem with its landing site moved `distance` across range (inertial +z) from the nominal site."""
+    r = np.array(problem.r_final, float)
+    r[2] += float(distance)
+    return problem.with_target(r)
+
+
+def default_guess(problem, cfg: dict):
+    """The one start: straight line to the site, t_f = guess.s, lateral thrust toward the site (+z)."""
+    side = math.copysign(1.0, problem.r_final[2]) if problem.r_final[2] != 0.0 else 1.0
+    return straight_line_guess(problem, cfg["guess_s"], lateral_thrust=side * cfg["guess_lateral_thrust"])
+
+
+# --- one case -----------------------------------------------------------------------------------------
+def eps_ol_to_site(problem, U, s, vcfg: dict):
+    """|r_OL(t_f) - r_site|: the controls replayed through the continuous dynamics from x_init."""
+    if not (np.all(np.isfinite(U)) and np.isfinite(s) and s > 0):
+        return None, None
+    try:
+        rep = open_loop(problem, U, s, rtol=vcfg["replay_rtol"], atol=vcfg["replay_atol"])
+    except Exception:  # a replay that cannot be integrated has no landing error
+        return None, None
+    return float(np.linalg.norm(rep.r_final - np.array(problem.r_final))), rep
+
+
+def run_case(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg: dict, repeats: int) -> dict:
+    p = site_problem(problem, site["distance"])
+    solver = solvers.get(solver_name)
+    opts = solver.load_options()
+    rec = {"site": site["site"], "distance": site["distance"], "method": method, "solver": solver_name,
+           "r_site": list(p.r_final), "guess": {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}}
+    t0 = time.perf_counter()
+    tr = Transcription(p, method, objective="feasibility")
+    rec["transcription_build_s"] = time.perf_counter() - t0
+    guess = default_guess(p, cfg)
+    t0 = time.perf_counter()
+    cold = solver.solve(tr, guess, opts)
+    rec["cold_s"] = time.perf_counter() - t0
+    rec["build_s"] = cold.stats.get("build_s", 0.0)
+    if cold.status.startswith("structure:"):  # the solver cannot take this scheme: nothing to time
+        sols = []
+    else:
+        n = repeats if cold.success else 1
+        sols = [solver.solve(tr, guess, opts) for _ in range(n)]
+    last = sols[-1] if sols else cold
+    walls = [s.stats["wall_s"] for s in sols]
+    evals = [s.stats["eval_s"] for s in sols]
+    others = [s.stats["other_s"] for s in sols]
+    med = (lambda v: float(statistics.median(v)) if v else None)
+    eps, _ = eps_ol_to_site(p, last.U, last.s, vcfg)
+    rec.update({
+        "status": last.status, "feasible": bool(last.success), "iterations": int(last.stats.get("iterations", 0)),
+        "iterations_per_repeat": [int(s.stats.get("iterations", 0)) for s in sols],
+        "repeats": len(sols), "wall_s": med(walls), "wall_min_s": min(walls) if walls else None,
+        "wall_max_s": max(walls) if walls else None, "eval_s": med(evals), "other_s": med(others),
+        "eval_min_s": min(evals) if evals else None, "eval_max_s": max(evals) if evals else None,
+        "eps_ol": eps, "t_final": float(last.t_final) if np.isfinite(last.t_final) else None,
+        "max_violation": last.stats.get("max_violation"),
+        "vars": int(tr.n_z),
+        "X": last.X.tolist(), "U": last.U.tolist(), "s": float(last.s) if np.isfinite(last.s) else None,
+        "solver_stats": {k: v for k, v in last.stats.items() if k in ("structure", "phases", "fatrop")},
+        "options": opts, "problem": p.to_dict(), "versions": versions(),
+    })
+    return _clean(rec)
+
+
+def _clean(v):
+    if isinstance(v, dict):
+        return {k: _clean(w) for k, w in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(w) for w in v]
+    if isinstance(v, (np.floating, np.integer)):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def case_path(out: Path, site: str, method: str, solver: str) -> Path:
+    return Path(out) / "cases" / f"{site}_{method}_{solver}.json"
+
+
+def write_json(path: Path, data) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=1)
+    tmp.replace(path)
+
+
+def _reusable(rec: dict, site: dict, cfg: dict) -> bool:
+    return (rec.get("distance") == site["distance"]
+            and rec.get("guess") == {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}
+            and "status" in rec)
+
+
+def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: int, force: bool = False,
+          progress=print) -> list:
+    """Every (site, method, solver) case, reused from `out/cases` unless `force`. Returns the records."""
+    vcfg = load_validation()
+    records = []
+    for site in sites:
+        for method in methods:
+            for name in solver_names:
+                path = case_path(out, site["site"], method, name)
+                if path.is_file() and not force:
+                    rec = json.loads(path.read_text())
+                    if _reusable(rec, site, cfg):
+                        records.append(rec)
+                        continue
+                try:
+                    rec = run_case(problem, site, method, name, cfg, vcfg, repeats)
+                except Exception as exc:  # a bug or a crash is recorded, never lost
+                    rec = {"site": site["site"], "distance": site["distance"], "method": method, "solver": name,
+                           "status": f"exception: {exc}", "feasible": False, "traceback": traceback.format_exc()}
+                write_json(path, rec)
+                records.append(rec)
+                progress(f"  {site['site']} ({site['distance']:g}) {method:12s} {name:7s} {rec['status'][:40]:40s} "
+                         f"it={rec.get('iterations')} wall={_fmt(rec.get('wall_s'))} eps_ol={_fmt(rec.get('eps_ol'))}")
+    return records
+
+
+def _fmt(v):
+    return "-" if v is None else f"{v:.3g}"
+
+
+def rows(records: list) -> list:
+    """The divert.json rows: the fixed keys plus the timing spread and the repeat count."""
+    out = []
+    for r in records:
+        row = {k: r.get(k) for k in ROW_KEYS}
+        row.update({k: r.get(k) for k in ("wall_min_s", "wall_max_s", "build_s", "transcription_build_s",
+                                          "repeats", "max_violation", "vars")})
+        out.append(row)
+    return out
+
+
+# --- the feasibility limit ----------------------------------------------------------------------------
+def feasibility_limit(problem, cfg: dict, progress=print) -> dict:
+    """Bisection on the cross-range distance: feasible = the limit solver converges from the default guess."""
+    lim = cfg["limit"]
+    solver = solvers.get(lim["solver"])
+    opts = solver.load_options()
+    lo, hi, steps = lim["lo"], lim["hi"], []
+
+    def feasible(d):
+        p = site_problem(problem, d)
+        try:
+            tr = Transcription(p, lim["method"], objective="feasibility")
+        except ValueError as exc:  # the site violates a path constraint at the fixed initial state
+            steps.append({"distance": d, "status": f"rejected: {exc}", "feasible": False})
+            return False
+        sol = solver.solve(tr, default_guess(p, cfg), opts)
+        steps.append({"distance": d, "status": sol.status, "feasible": bool(sol.success),
+                      "iterations": sol.stats.get("iterations"), "t_final": sol.t_final if sol.success else None})
+        progress(f"  limit: d = {d:.4f}: {sol.status} ({sol.stats.get('iterations')} iterations)")
+        return bool(sol.success)
+
+    if not feasible(lo):
+        raise RuntimeError(f"limit.lo = {lo} is not feasible; lower it")
+    if feasible(hi):
+        raise RuntimeError(f"limit.hi = {hi} is feasible; raise it")
+    while hi - lo > lim["tol"]:
+        mid = 0.5 * (lo + hi)
+        if feasible(mid):
+            lo = mid
+        else:
+            hi = mid
+    return {"method": lim["method"], "solver": lim["solver"], "last_feasible": lo, "first_infeasible": hi,
+            "limit": 0.5 * (lo + hi), "half_width": 0.5 * (hi - lo), "steps": steps,
+            "guess": {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}, "versions": versions()}
+
+
+# --- CLI ------------------------------------------------------------------------------------------------
+def add_arguments(p, csv) -> None:
+    p.add_argument("--solver", type=csv("solver", solvers.names()), default=None,
+                   help="comma-separated solvers (default: configs/divert.toml study.solvers)")
+    p.add_argument("--methods", type=csv("method", M.ALL_IDS), default=None)
+    p.add_argument("--sites", type=str, default=None, help="comma-separated site names (D1..D6) to run")
+    p.add_argument("--repeats", type=int, default=None, help="warm repeats per case (default: timing.repeats)")
+    p.add_argument("--out", type=Path, default=Path("results/divert"))
+    p.add_argument("--force", action="store_true", help="solve every selected case again")
+    p.add_argument("--find-limit", action="store_true",
+                   help="bisect the feasibility limit on the distance ([limit] of configs/divert.toml) "
+                        "into <out>/limit.json, then stop")
+    p.add_argument("--no-report", action="store_true", help="run the cases only (no divert.md, figures)")
+
+
+def run(args, problem) -> int:
+    cfg = load_divert()
+    out = Path(args.out)
+    if args.find_limit:
+        res = feasibility_limit(problem, cfg)
+        write_json(out / "limit.json", res)
+        print(f"feasibility limit ({res['method']}, {res['solver']}): {res['limit']:.4f} +- {res['half_width']:.4f} "
+              f"(last feasible {res['last_feasible']:.4f}, first infeasible {res['first_infeasible']:.4f})")
+        return 0
+    repeats = cfg["repeats"] if args.repeats is None else args.repeats
+    if repeats < 1:
+        raise ValueError(f"--repeats must be >= 1, got {repeats}")
+    names = args.solver or cfg["solvers"]
+    methods = args.methods or cfg["methods"]
+    sites = cfg["sites"]
+    if args.sites:
+        want = args.sites.split(",")
+        known = [s["site"] for s in sites]
+        bad = [w for w in want if w not in known]
+        if bad:
+            raise ValueError(f"--sites: unknown site {bad[0]!r}; known: {', '.join(known)}")
+        sites = [s for s in sites if s["site"] in want]
+    print(f"divert: {len(sites)} sites x {len(methods)} schemes x {', '.join(names)}, {repeats} warm repeats")
+    sweep(problem, cfg, out, names, methods, sites, repeats, force=args.force)
+    if args.no_report:
+        return 0
+    from .divert_report import write_report
+
+    write_report(problem, cfg, out)
+    print(f"wrote {out / 'divert.md'}, {out / 'divert.json'} and the figures")
+    return 0
