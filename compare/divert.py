@@ -101,11 +101,14 @@ def eps_ol_to_site(problem, U, s, vcfg: dict):
     return float(np.linalg.norm(rep.r_final - np.array(problem.r_final))), rep
 
 
-def run_case(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg: dict, repeats: int) -> dict:
+def run_case(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg: dict, repeats: int,
+             overrides: dict | None = None) -> dict:
     p = site_problem(problem, site["distance"])
     solver = solvers.get(solver_name)
-    opts = solver.load_options()
+    overrides = dict(overrides or {})
+    opts = solver.load_options(**overrides)
     rec = {"site": site["site"], "distance": site["distance"], "method": method, "solver": solver_name,
+           "option_overrides": overrides,
            "r_site": list(p.r_final), "guess": {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}}
     t0 = time.perf_counter()
     tr = Transcription(p, method, objective="feasibility")
@@ -166,15 +169,17 @@ def write_json(path: Path, data) -> None:
     tmp.replace(path)
 
 
-def _reusable(rec: dict, site: dict, cfg: dict) -> bool:
-    return (rec.get("distance") == site["distance"]
+def _reusable(rec: dict, site: dict, cfg: dict, overrides: dict) -> bool:
+    return (rec.get("distance") == site["distance"] and rec.get("option_overrides", {}) == overrides
             and rec.get("guess") == {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}
             and "status" in rec)
 
 
 def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: int, force: bool = False,
-          progress=print) -> list:
-    """Every (site, method, solver) case, reused from `out/cases` unless `force`. Returns the records."""
+          progress=print, overrides: dict | None = None) -> list:
+    """Every (site, method, solver) case, reused from `out/cases` unless `force`. Returns the records.
+    `overrides`: solver name -> {dotted option key: value} applied to that solver's configured options."""
+    overrides = overrides or {}
     vcfg = load_validation()
     records = []
     for site in sites:
@@ -183,11 +188,11 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
                 path = case_path(out, site["site"], method, name)
                 if path.is_file() and not force:
                     rec = json.loads(path.read_text())
-                    if _reusable(rec, site, cfg):
+                    if _reusable(rec, site, cfg, overrides.get(name, {})):
                         records.append(rec)
                         continue
                 try:
-                    rec = run_case(problem, site, method, name, cfg, vcfg, repeats)
+                    rec = run_case(problem, site, method, name, cfg, vcfg, repeats, overrides.get(name))
                 except Exception as exc:  # a bug or a crash is recorded, never lost
                     rec = {"site": site["site"], "distance": site["distance"], "method": method, "solver": name,
                            "status": f"exception: {exc}", "feasible": False, "traceback": traceback.format_exc()}
@@ -262,6 +267,26 @@ def add_arguments(p, csv) -> None:
                    help="bisect the feasibility limit on the distance ([limit] of configs/divert.toml) "
                         "into <out>/limit.json, then stop")
     p.add_argument("--no-report", action="store_true", help="run the cases only (no divert.md, figures)")
+    p.add_argument("--option", action="append", default=[], metavar="SOLVER:KEY=VALUE",
+                   help="override one solver option (TOML value), e.g. ipopt:phase1.enabled=false; repeatable; "
+                        "use a separate --out, cases record their overrides")
+
+
+def parse_overrides(items) -> dict:
+    """['ipopt:phase1.enabled=false', ...] -> {'ipopt': {'phase1.enabled': False}}."""
+    import tomllib
+
+    out = {}
+    for item in items:
+        head, sep, value = item.partition("=")
+        name, colon, key = head.partition(":")
+        if not (sep and colon and key) or name not in solvers.names():
+            raise ValueError(f"--option {item!r}: expected SOLVER:KEY=VALUE with SOLVER one of {', '.join(solvers.names())}")
+        try:
+            out.setdefault(name, {})[key] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"--option {item!r}: the value is not a TOML value ({exc})") from exc
+    return out
 
 
 def run(args, problem) -> int:
@@ -286,8 +311,10 @@ def run(args, problem) -> int:
         if bad:
             raise ValueError(f"--sites: unknown site {bad[0]!r}; known: {', '.join(known)}")
         sites = [s for s in sites if s["site"] in want]
-    print(f"divert: {len(sites)} sites x {len(methods)} schemes x {', '.join(names)}, {repeats} warm repeats")
-    sweep(problem, cfg, out, names, methods, sites, repeats, force=args.force)
+    overrides = parse_overrides(args.option)
+    print(f"divert: {len(sites)} sites x {len(methods)} schemes x {', '.join(names)}, {repeats} warm repeats"
+          + (f", overrides {overrides}" if overrides else ""))
+    sweep(problem, cfg, out, names, methods, sites, repeats, force=args.force, overrides=overrides)
     if args.no_report:
         return 0
     from .divert_report import write_report

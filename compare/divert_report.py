@@ -157,12 +157,17 @@ def markdown(recs: list, problem, cfg: dict, limit: dict | None) -> str:
         L += [f"Feasibility limit ({limit['method']} + {limit['solver']}, bisection from the same guess): "
               f"{limit['limit']:.3f} +- {limit['half_width']:.3f} (last feasible {limit['last_feasible']:.4f}, first "
               f"infeasible {limit['first_infeasible']:.4f}; `results/divert/limit.json`).", ""]
+    ov = sorted({(r["solver"], k, json.dumps(v)) for r in recs for k, v in (r.get("option_overrides") or {}).items()})
+    if ov:
+        L += ["Solver options overridden for this run (`--option`): "
+              + ", ".join(f"{_label(n)} `{k} = {v}`" for n, k, v in ov) + ".", ""]
     L += [f"Timing: wall = median of the warm repeats of the solve alone ({'/'.join(map(str, reps)) or '-'} per "
           "converged case; a failed case is timed once), build apart; eval = CasADi's function/derivative "
           "timers (Ipopt, Fatrop) or linearization and assembly (SCvx); rest = the solver's own work (linear "
           "algebra, Clarabel). eps_OL = |r_OL(t_f) - r_site| with the controls replayed through the continuous "
-          "dynamics (DOP853, 1e-10). `feasible` = the solver converged to a point satisfying the discrete problem "
-          "(max violation <= 1e-7).", ""]
+          "dynamics (DOP853, 1e-10). `feasible` = the solver converged on the discrete problem (Ipopt, Fatrop: a "
+          "success status and max violation <= 1e-7; SCvx: `converged`, which includes dynamics residual <= 1e-8); "
+          "Ipopt's iterations are its two phases (L-BFGS, then exact Hessian) summed.", ""]
     L += ["## The paper's claims and ours", "", "| claim | paper (KNITRO) | " + " | ".join(_label(n) for n in names) + " |",
           "|---|---|" + "---|" * len(names)]
     for claim, paper, ours in claims(recs, problem, names):
@@ -194,12 +199,13 @@ def markdown(recs: list, problem, cfg: dict, limit: dict | None) -> str:
             L.append(f"- {m}, {_label(n)}: {why[len('structure: '):]}")
     L += ["", "## Every case", "",
           "| site | distance | scheme | solver | status | feasible | iterations | wall s (min-max) | eval s | rest s "
-          "| build s | eps_OL | t_f |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          "| build s (transcription + solver) | eps_OL | t_f |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in recs:
         spread = f"{_f(r.get('wall_s'), '.4f')} ({_f(r.get('wall_min_s'), '.4f')}-{_f(r.get('wall_max_s'), '.4f')})"
         L.append(f"| {r['site']} | {r['distance']:g} | {r['method']} | {r['solver']} | {r['status'][:60]} "
                  f"| {'yes' if r.get('feasible') else 'no'} | {r.get('iterations', '-')} | {spread} "
-                 f"| {_f(r.get('eval_s'), '.4f')} | {_f(r.get('other_s'), '.4f')} | {_f(r.get('build_s'), '.2f')} "
+                 f"| {_f(r.get('eval_s'), '.4f')} | {_f(r.get('other_s'), '.4f')} "
+                 f"| {_f(r.get('transcription_build_s'), '.2f')} + {_f(r.get('build_s'), '.2f')} "
                  f"| {_f(r.get('eps_ol'), '.2e')} | {_f(r.get('t_final'), '.3f')} |")
     return "\n".join(L) + "\n"
 
@@ -244,11 +250,14 @@ def fig_trajectories(recs, problem, method, solver_name, path: Path) -> bool:
     ax3.set_xlabel("cross-range z (nondimensional)")
     ax3.set_ylabel("down-range y (nondimensional)")
     ax3.set_zlabel("altitude x (nondimensional)")
-    ax3.set_title(f"Six divert landings, {method} + {_label(solver_name)} (lines: open-loop replay; dots: nodes)")
+    ax3.set_title(f"{len(rr)} divert landings, {method} + {_label(solver_name)}\n(lines: open-loop replay; dots: nodes)")
     ax2.set_xlabel("cross-range z (nondimensional)")
     ax2.set_ylabel("altitude x (nondimensional)")
     ax2.set_ylim(-0.3, 6.5)
-    ax2.set_title("Cross-range / altitude plane (dotted: each site's glide-slope cone, 75 deg)")
+    zmax = max(r["distance"] for r in rr)
+    ax2.set_xlim(-3.0, zmax + 3.0)
+    ax2.set_title(f"Cross-range / altitude plane\n(dotted: each site's glide-slope cone, {problem.glide_slope_deg:g} deg "
+                  "from vertical; triangles: sites)")
     ax2.legend(fontsize=8, loc="upper left")
     ax2.grid(alpha=0.3)
     fig.tight_layout()
@@ -261,7 +270,7 @@ def fig_cost(recs, path: Path) -> None:
     plt = _plt()
     names = _solver_order(recs)
     methods = [m for m in M.TABLE_ORDER if any(r["method"] == m for r in recs)]
-    fig, axes = plt.subplots(len(names), 1, figsize=(13, 3.6 * len(names)), squeeze=False)
+    fig, axes = plt.subplots(len(names), 1, figsize=(15, 3.6 * len(names)), squeeze=False)
     x = np.arange(len(methods))
     for ax, n in zip(axes[:, 0], names):
         ev, rest, it, nf, taken = [], [], [], [], []
@@ -285,14 +294,17 @@ def fig_cost(recs, path: Path) -> None:
             if not t:
                 ax.text(x[i], top * 0.02, "not taken\n(multistep)", ha="center", va="bottom", fontsize=7, rotation=90)
             else:
-                ax.text(x[i] - w / 2, ev[i] + rest[i] + top * 0.01, f"{k}/6", ha="center", va="bottom", fontsize=7)
+                n_sites = len(_get(recs, method=methods[i], solver=n))
+                ax.text(x[i] - w / 2, ev[i] + rest[i] + top * 0.01, f"{k}/{n_sites}", ha="center", va="bottom",
+                        fontsize=7)
         ax.set_xticks(x)
         ax.set_xticklabels(methods, rotation=0, fontsize=8)
         ax.set_ylim(0, top * 1.15)
-        ax.set_title(f"{_label(n)}: average over the six sites (label: sites feasible)")
+        ax.set_title(f"{_label(n)}: average over the sites of one solve from the default guess "
+                     "(label above a bar: sites feasible)")
         h1, l1 = ax.get_legend_handles_labels()
         h2, l2 = ax2.get_legend_handles_labels()
-        ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left")
+        ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left", bbox_to_anchor=(1.06, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
