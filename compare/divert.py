@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import statistics
 import time
 import traceback
@@ -109,6 +110,7 @@ def run_case(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg
     opts = solver.load_options(**overrides)
     rec = {"site": site["site"], "distance": site["distance"], "method": method, "solver": solver_name,
            "option_overrides": overrides,
+           "load_average_1min": os.getloadavg()[0],  # the machine may be shared: read timings with this
            "r_site": list(p.r_final), "guess": {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}}
     t0 = time.perf_counter()
     tr = Transcription(p, method, objective="feasibility")
@@ -319,6 +321,9 @@ def run(args, problem) -> int:
         return 0
     from .divert_report import write_report
 
-    write_report(problem, cfg, out)
+    import sys
+
+    # the command as typed: the report says how it was made
+    write_report(problem, cfg, out, command="python -m compare " + " ".join(sys.argv[1:]))
     print(f"wrote {out / 'divert.md'}, {out / 'divert.json'} and the figures")
     return 0
