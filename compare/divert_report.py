@@ -36,6 +36,13 @@ def _label(name):
     return solvers.get(name).label
 
 
+def _title(recs, name):
+    """The solver's label, with any `--option` overrides of this run (so a figure says what it shows)."""
+    ov = sorted({f"{k}={json.dumps(v)}" for r in recs if r["solver"] == name
+                 for k, v in (r.get("option_overrides") or {}).items()})
+    return _label(name) + (f" ({', '.join(ov)})" if ov else "")
+
+
 def _get(recs, site=None, method=None, solver=None):
     return [r for r in recs if (site is None or r["site"] == site) and (method is None or r["method"] == method)
             and (solver is None or r["solver"] == solver)]
@@ -284,7 +291,7 @@ def fig_trajectories(recs, problem, method, solver_name, path: Path) -> bool:
     ax3.set_xlabel("cross-range z (nondimensional)")
     ax3.set_ylabel("down-range y (nondimensional)")
     ax3.set_zlabel("altitude x (nondimensional)")
-    ax3.set_title(f"{len(rr)} divert landings, {method} + {_label(solver_name)}\n(lines: open-loop replay; dots: nodes)")
+    ax3.set_title(f"{len(rr)} divert landings, {method} + {_title(recs, solver_name)}\n(lines: open-loop replay; dots: nodes)")
     ax2.set_xlabel("cross-range z (nondimensional)")
     ax2.set_ylabel("altitude x (nondimensional)")
     ax2.set_ylim(-0.3, 6.5)
@@ -334,7 +341,7 @@ def fig_cost(recs, path: Path) -> None:
         ax.set_xticks(x)
         ax.set_xticklabels(methods, rotation=0, fontsize=8)
         ax.set_ylim(0, top * 1.15)
-        ax.set_title(f"{_label(n)}: average over the sites of one solve from the default guess "
+        ax.set_title(f"{_title(recs, n)}: average over the sites of one solve from the default guess "
                      "(label above a bar: sites feasible)")
         h1, l1 = ax.get_legend_handles_labels()
         h2, l2 = ax2.get_legend_handles_labels()
@@ -367,7 +374,7 @@ def fig_scaling(recs, methods, path: Path) -> None:
                 ax.plot([r["distance"] for r in bad], [r["wall_s"] for r in bad], "x", color="k", ms=9)
         ax.set_yscale("log")
         ax.set_xlabel("divert distance (nondimensional)")
-        ax.set_title(_label(n))
+        ax.set_title(_title(recs, n))
         ax.grid(alpha=0.3, which="both")
     axes[0][0].set_ylabel("wall time per solve, median (s)\n(bars: min-max; x: not feasible)")
     axes[0][0].legend(fontsize=8)
