@@ -32,7 +32,7 @@ import importlib
 from . import solvers
 
 # Subcommands defined in their own modules (see the module docstring).
-PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert")
+PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp")
 SUBCOMMANDS = ("methods", "reference", "study")
 
 

@@ -72,16 +72,18 @@ class _StagePlan:
 
 class Transcription:
     def __init__(self, problem: Problem, method, lifting: str = "paper", project_quaternion: bool = False,
-                 objective: str = "min-fuel"):
+                 objective="min-fuel"):
         if lifting not in LIFTINGS:
             raise ValueError(f"lifting must be one of {LIFTINGS}, got {lifting!r}")
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        # A callable objective(transcription) -> SX scalar (to minimize) is a custom objective: tests of the
+        # solvers' models use quadratic ones.
+        if not callable(objective) and objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES} or a callable, got {objective!r}")
         self.problem = problem
         self.method = M.get(method) if isinstance(method, str) else method
         self.lifting = lifting
         self.project_quaternion = bool(project_quaternion)
-        self.objective_name = objective
+        self.objective_name = getattr(objective, "__name__", "custom") if callable(objective) else objective
         p = problem
         N, K = p.nodes, p.intervals
         self.N, self.K = N, K
@@ -179,7 +181,10 @@ class Transcription:
 
         # --- objective -------------------------------------------------------------------------
         m_N = X[N - 1][0]
-        self.f = {"min-fuel": -m_N, "max-fuel": m_N, "feasibility": ca.SX(0)}[objective]
+        if callable(objective):
+            self.f = objective(self)
+        else:
+            self.f = {"min-fuel": -m_N, "max-fuel": m_N, "feasibility": ca.SX(0)}[objective]
         self._functions = {}
 
     # ------------------------------------------------------------------------------------------

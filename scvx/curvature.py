@@ -28,15 +28,20 @@ import casadi as ca
 import numpy as np
 
 
-def psd_clip(B: np.ndarray, tol: float = 0.0) -> np.ndarray:
-    """The nearest symmetric PSD matrix to B (Frobenius norm): eigenvalues below `tol` clipped to 0.
+# Eigenvalues above -ROUNDOFF * max|eigenvalue| are round-off of a PSD block (a rank-deficient J^T J has
+# them), not negative curvature.
+ROUNDOFF = 1e-12
 
-    A block whose smallest eigenvalue is already >= -tol is returned unchanged (symmetrized only)."""
+
+def psd_clip(B: np.ndarray) -> np.ndarray:
+    """The nearest symmetric PSD matrix to B (Frobenius norm): negative eigenvalues clipped to 0.
+
+    A block that is PSD up to round-off is returned unchanged (symmetrized only)."""
     B = 0.5 * (B + B.T)
     w, V = np.linalg.eigh(B)
-    if w.size == 0 or w[0] >= -tol:
+    if w.size == 0 or w[0] >= -ROUNDOFF * max(1.0, float(np.max(np.abs(w)))):
         return B
-    w = np.where(w > tol, w, 0.0)
+    w = np.where(w > 0.0, w, 0.0)
     return (V * w) @ V.T
 
 

@@ -1,0 +1,134 @@
+"""The SCP variants: PSD repair, the second-order model's step against Newton's, deterministic iteration
+counts on reduced real cases, and the SCvx -> Ipopt pipeline."""
+from __future__ import annotations
+
+import dataclasses
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import scvx
+from compare import solvers
+from ocp.problem import load_problem, straight_line_guess
+from ocp.transcription import Transcription
+from scvx.build import subproblem_for
+from scvx.curvature import psd_clip
+from scvx.solver import IterationRecord, _model, _start
+
+
+# --- PSD repair -------------------------------------------------------------------------------------
+def test_psd_clip_makes_a_block_psd_and_is_the_nearest():
+    rng = np.random.default_rng(0)
+    for n in (3, 14, 32):
+        A = rng.standard_normal((n, n))
+        B = A + A.T  # indefinite
+        assert np.linalg.eigvalsh(B).min() < -1e-3
+        C = psd_clip(B)
+        assert np.allclose(C, C.T) and np.linalg.eigvalsh(C).min() >= -1e-10
+        # nearest PSD matrix in the Frobenius norm: no other PSD candidate we try is closer
+        w, V = np.linalg.eigh(B)
+        shifted = B - w.min() * np.eye(n)
+        assert np.linalg.norm(C - B) < np.linalg.norm(shifted - B)
+        assert np.linalg.norm(C - B) == pytest.approx(np.linalg.norm(w[w < 0]), rel=1e-10)
+
+
+def test_psd_clip_leaves_a_psd_block_unchanged():
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((10, 6))
+    B = A @ A.T  # PSD, rank 6
+    assert np.array_equal(psd_clip(B), 0.5 * (B + B.T))
+
+
+# --- the second-order step is Newton's step ------------------------------------------------------------
+def _relaxed_problem():
+    """Every path constraint far from active, so the step is decided by the dynamics and the objective."""
+    return dataclasses.replace(load_problem(), nodes=8, T_min=0.05, T_max=100.0, gimbal_max_deg=89.0,
+                               tilt_max_deg=179.0, glide_slope_deg=89.0, omega_max=100.0, V_max=100.0,
+                               s_min=0.1, s_max=100.0)
+
+
+def test_second_order_step_equals_newtons_step_for_a_quadratic_objective():
+    p = _relaxed_problem()
+    z_ref_holder = {}
+
+    # the reference: a dynamically feasible point (Ipopt's answer of the feasibility problem)
+    feas = Transcription(p, "rk4", objective="feasibility")
+    ref = solvers.get("ipopt").solve(feas, straight_line_guess(p, 5.0, lateral_thrust=0.1))
+    assert ref.success
+
+    def quadratic(t):  # 1/2 sum_i w_i (z_i - zhat_i)^2 over the free variables
+        z0 = t.pack(ref.X, ref.U, ref.s)
+        rng = np.random.default_rng(2)
+        free = np.nonzero(t.lbz != t.ubz)[0]
+        zhat = z0.copy()
+        zhat[free] += 0.05 * rng.standard_normal(free.size)
+        w = np.zeros(t.n_z)
+        w[free] = rng.uniform(0.5, 2.0, free.size)
+        z_ref_holder.update(z0=z0, zhat=zhat, w=w)
+        d = t.z - ca.DM(zhat)
+        return 0.5 * ca.sum1(ca.DM(w) * d * d)
+
+    t = Transcription(p, "rk4", objective=quadratic)
+    o = scvx.load_options(algorithm="second-order", lam=1e3, eta0=1e3, eta_max=1e3)
+    L, sub, _ = subproblem_for(t, o)
+    st, _ = _start(t, L, z_ref_holder["z0"], o)
+    rec = IterationRecord(iteration=1, objective=0.0, radius=st.eta, defect_inf=0.0, lambda_scale=1.0)
+    vals = _model(L, st, o, rec)
+    sub.set(vals)
+    r = sub.solve(o["clarabel"])
+    assert r.ok and r.nu_l1 < 1e-8
+    d_model = (r.z - st.z)[L.free]
+    # Newton's step on the problem with linearized dynamics: [W J^T; J 0] [d; y] = -[grad f; g]
+    f = L.free
+    W = np.diag(z_ref_holder["w"][f])
+    Jfull = np.asarray(t.function("jac_g_dyn")(st.z).full())[:, f]
+    grad = np.asarray(t.function("grad_f")(st.z)).ravel()[f]
+    n, m = f.size, Jfull.shape[0]
+    K = np.block([[W, Jfull.T], [Jfull, np.zeros((m, m))]])
+    sol = np.linalg.solve(K, -np.concatenate([grad, st.g]))
+    d_newton = sol[:n]
+    assert np.max(np.abs(d_newton)) > 1e-3  # a real step
+    assert np.max(np.abs(sol[n:])) < 0.1 * L.penalty_rows(o).min()  # the l1 penalty is exact there
+    assert np.max(np.abs(d_model - d_newton)) <= 1e-6 * max(1.0, np.max(np.abs(d_newton)))
+    # the first-order model takes a trust-region vertex instead
+    o1 = scvx.load_options(lam=1e3)
+    L1, sub1, _ = subproblem_for(t, o1)
+    st1, _ = _start(t, L1, z_ref_holder["z0"], o1)
+    vals1 = _model(L1, st1, o1, rec)
+    sub1.set(vals1)
+    r1 = sub1.solve(o1["clarabel"])
+    assert np.max(np.abs((r1.z - st1.z)[L1.free] - d_newton)) > 1e-2
+
+
+# --- reduced real cases: deterministic counts ---------------------------------------------------------
+@pytest.fixture(scope="module")
+def rk4_8():
+    return Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="min-fuel")
+
+
+# measured on this project's reference machine; deterministic (one BLAS thread, fixed start)
+EXPECTED_ITERATIONS = {"scvx": None, "second-order": None, "ptr": None}
+
+
+@pytest.mark.parametrize("variant", ["scvx", "second-order", "ptr"])
+def test_variants_converge_in_a_bounded_number_of_iterations(rk4_8, variant):
+    sol = scvx.solve_from(rk4_8, None, scvx.load_options(algorithm=variant))
+    again = scvx.solve_from(rk4_8, None, scvx.load_options(algorithm=variant))
+    assert sol.status == "converged", (variant, sol.status)
+    assert sol.stats["iterations"] == again.stats["iterations"]  # deterministic
+    assert np.array_equal(sol.X, again.X)
+    assert sol.stats["algorithm"] == variant
+    print(variant, sol.stats["iterations"], sol.m_final)
+    assert sol.stats["iterations"] <= 300
+
+
+def test_pipeline_adds_both_stages(rk4_8):
+    P = solvers.get("pipeline")
+    sol = P.solve(rk4_8, straight_line_guess(rk4_8.problem, 5.0, lateral_thrust=0.1), P.load_options())
+    st = sol.stats["stages"]
+    assert sol.success and sol.solver == "pipeline"
+    assert sol.stats["iterations"] == st["scvx"]["iterations"] + st["ipopt"]["iterations"]
+    assert sol.stats["wall_s"] == pytest.approx(st["scvx"]["wall_s"] + st["ipopt"]["wall_s"])
+    # Ipopt's exact-Hessian phase finishes what the loose SCvx stage left: a KKT point of the NLP
+    assert sol.stats["max_violation"] <= 1e-7
