@@ -1,20 +1,68 @@
 """The fourteen transcription schemes and the 12-stage reference, as data.
 
-A Runge-Kutta scheme is a Butcher tableau given by exact expressions (evaluated here in float64; the
-property checks evaluate the same strings exactly with sympy). A BDF scheme is its normalized multistep
-coefficients plus the rule for its first k-1 intervals. Nothing about a scheme's properties is typed in:
-`ocp.properties` computes them from these coefficients.
+A Runge-Kutta scheme is a Butcher tableau given by exact expressions. Like diffrax's ButcherTableau, it
+is an immutable value that checks itself when it is created: the strings are parsed once with sympy (no
+`eval`), the exact and the float64 arrays are kept, and the shapes, the row-sum condition A 1 = c and the
+consistency sum(b) = 1 are verified (exactly for exact tableaux, to round-off for decimal ones). A BDF
+scheme is its normalized multistep coefficients (alpha_k = 1, sum alpha = 0) plus the rule for its first
+k-1 intervals. Nothing about a scheme's properties is typed in: `ocp.properties` computes them from these
+coefficients.
 """
 from __future__ import annotations
 
-import math
+import functools
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
+import sympy
+
+# A decimal tableau (dop853, from scipy's 30-digit constants) meets A 1 = c and sum(b) = 1 to this.
+FLOAT_CONDITION_TOL = 1e-13
 
 
-def _f(expr: str) -> float:
-    return float(eval(expr, {"__builtins__": {}}, {"sqrt": math.sqrt}))
+class TableauError(ValueError):
+    """A scheme's coefficients are malformed (shape, A 1 != c, sum(b) != 1, alpha_k != 1, ...)."""
+
+
+_DECIMAL = re.compile(r"[-+]?(\d+\.\d*|\.\d+|\d+\.?)([eE][-+]?\d+)?")
+
+
+def _parse(expr: str, where: str):
+    try:
+        return _parse_cached(expr)
+    except (sympy.SympifyError, SyntaxError, TypeError) as exc:
+        raise TableauError(f"{where}: cannot parse {expr!r}") from exc
+
+
+# What a coefficient may be written with: numbers, + - * / ( ) and sqrt. sympify evaluates its input, so
+# anything else is refused before it gets there.
+_ALLOWED = re.compile(r"[0-9+\-*/(). eE]*")
+
+
+@functools.lru_cache(maxsize=None)
+def _parse_cached(expr: str):
+    if not isinstance(expr, str) or not _ALLOWED.fullmatch(expr.replace("sqrt", "")):
+        raise sympy.SympifyError(expr)
+    if "." in expr and _DECIMAL.fullmatch(expr):  # a decimal literal: exact as written (17 digits)
+        return sympy.Float(expr, 20)
+    return sympy.sympify(expr, locals={"sqrt": sympy.sqrt}, rational=False)
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _holds(expr, exact: bool, where: str, what: str) -> None:
+    """expr == 0, exactly (sympy) or to round-off."""
+    if exact:  # rationals and surds: zero iff zero to 60 significant digits (far below any rounding here)
+        ok = abs(sympy.N(expr, 60)) < 1e-50
+    else:
+        ok = abs(float(expr)) <= FLOAT_CONDITION_TOL
+    if not ok:
+        raise TableauError(f"{where}: {what} does not hold (residual {float(expr):.3e})")
 
 
 @dataclass(frozen=True)
@@ -28,27 +76,38 @@ class RungeKutta:
     # node states (see Transcription); "all" lifts every stage vector, redundant ones included.
     paper_lifting: str = "auto"
     source: str = ""
+    # derived once in __post_init__ (not compared, not hashed: they follow from the strings)
+    A_exact: sympy.Matrix = field(init=False, repr=False, compare=False)
+    b_exact: sympy.Matrix = field(init=False, repr=False, compare=False)
+    c_exact: sympy.Matrix = field(init=False, repr=False, compare=False)
+    A_float: np.ndarray = field(init=False, repr=False, compare=False)
+    b_float: np.ndarray = field(init=False, repr=False, compare=False)
+    c_float: np.ndarray = field(init=False, repr=False, compare=False)
+    exact: bool = field(init=False, repr=False, compare=False)
+    explicit: bool = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        s, where = len(self.b), f"scheme '{self.id}'"
+        if s == 0 or len(self.c) != s or len(self.A) != s or any(len(row) != s for row in self.A):
+            raise TableauError(f"{where}: A must be {s} x {s} and c of length {s} (b has {s} entries)")
+        if self.paper_lifting not in ("auto", "all"):
+            raise TableauError(f"{where}: paper_lifting must be 'auto' or 'all', got {self.paper_lifting!r}")
+        A = sympy.Matrix([[_parse(a, where) for a in row] for row in self.A])
+        b = sympy.Matrix([_parse(v, where) for v in self.b])
+        c = sympy.Matrix([_parse(v, where) for v in self.c])
+        exact = not any(e.atoms(sympy.Float) for e in (*A, *b, *c))
+        Af, bf, cf = (_frozen([[float(a) for a in A.row(i)] for i in range(s)]), _frozen([float(v) for v in b]),
+                      _frozen([float(v) for v in c]))
+        for name, val in (("A_exact", A), ("b_exact", b), ("c_exact", c), ("A_float", Af), ("b_float", bf),
+                          ("c_float", cf), ("exact", exact), ("explicit", bool(np.all(np.triu(Af) == 0.0)))):
+            object.__setattr__(self, name, val)
+        for i in range(s):
+            _holds(sum(A.row(i)) - c[i], exact, where, f"row sum of A = c at stage {i + 1}")
+        _holds(sum(b) - 1, exact, where, "sum(b) = 1")
 
     @property
     def s(self) -> int:
         return len(self.b)
-
-    @property
-    def A_float(self) -> np.ndarray:
-        return np.array([[_f(a) for a in row] for row in self.A])
-
-    @property
-    def b_float(self) -> np.ndarray:
-        return np.array([_f(v) for v in self.b])
-
-    @property
-    def c_float(self) -> np.ndarray:
-        return np.array([_f(v) for v in self.c])
-
-    @property
-    def explicit(self) -> bool:
-        A = self.A_float
-        return bool(np.all(np.triu(A) == 0.0))
 
 
 @dataclass(frozen=True)
@@ -59,16 +118,21 @@ class BDF:
     alpha: tuple  # alpha_0 .. alpha_k (alpha_k = 1) as exact expressions
     beta: str     # beta_k: sum_j alpha_j x_{n+j} = h beta_k f(x_{n+k})
     source: str = ""
-
-    @property
-    def alpha_float(self) -> np.ndarray:
-        return np.array([_f(a) for a in self.alpha])
-
-    @property
-    def beta_float(self) -> float:
-        return _f(self.beta)
+    alpha_float: np.ndarray = field(init=False, repr=False, compare=False)
+    beta_float: float = field(init=False, repr=False, compare=False)
 
     explicit = False
+
+    def __post_init__(self):
+        where = f"scheme '{self.id}'"
+        if len(self.alpha) != self.k + 1:
+            raise TableauError(f"{where}: alpha must have k + 1 = {self.k + 1} entries, got {len(self.alpha)}")
+        alpha = [_parse(a, where) for a in self.alpha]
+        beta = _parse(self.beta, where)
+        _holds(alpha[-1] - 1, True, where, "alpha_k = 1 (normalized)")
+        _holds(sum(alpha), True, where, "sum(alpha) = 0 (consistency)")
+        object.__setattr__(self, "alpha_float", _frozen([float(a) for a in alpha]))
+        object.__setattr__(self, "beta_float", float(beta))
 
 
 Z = "0"

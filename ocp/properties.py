@@ -118,18 +118,15 @@ def elementary_weight(t, A, b, c, memo=None):
 # ---------------------------------------------------------------------------------------------------------
 # Tableaux as exact sympy matrices (or float64 when the strings are float reprs).
 
-@lru_cache(maxsize=None)
 def _is_exact(method) -> bool:
-    strings = [*(a for row in method.A for a in row), *method.b, *method.c] if isinstance(method, RungeKutta) \
-        else [*method.alpha, method.beta]
-    return not any(sympy.sympify(s).atoms(sympy.Float) for s in strings)
+    if isinstance(method, RungeKutta):
+        return method.exact
+    return not any(sympy.sympify(s).atoms(sympy.Float) for s in [*method.alpha, method.beta])
 
 
-@lru_cache(maxsize=None)
 def _tableau(method: RungeKutta):
-    if _is_exact(method):
-        A = sympy.Matrix([[sympy.sympify(a) for a in row] for row in method.A])
-        return A, sympy.Matrix([sympy.sympify(v) for v in method.b]), sympy.Matrix([sympy.sympify(v) for v in method.c])
+    if method.exact:
+        return method.A_exact, method.b_exact, method.c_exact
     return method.A_float, method.b_float, method.c_float
 
 

@@ -419,3 +419,26 @@ def test_observed_convergence_rate(mid):
     assert e2 > 1e-14  # still above round-off, so the rate means something
     rate = math.log(e1 / e2) / math.log(n2 / n1)
     assert p - 0.3 <= rate <= p + 0.6, (mid, rate)
+
+
+# --- tableaux check themselves when created (ocp.methods.RungeKutta.__post_init__) ---------------------
+def test_malformed_tableaux_are_refused_at_creation():
+    from ocp.methods import BDF, RungeKutta, TableauError
+
+    with pytest.raises(TableauError, match="row sum of A = c at stage 2"):
+        RungeKutta("x", "x", (("0", "0"), ("1/3", "0")), ("1/2", "1/2"), ("0", "1/2"))
+    with pytest.raises(TableauError, match=r"sum\(b\) = 1"):
+        RungeKutta("x", "x", (("0", "0"), ("1/2", "0")), ("1/2", "1/3"), ("0", "1/2"))
+    with pytest.raises(TableauError, match="must be 2 x 2"):
+        RungeKutta("x", "x", (("0",), ("1/2", "0")), ("1/2", "1/2"), ("0", "1/2"))
+    with pytest.raises(TableauError, match="cannot parse"):
+        RungeKutta("x", "x", (("0", "0"), ("__import__('os')", "0")), ("1/2", "1/2"), ("0", "1/2"))
+    with pytest.raises(TableauError, match="consistency"):
+        BDF("x", "x", 2, ("1/3", "-1", "1"), "2/3")
+
+
+def test_tableau_arrays_are_computed_once_and_read_only():
+    m = M.get("gl2")
+    assert m.A_float is m.A_float and not m.A_float.flags.writeable
+    assert m.exact and not m.explicit and M.get("rk4").explicit and not M.get("dop853").exact
+    assert m.A_exact[0, 1] == sympy.Rational(1, 4) - sympy.sqrt(3) / 6
