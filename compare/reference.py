@@ -12,7 +12,7 @@ import numpy as np
 from ocp.config import config_path, load_toml, number
 from ocp.transcription import Transcription
 
-from .validate import state_distance
+from .validate import relative_gap, state_distance
 
 
 def reference_config(path: str = "study.toml") -> dict:
@@ -36,7 +36,7 @@ def compute_reference(problem, objective: str, solve, solver_name: str, cfg: dic
                  f"t_f = {sol.t_final:.4f} ({time.perf_counter() - t0:.1f} s)")
         sols[mid] = sol
     a, b = (sols[m] for m in cfg["methods"][:2])
-    gap = abs(a.objective - b.objective) / max(abs(b.objective), 1e-12)
+    gap = relative_gap(a.objective, b.objective)
     dist = state_distance(a.X, a.U, b.X, b.U)
     agreed = bool(a.success and b.success and gap <= cfg["agree_objective_rtol"] and dist <= cfg["agree_state_tol"])
     prim = sols[cfg["primary"]]

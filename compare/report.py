@@ -11,7 +11,7 @@ from ocp import properties as P
 from ocp.transcription import Transcription
 
 from . import paper
-from .validate import same_point, state_distance
+from .validate import relative_gap, same_point, state_distance
 
 
 def _yn(v) -> str:
@@ -191,7 +191,7 @@ def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
                 if a.get("success") and b.get("success"):
                     sa, sb = a["solution"], b["solution"]
                     dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
-                    gap = abs(a["objective_value"] - b["objective_value"]) / max(abs(a["objective_value"]), 1e-12)
+                    gap = relative_gap(b["objective_value"], a["objective_value"])
                     same = _yn(same_point(gap, dist, tol))
                 sames.append(same)
                 dists.append(_e(dist))

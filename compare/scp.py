@@ -24,7 +24,7 @@ from ocp.transcription import Transcription
 
 from . import solvers
 from .study import _write_json
-from .validate import load_validation, same_point, state_distance
+from .validate import load_validation, relative_gap, same_point, state_distance
 
 COMMAND = "scp"
 HELP = "the SCP variants (scvx, ptr, second-order) side by side: converged starts, iterations, time, same point as Ipopt"
@@ -69,7 +69,7 @@ def _against_ipopt(out, rec, vcfg) -> dict:
         return {"same_as_ipopt": None, "ipopt_objective": ip.get("objective_value"), "node_distance_to_ipopt": None}
     sol = ip["solution"]
     dist = state_distance(np.array(rec["best_X"]), np.array(rec["best_U"]), np.array(sol["X"]), np.array(sol["U"]))
-    gap = abs(rec["best_objective"] - ip["objective_value"]) / max(abs(ip["objective_value"]), 1e-12)
+    gap = relative_gap(rec["best_objective"], ip["objective_value"])
     return {"same_as_ipopt": same_point(gap, dist, vcfg), "ipopt_objective": ip["objective_value"],
             "objective_gap_to_ipopt": gap, "node_distance_to_ipopt": dist}
 

@@ -11,14 +11,16 @@ import numpy as np
 
 from ocp.config import config_path, load_toml, number
 from ocp.constraints import max_violation
-from ocp.problem import Problem
+from ocp.problem import IQ, IR, IV, IW, Problem
 from ocp.solution import Solution
+
+from ocp.map_replay import NEWTON_MAX_ITER, NEWTON_TOL
 
 from .replay import eps_ol, quaternion_drift, through_map
 
 # z -> -z reflection. The problem is symmetric under it; minimizers come in mirror pairs.
 _MIRROR_X = np.ones(14)
-_MIRROR_X[[3, 6, 7, 8, 11, 12]] = -1.0   # r_z, v_z, q1, q2, omega_x, omega_y
+_MIRROR_X[[IR.start + 2, IV.start + 2, IQ.start, IQ.start + 1, IW.start, IW.start + 1]] = -1.0  # r_z, v_z, q1, q2, w_x, w_y
 _MIRROR_U = np.array([1.0, 1.0, -1.0])   # T_z
 
 
@@ -30,7 +32,14 @@ def load_validation(path: str = "study.toml") -> dict:
         out[key] = number(d, f"validation.{key}", 0.0, 1.0, lo_open=True)
     for key in ("replay_rtol", "replay_atol"):
         out[key] = number(d, f"validation.{key}", 0.0, 1e-6, lo_open=True)
+    out["map_newton_tol"] = number(d, "validation.map_newton_tol", 0.0, 1e-6, lo_open=True)
+    out["map_newton_max_iter"] = number(d, "validation.map_newton_max_iter", 1, 1000, integer=True)
     return out
+
+
+def relative_gap(a: float, reference: float) -> float:
+    """|a - reference| / |reference| (guarded at 1e-12): the one relative objective gap of every check."""
+    return float(abs(a - reference) / max(abs(reference), 1e-12))
 
 
 def canonical(X: np.ndarray, U: np.ndarray):
@@ -72,7 +81,7 @@ def _ref_ol_mark(eps, cfg: dict) -> bool:
 
 
 def _gap_and_distance(a: Solution, X, U, J) -> tuple[float, float]:
-    gap = abs(a.objective - J) / max(abs(J), 1e-12)
+    gap = relative_gap(a.objective, J)
     return float(gap), state_distance(a.X, a.U, X, U)
 
 
@@ -132,10 +141,11 @@ def ref_open_loop(transcription, ref: dict, cfg: dict) -> dict:
     """Ref OL: the best-known controls through this scheme's own discrete map."""
     U, s = np.array(ref["U"]), float(ref["s"])
     try:
-        rep = through_map(transcription, U, s)
+        rep = through_map(transcription, U, s, tol=cfg.get("map_newton_tol", NEWTON_TOL),
+                          max_newton=cfg.get("map_newton_max_iter", NEWTON_MAX_ITER))
     except Exception as exc:  # a map that cannot even be propagated fails the test, with the reason
         return {"ref_ol": False, "eps_ref_ol": None, "ref_ol_error": str(exc)}
-    r_ref = np.array(ref["X"])[-1, 1:4]
-    eps = float(np.linalg.norm(rep.X_nodes[-1, 1:4] - r_ref))
+    r_ref = np.array(ref["X"])[-1, IR]
+    eps = float(np.linalg.norm(rep.X_nodes[-1, IR] - r_ref))
     return {"ref_ol": _ref_ol_mark(eps, cfg), "eps_ref_ol": eps,
             "ref_map_qnorm_drift_max": float(np.max(np.abs(quaternion_drift(rep.X_nodes))))}

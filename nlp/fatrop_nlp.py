@@ -30,6 +30,7 @@ import numpy as np
 
 from ocp import methods as M
 from ocp.problem import NU, NX
+from ocp.constraints import Placement
 
 
 class FatropStructureError(ValueError):
@@ -109,8 +110,8 @@ class FatropNLP:
         for con, site in tr.path_sites:
             if con.bound_index is not None:
                 continue
-            n = len(con.casadi(xs if con.where == "node" else None, us if con.where == "control" else None, ss, p))
-            path_stage += [site if con.where in ("node", "control") else 0] * n
+            n = len(con.casadi(xs if con.where is Placement.NODE else None, us if con.where is Placement.CONTROL else None, ss, p))
+            path_stage += [site if con.where in (Placement.NODE, Placement.CONTROL) else 0] * n
         if len(path_stage) != tr.n_path:
             raise AssertionError("path rows miscounted")
 

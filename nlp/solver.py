@@ -28,7 +28,7 @@ def _ipopt_opts(common: dict, phase: dict) -> dict:
     # Trial points far outside the flight envelope can overflow; Ipopt backtracks from them by itself.
     o = {"print_time": False, "ipopt.sb": "yes", "show_eval_warnings": False}
     for k, v in {**common, **phase}.items():
-        if k in ("enabled",):
+        if k == "enabled":
             continue
         o[f"ipopt.{k}"] = v
     return o
@@ -98,7 +98,7 @@ def solve_from(tr, z0, options: dict, label: str = "") -> Solution:
     wall = time.perf_counter() - t_start
     final = phases[-1]["status"] if phases else "not_run"
     viol = max_violation(tr, z)
-    success = final in _SUCCESS and viol <= 10 * options["ipopt"]["constr_viol_tol"]
+    success = final in _SUCCESS and viol <= options["acceptance"]["max_violation"]
     d = tr.unpack(z)
     return Solution(
         method=tr.method.id, solver="ipopt", objective_name=tr.objective_name, status=final,

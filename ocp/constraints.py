@@ -15,20 +15,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import Enum
 
 import casadi as ca
 import cvxpy as cp
 import numpy as np
 
-from .problem import Problem
+from .problem import IV, IW, Problem
 
 INF = math.inf
+
+
+class Placement(str, Enum):
+    """Where a path constraint is imposed."""
+    NODE = "node"          # on the state, at every node
+    CONTROL = "control"    # on the held control, at every interval
+    DILATION = "dilation"  # on s, once
 
 
 @dataclass(frozen=True)
 class PathConstraint:
     name: str
-    where: str            # "node" | "control" | "dilation"
+    where: Placement
     uses: tuple           # state indices (node), control indices (control), () for dilation
     bound_index: int | None = None  # a simple bound on one variable: rendered as a variable bound
 
@@ -73,10 +81,10 @@ _RESIDUAL = {
     "glide_slope": lambda x, u, s, p: (math.hypot(_rel(x, 2, p), _rel(x, 3, p))
                                        - _rel(x, 1, p) * _tan(p.glide_slope_deg)),
     "tilt": lambda x, u, s, p: math.hypot(x[7], x[8]) - math.sin(math.radians(p.tilt_max_deg) / 2),
-    "angular_rate": lambda x, u, s, p: float(np.linalg.norm(x[11:14])) - p.omega_max,
+    "angular_rate": lambda x, u, s, p: float(np.linalg.norm(x[IW])) - p.omega_max,
     "thrust_max": lambda x, u, s, p: float(np.linalg.norm(u)) - p.T_max,
     "gimbal": lambda x, u, s, p: math.cos(math.radians(p.gimbal_max_deg)) * float(np.linalg.norm(u)) - u[0],
-    "speed": lambda x, u, s, p: float(np.linalg.norm(x[4:7])) - p.V_max,
+    "speed": lambda x, u, s, p: float(np.linalg.norm(x[IV])) - p.V_max,
     "thrust_min": lambda x, u, s, p: p.T_min - float(np.linalg.norm(u)),
     "time_max": lambda x, u, s, p: s - p.s_max,
     "time_min": lambda x, u, s, p: p.s_min - s,
@@ -113,10 +121,10 @@ _CVXPY = {
     "dry_mass": lambda x, u, s, p, ref: [x[0] >= p.m_dry],
     "glide_slope": lambda x, u, s, p, ref: _cvx_glide_slope(x, p),
     "tilt": lambda x, u, s, p, ref: [cp.norm(x[7:9]) <= math.sin(math.radians(p.tilt_max_deg) / 2)],
-    "angular_rate": lambda x, u, s, p, ref: [cp.norm(x[11:14]) <= p.omega_max],
+    "angular_rate": lambda x, u, s, p, ref: [cp.norm(x[IW]) <= p.omega_max],
     "thrust_max": lambda x, u, s, p, ref: [cp.norm(u) <= p.T_max],
     "gimbal": lambda x, u, s, p, ref: [math.cos(math.radians(p.gimbal_max_deg)) * cp.norm(u) <= u[0]],
-    "speed": lambda x, u, s, p, ref: [cp.norm(x[4:7]) <= p.V_max],
+    "speed": lambda x, u, s, p, ref: [cp.norm(x[IV]) <= p.V_max],
     "thrust_min": _cvx_thrust_min,
     "time_max": lambda x, u, s, p, ref: [s <= p.s_max],
     "time_min": lambda x, u, s, p, ref: [s >= p.s_min],
@@ -124,16 +132,16 @@ _CVXPY = {
 
 # The paper's order of g_d.
 PATH_CONSTRAINTS = (
-    PathConstraint("dry_mass", "node", (0,), bound_index=0),
-    PathConstraint("glide_slope", "node", (1, 2, 3)),
-    PathConstraint("tilt", "node", (7, 8)),
-    PathConstraint("angular_rate", "node", (11, 12, 13)),
-    PathConstraint("thrust_max", "control", (0, 1, 2)),
-    PathConstraint("gimbal", "control", (0, 1, 2)),
-    PathConstraint("speed", "node", (4, 5, 6)),
-    PathConstraint("thrust_min", "control", (0, 1, 2)),
-    PathConstraint("time_max", "dilation", (), bound_index=0),
-    PathConstraint("time_min", "dilation", (), bound_index=0),
+    PathConstraint("dry_mass", Placement.NODE, (0,), bound_index=0),
+    PathConstraint("glide_slope", Placement.NODE, (1, 2, 3)),
+    PathConstraint("tilt", Placement.NODE, (7, 8)),
+    PathConstraint("angular_rate", Placement.NODE, (11, 12, 13)),
+    PathConstraint("thrust_max", Placement.CONTROL, (0, 1, 2)),
+    PathConstraint("gimbal", Placement.CONTROL, (0, 1, 2)),
+    PathConstraint("speed", Placement.NODE, (4, 5, 6)),
+    PathConstraint("thrust_min", Placement.CONTROL, (0, 1, 2)),
+    PathConstraint("time_max", Placement.DILATION, (), bound_index=0),
+    PathConstraint("time_min", Placement.DILATION, (), bound_index=0),
 )
 
 
@@ -148,9 +156,9 @@ def max_violation(X, U, s, p: Problem) -> dict:
     """Largest paper-form residual (positive = violated) of each constraint along a solution."""
     out = {}
     for c in PATH_CONSTRAINTS:
-        if c.where == "node":
+        if c.where is Placement.NODE:
             vals = [c.residual(x, None, s, p) for x in X]
-        elif c.where == "control":
+        elif c.where is Placement.CONTROL:
             vals = [c.residual(None, u, s, p) for u in U]
         else:
             vals = [c.residual(None, None, s, p)]

@@ -5,9 +5,8 @@ plus stage equations) for node k+1 and the interval's lifted vector by Newton's 
 known by then, so multistep (BDF) rows need nothing special. The input checks here are shared with the
 open-loop replay in `compare.replay`.
 
-Newton knobs (`NEWTON_TOL`, `NEWTON_MAX_ITER`) are arguments with these defaults: 1e-12 is a few hundred
-times round-off on states of size ~5, tight enough that the map's invariants (||q|| for Gauss schemes)
-are not blurred by the tolerance; 50 iterations is far beyond the 2-4 a converging step needs.
+The Newton knobs are arguments; the study passes `map_newton_tol` and `map_newton_max_iter` of
+configs/study.toml [validation] (where their reasons are), and these defaults equal them.
 """
 from __future__ import annotations
 

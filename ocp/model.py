@@ -11,7 +11,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from .problem import NU, NX, Problem
+from .problem import IQ, NU, NX, Problem
 
 
 class _Numpy:
@@ -97,7 +97,7 @@ def dynamics_function(p: Problem) -> ca.Function:
 def quaternion_norm_drift(X: np.ndarray) -> np.ndarray:
     """||q|| - 1 along an array of states (rows)."""
     X = np.atleast_2d(X)
-    return np.linalg.norm(X[:, 7:11], axis=1) - 1.0
+    return np.linalg.norm(X[:, IQ], axis=1) - 1.0
 
 
 def deg(x: float) -> float:

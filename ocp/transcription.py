@@ -18,11 +18,13 @@ value, that unprojected end value is lifted as one more 14-vector per interval.
 """
 from __future__ import annotations
 
+from enum import Enum
+
 import casadi as ca
 import numpy as np
 
 from . import methods as M
-from .constraints import INF, PATH_CONSTRAINTS
+from .constraints import INF, PATH_CONSTRAINTS, Placement
 from .model import vector_field_sx
 from .problem import IQ, NU, NX, Problem
 
@@ -36,6 +38,16 @@ def _project(x):
     return ca.vertcat(x[:IQ.start], qn, x[IQ.stop:])
 
 
+class StageKind(str, Enum):
+    """How a Runge-Kutta stage is represented (module docstring)."""
+    EXPLICIT = "explicit"      # computed in order (A strictly lower triangular)
+    AFFINE = "affine"          # Y_i = x_k + c_i (x_end - x_k) (A = c b^T)
+    START = "start"            # Y_i = x_k (zero row of A)
+    END = "end"                # Y_i = x_end (row of A equal to b)
+    LIFTED = "lifted"          # a 14-vector variable with its stage equation
+    ELIMINATED = "eliminated"  # the last lifted stage, solved from the b-row (lifting="minimal")
+
+
 class _StagePlan:
     """How each stage of a tableau is represented (see module docstring)."""
 
@@ -43,31 +55,31 @@ class _StagePlan:
         A, b, c = m.A_float, m.b_float, m.c_float
         self.A, self.b, self.c = A, b, c
         s = m.s
-        self.kind = []  # per stage: "explicit" | "affine" | "start" | "end" | "lifted" | "eliminated"
+        self.kind: list[StageKind] = []
         if m.explicit:
-            self.kind = ["explicit"] * s
+            self.kind = [StageKind.EXPLICIT] * s
         elif np.allclose(A, np.outer(c, b), atol=1e-15, rtol=0):
-            self.kind = ["affine"] * s
+            self.kind = [StageKind.AFFINE] * s
         else:
             all_lifted = lifting == "paper" and m.paper_lifting == "all"
             for i in range(s):
                 if all_lifted:
-                    self.kind.append("lifted")
+                    self.kind.append(StageKind.LIFTED)
                 elif np.all(A[i] == 0.0):
-                    self.kind.append("start")
+                    self.kind.append(StageKind.START)
                 elif np.allclose(A[i], b, atol=1e-15, rtol=0):
-                    self.kind.append("end")
+                    self.kind.append(StageKind.END)
                 else:
-                    self.kind.append("lifted")
+                    self.kind.append(StageKind.LIFTED)
             if lifting == "minimal":
-                lifted = [i for i, k in enumerate(self.kind) if k == "lifted"]
+                lifted = [i for i, k in enumerate(self.kind) if k is StageKind.LIFTED]
                 if lifted and b[lifted[-1]] != 0.0:
-                    self.kind[lifted[-1]] = "eliminated"
-        self.n_lifted = self.kind.count("lifted")
+                    self.kind[lifted[-1]] = StageKind.ELIMINATED
+        self.n_lifted = self.kind.count(StageKind.LIFTED)
 
     @property
     def uses_end(self) -> bool:
-        return any(k in ("affine", "end", "eliminated") for k in self.kind)
+        return any(k in (StageKind.AFFINE, StageKind.END, StageKind.ELIMINATED) for k in self.kind)
 
 
 class Transcription:
@@ -142,18 +154,18 @@ class Transcription:
         g_path, lbg_path, ubg_path = [], [], []
         self.path_sites = []  # (constraint, site index) in order; site = node, interval or 0
         for con in PATH_CONSTRAINTS:
-            if con.where == "node":
+            if con.where is Placement.NODE:
                 sites = [k for k in range(N) if not set(con.uses) <= self.fixed_state[k]]
-            elif con.where == "control":
+            elif con.where is Placement.CONTROL:
                 sites = list(range(K))
             else:
                 sites = [0]
             for k in sites:
                 self.path_sites.append((con, k))
-                xk = X[k] if con.where == "node" else None
-                uk = U[k] if con.where == "control" else None
+                xk = X[k] if con.where is Placement.NODE else None
+                uk = U[k] if con.where is Placement.CONTROL else None
                 if con.bound_index is not None:
-                    idx = (k * NX + con.bound_index) if con.where == "node" else self.ix_s
+                    idx = (k * NX + con.bound_index) if con.where is Placement.NODE else self.ix_s
                     for _expr, lo, hi in con.casadi(xk, uk, s, p):
                         lbz[idx] = max(lbz[idx], lo)
                         ubz[idx] = min(ubz[idx], hi)
@@ -164,7 +176,7 @@ class Transcription:
                     ubg_path.append(hi)
         # A path constraint whose variables are all fixed must hold at the fixed values.
         for con in PATH_CONSTRAINTS:
-            if con.where != "node":
+            if con.where is not Placement.NODE:
                 continue
             for k in (0, N - 1):
                 if set(con.uses) <= self.fixed_state[k]:
@@ -227,25 +239,25 @@ class Transcription:
             return ca.vertcat(res, x1 - _project(yv)) if self.project_quaternion else res
 
         m, plan = self.method, self.stage_plan
-        if plan.kind[0] == "explicit":
+        if plan.kind[0] is StageKind.EXPLICIT:
             return x1 - P(self._rk_end(m, xk, u, h))
         A, b, c = plan.A, plan.b, plan.c
         lifted_end = self.project_quaternion and plan.uses_end
         end = yv[plan.n_lifted * NX:] if lifted_end else x1
         Y, li = [None] * m.s, 0
         for i, kind in enumerate(plan.kind):
-            if kind == "affine":
+            if kind is StageKind.AFFINE:
                 Y[i] = xk + c[i] * (end - xk)
-            elif kind == "start":
+            elif kind is StageKind.START:
                 Y[i] = xk
-            elif kind == "end":
+            elif kind is StageKind.END:
                 Y[i] = end
-            elif kind == "lifted":
+            elif kind is StageKind.LIFTED:
                 Y[i] = yv[li * NX:(li + 1) * NX]
                 li += 1
         Kf = [None if Y[i] is None else self._f(Y[i], u) for i in range(m.s)]
-        if "eliminated" in plan.kind:
-            e = plan.kind.index("eliminated")
+        if StageKind.ELIMINATED in plan.kind:
+            e = plan.kind.index(StageKind.ELIMINATED)
             Ye = xk + (A[e, e] / b[e]) * (end - xk)
             for j in range(m.s):
                 if j != e:
@@ -255,7 +267,7 @@ class Transcription:
             Y[e], Kf[e] = Ye, self._f(Ye, u)
         eqs = []
         for i, kind in enumerate(plan.kind):
-            if kind == "lifted":
+            if kind is StageKind.LIFTED:
                 rhs = xk
                 for j in range(m.s):
                     if A[i, j] != 0.0:
@@ -305,7 +317,7 @@ class Transcription:
                 continue
             plan = self.stage_plan
             for i, kind in enumerate(plan.kind):
-                if kind == "lifted":
+                if kind is StageKind.LIFTED:
                     out.append((1 - plan.c[i]) * xk + plan.c[i] * x1)
             if self.project_quaternion and plan.uses_end:
                 out.append(x1)

@@ -25,6 +25,7 @@ import numpy as np
 import scipy.sparse as sps
 
 from ocp.problem import NU, NX
+from ocp.constraints import Placement
 
 from .subproblem import Layout, SubResult, SubproblemError
 
@@ -37,7 +38,7 @@ def _local_rendering(con, p, ref_value=None):
     ref = None
     if ref_value is not None:
         ref = cp.Parameter(NU, value=np.asarray(ref_value, float))
-    cons = con.cvxpy(x if con.where == "node" else None, u if con.where == "control" else None, s, p, ref=ref)
+    cons = con.cvxpy(x if con.where is Placement.NODE else None, u if con.where is Placement.CONTROL else None, s, p, ref=ref)
     data, _, _ = cp.Problem(cp.Minimize(0), cons).get_problem_data(cp.CLARABEL)
     for key in ("lower_bounds", "upper_bounds"):
         if data.get(key) is not None:

@@ -39,6 +39,7 @@ import numpy as np
 import scipy.sparse as sps
 
 from ocp.problem import IM, IQ, IR, IV, IW, NU, NX
+from ocp.constraints import Placement
 
 from .curvature import LagrangianHessian
 from .linearize import DynamicsLinearization
@@ -242,10 +243,10 @@ class CvxpySubproblem:
         for con, k in t.path_sites:
             if con.bound_index is not None:
                 continue
-            if con.where == "node":
+            if con.where is Placement.NODE:
                 idx = np.arange(t.ix_X + k * NX, t.ix_X + (k + 1) * NX)
                 cons += con.cvxpy(_affine_view(zf, L.pos_free[idx], L.zconst[idx]), None, s_expr, p)
-            elif con.where == "control":
+            elif con.where is Placement.CONTROL:
                 idx = np.arange(t.ix_U + k * NU, t.ix_U + (k + 1) * NU)
                 ref = None
                 if con.name == "thrust_min":
