@@ -1,9 +1,12 @@
 """`python -m compare`: the only place that knows about files, processes and progress.
 
     python -m compare methods [--json] [--lifting paper|minimal]
-    python -m compare reference [--solver ipopt] [--out DIR]
-    python -m compare [--solver ipopt|scvx|both|ipopt,scvx] [--methods rk4,gl2] [--objectives min-fuel] [--out DIR] [--force]
-    python -m compare bench [--solver ipopt,scvx] [--repeats 5] [--json]
+    python -m compare reference [--solver NAME] [--out DIR]
+    python -m compare [--solver NAME[,NAME...]|both] [--methods rk4,gl2] [--objectives min-fuel] [--out DIR] [--force]
+    python -m compare bench [--solver NAME[,NAME...]] [--repeats 5] [--json]
+
+Solver names are those of `compare.solvers.REGISTRY`; the defaults and what 'both' means are in
+configs/study.toml.
 
 Subcommands that live in their own modules are listed in `PLUGINS`: each module has COMMAND, HELP,
 add_arguments(parser, csv) and run(args, problem) -> int.
@@ -51,7 +54,8 @@ def _csv(kind, allowed):
 
 
 def _solver_list(text):
-    return _csv("solver", solvers.names())("ipopt,scvx" if text == "both" else text)
+    both = ",".join(load_toml(config_path("study.toml"))["study"]["both"])
+    return _csv("solver", solvers.names())(both if text == "both" else text)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,12 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--lifting", choices=("paper", "minimal"), default="paper")
     m.add_argument("--all", action="store_true", help="include the dop853 reference scheme")
     r = sub.add_parser("reference", help="recompute the best-known minimizers (gl3 and dop853 must agree)")
-    r.add_argument("--solver", choices=solvers.names(), default="ipopt")
+    r.add_argument("--solver", choices=solvers.names(), default=reference_config()["solver"])
     r.add_argument("--objectives", type=_csv("objective", ("min-fuel", "max-fuel")), default=["min-fuel", "max-fuel"])
     r.add_argument("--out", type=Path, default=Path("results"))
     s = sub.add_parser("study", help="the Table I study (default command)")
-    s.add_argument("--solver", type=_solver_list, default=["ipopt"],
-                   help=f"one or more of {', '.join(solvers.names())}, comma-separated ('both' = ipopt,scvx)")
+    study_cfg = load_toml(config_path("study.toml"))["study"]
+    s.add_argument("--solver", type=_solver_list, default=list(study_cfg["solvers"]),
+                   help=f"one or more of {', '.join(solvers.names())}, comma-separated ('both' = "
+                        f"{','.join(study_cfg['both'])})")
     s.add_argument("--methods", type=_csv("method", M.ALL_IDS), default=None)
     s.add_argument("--objectives", type=_csv("objective", ("min-fuel", "max-fuel")), default=None)
     s.add_argument("--out", type=Path, default=Path("results"))
@@ -113,8 +119,28 @@ def cmd_reference(args, problem) -> int:
 
 
 def _write(path: Path, text: str) -> None:
+    """Atomically: a temporary file in the same folder, then a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _all_cases(out: Path, solver: str, fresh: list) -> list:
+    """Every case present for a solver (this run's fresh records first), so a table made by a
+    `--methods` run covers the cases other runs left in the folder too."""
+    seen = {(r["method"], r["objective"]) for r in fresh}
+    records = list(fresh)
+    for path in sorted((Path(out) / solver / "cases").glob("*.json")):
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue  # an unreadable file is left for the study to report when it reuses it
+        key = (rec.get("method"), rec.get("objective"))
+        if key not in seen and None not in key:
+            seen.add(key)
+            records.append(rec)
+    return records
 
 
 def cmd_study(args, problem) -> int:
@@ -125,10 +151,11 @@ def cmd_study(args, problem) -> int:
     names = args.solver
     t0 = time.perf_counter()
     # The best-known minimizers come from the NLP family (paper Sec. IV); both families are judged by them.
-    refs = _ensure_references(problem, "ipopt", args.out, ("min-fuel", "max-fuel"))
+    refs = _ensure_references(problem, reference_config()["solver"], args.out, ("min-fuel", "max-fuel"))
     all_records, all_rows = {}, {}
     for solver in names:
-        records = run_study(problem, solver, methods, objectives, args.out, refs, vcfg, force=args.force)
+        fresh = run_study(problem, solver, methods, objectives, args.out, refs, vcfg, force=args.force)
+        records = _all_cases(args.out, solver, fresh)
         rows = report.table1(records, problem)
         md = report.table1_markdown(rows, solver, refs)
         cmp_md, summary = report.paper_comparison(rows)
@@ -141,8 +168,10 @@ def cmd_study(args, problem) -> int:
         all_records[solver], all_rows[solver] = records, rows
     if len(names) >= 2:
         md = report.side_by_side(all_rows, all_records, vcfg, {n: solvers.get(n).label for n in names})
-        _write(args.out / "table1.md", md)
-        print(f"\n{md}\n\nwrote {args.out / 'table1.md'}")
+        both = load_toml(config_path("study.toml"))["study"]["both"]
+        name = "table1.md" if list(names) == list(both) else f"table1_{'_'.join(names)}.md"
+        _write(args.out / name, md)
+        print(f"\n{md}\n\nwrote {args.out / name}")
     print(f"study wall time {time.perf_counter() - t0:.1f} s")
     return 0
 
@@ -151,7 +180,7 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     plugins = _plugins()
     if not any(a in SUBCOMMANDS or a in plugins for a in argv if not a.startswith("-")):
-        # `python -m compare --solver ipopt` runs the study
+        # `python -m compare --solver NAME` runs the study
         idx = 0
         if argv[:1] == ["--problem"]:
             idx = 2

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ocp.config import config_path, load_toml, number
+from ocp.config import ConfigError, config_path, load_toml, number
 from ocp.transcription import Transcription
 
 from .validate import relative_gap, state_distance
@@ -18,7 +18,11 @@ from .validate import relative_gap, state_distance
 def reference_config(path: str = "study.toml") -> dict:
     d = load_toml(config_path(path))
     r = d["reference"]
-    return {"methods": list(r["methods"]), "primary": r["primary"],
+    from . import solvers
+
+    if r.get("solver") not in solvers.names():
+        raise ConfigError(f"config key 'reference.solver' = {r.get('solver')!r} must be one of {', '.join(solvers.names())}")
+    return {"solver": r["solver"], "methods": list(r["methods"]), "primary": r["primary"],
             "agree_objective_rtol": number(d, "reference.agree_objective_rtol", 0.0, 1.0, lo_open=True),
             "agree_state_tol": number(d, "reference.agree_state_tol", 0.0, 1.0, lo_open=True)}
 

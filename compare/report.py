@@ -180,15 +180,15 @@ def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
     for mid in [r["id"] for r in rows[base]]:
         for obj in ("min-fuel", "max-fuel"):
             recs = [by[n].get((mid, obj)) for n in names]
-            if not all(recs):
+            if recs[0] is None:
                 continue
             keys = ("optim", "ol", "ref_ol") if obj == "max-fuel" else ("optim", "ol")
-            marks = [" / ".join(_yn(r.get(k)) for k in keys) for r in recs]
+            marks = [" / ".join(_yn(r.get(k)) for k in keys) if r else "-" for r in recs]
             sames, dists = [], []
             a = recs[0]
             for b in recs[1:]:
                 same, dist = "-", None
-                if a.get("success") and b.get("success"):
+                if b and a.get("success") and b.get("success"):
                     sa, sb = a["solution"], b["solution"]
                     dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
                     gap = relative_gap(b["objective_value"], a["objective_value"])
@@ -196,6 +196,6 @@ def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
                 sames.append(same)
                 dists.append(_e(dist))
             out.append(f"| {M.get(mid).name} | {obj} | " + " | ".join(marks) + " | "
-                       + " | ".join(_f(r.get("m_final"), 6) for r in recs) + f" | {' / '.join(sames)} | "
-                       f"{' / '.join(dists)} | " + " | ".join(_f(r.get("wall_s"), 2) for r in recs) + " |")
+                       + " | ".join(_f(r.get("m_final"), 6) if r else "-" for r in recs) + f" | {' / '.join(sames)} | "
+                       f"{' / '.join(dists)} | " + " | ".join(_f(r.get("wall_s"), 2) if r else "-" for r in recs) + " |")
     return "\n".join(out)
