@@ -32,7 +32,7 @@ import importlib
 from . import solvers
 
 # Subcommands defined in their own modules (see the module docstring).
-PLUGINS = ("compare.bench",)
+PLUGINS = ("compare.bench", "compare.adversarial")
 SUBCOMMANDS = ("methods", "reference", "study")
 
 

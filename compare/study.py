@@ -11,6 +11,7 @@ import time
 import traceback
 from pathlib import Path
 
+from ocp import adversary
 from ocp.methods import get as get_method
 from ocp.solution import versions
 from ocp.transcription import Transcription
@@ -68,7 +69,7 @@ def run_case(problem, solver: str, solve, method: str, objective: str, refs: dic
     else:
         rec.update({"optim": None, "objective_gap": None, "state_distance": None})
     rec.update(validate.open_loop_check(problem, sol, vcfg))
-    if objective == "max-fuel" and ref is not None:
+    if (objective == "max-fuel" or adversary.is_objective(objective)) and ref is not None:  # J_r: its maximizer
         rec.update(validate.ref_open_loop(tr, reference_arrays(ref), vcfg))
     rec["solution"] = sol.to_dict()
     rec["problem"] = problem.to_dict()

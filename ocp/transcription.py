@@ -21,12 +21,13 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from . import adversary
 from . import methods as M
 from .constraints import INF, PATH_CONSTRAINTS
 from .model import vector_field_sx
 from .problem import IQ, NU, NX, Problem
 
-OBJECTIVES = ("min-fuel", "max-fuel", "feasibility")
+OBJECTIVES = ("min-fuel", "max-fuel", "feasibility")  # and the adversarial "j_r-p<p>" of ocp.adversary
 LIFTINGS = ("paper", "minimal")
 
 
@@ -75,8 +76,8 @@ class Transcription:
                  objective: str = "min-fuel"):
         if lifting not in LIFTINGS:
             raise ValueError(f"lifting must be one of {LIFTINGS}, got {lifting!r}")
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        if objective not in OBJECTIVES and not adversary.is_objective(objective):
+            raise ValueError(f"objective must be one of {OBJECTIVES} or 'j_r-p<p>', got {objective!r}")
         self.problem = problem
         self.method = M.get(method) if isinstance(method, str) else method
         self.lifting = lifting
@@ -116,6 +117,7 @@ class Transcription:
         self._X, self._U, self._s, self._Yv = X, U, s, Yv
 
         # --- dynamics equations, interval by interval --------------------------------------------
+        self.stage_states = {}  # interval -> stage states (SX) of an implicit RK scheme, for J_r samples
         blocks = [self._interval_equations(k) for k in range(K)]
         self.dyn_slices, g_dyn, row = [], [], 0
         for blk in blocks:
@@ -170,15 +172,23 @@ class Transcription:
                         x[i] = v
                     if not con.residual(np.nan_to_num(x), None, 1.0, p) <= 1e-12:
                         raise ValueError(f"boundary values violate path constraint '{con.name}' at node {k}")
+        # --- objective (an adversarial one may bring its own rows: ocp.adversary) ----------------------
+        m_N = X[N - 1][0]
+        self.objective_info = None
+        if adversary.is_objective(objective):
+            self.f, self.objective_info, rows = adversary.objective_sx(self, objective)
+            for i in range(0 if rows is None else rows[0].shape[0]):
+                g_path.append(rows[0][i])
+                lbg_path.append(rows[1])
+                ubg_path.append(rows[2])
+        else:
+            self.f = {"min-fuel": -m_N, "max-fuel": m_N, "feasibility": ca.SX(0)}[objective]
         self.lbz, self.ubz = lbz, ubz
         self.n_path = len(g_path)
         self.g = ca.vertcat(g_dyn, *g_path)
         self.lbg = np.concatenate([np.zeros(self.n_dyn), np.array(lbg_path)])
         self.ubg = np.concatenate([np.zeros(self.n_dyn), np.array(ubg_path)])
 
-        # --- objective -------------------------------------------------------------------------
-        m_N = X[N - 1][0]
-        self.f = {"min-fuel": -m_N, "max-fuel": m_N, "feasibility": ca.SX(0)}[objective]
         self._functions = {}
 
     # ------------------------------------------------------------------------------------------
@@ -247,6 +257,7 @@ class Transcription:
                     if coef != 0.0:
                         Ye = Ye + h * coef * Kf[j]
             Y[e], Kf[e] = Ye, self._f(Ye, u)
+        self.stage_states[k] = list(Y)
         eqs = []
         for i, kind in enumerate(plan.kind):
             if kind == "lifted":
@@ -351,4 +362,5 @@ class Transcription:
 
     def describe(self) -> dict:
         return {"method": self.method.id, "lifting": self.lifting, "project_quaternion": self.project_quaternion,
-                "objective": self.objective_name, "vars": self.n_z}
+                "objective": self.objective_name, "vars": self.n_z,
+                **({"objective_info": self.objective_info} if self.objective_info else {})}

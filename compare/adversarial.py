@@ -1,0 +1,344 @@
+"""`python -m compare adversarial`: the paper's J_r adversary (Sec. III-C, Fig. 1) and how well max-fuel
+stands in for it.
+
+For each p of configs/adversarial.toml it maximizes J_r on GL3 with Ipopt (the multi-start set and a
+start at the best-known max-fuel minimizer; the higher converged J_r is kept), validates the maximizer like
+any other answer (converged, open-loop replay, eps_OL, quaternion drift), evaluates J_r with the exact
+local trajectories at the maximizer and at the best-known max-fuel and min-fuel answers, and writes
+`<out>/adversarial/adversarial.md`, `adversarial.json` and `trajectories.png`. Each maximizer is stored
+in `<out>/adversarial/cases/gl3_j_r-p<p>.json` as it finishes and reused unless `--force`; the p of
+[study] is also stored as a best-known record, `<out>/reference/j_r-p<p>.json`.
+
+`--study` adds Table I under J_r (beyond the paper): every scheme maximizes J_r from one warm start at the
+GL3 maximizer; OL and Ref OL (the GL3 maximizer's controls through the scheme's own map).
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ocp import adversary as A
+from ocp.config import config_path, load_toml
+from ocp.solution import Solution, versions
+from ocp.transcription import Transcription
+
+from . import solvers, validate
+from .reference import load_reference, reference_arrays, save_reference
+from .study import _write_json, case_path
+from .study import run_case as study_case
+
+COMMAND = "adversarial"
+HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min-fuel by it (Fig. 1)"
+
+# The paper's Sec. III-D: J_r of the max-fuel and min-fuel trajectories as % of the J_r optimum.
+PAPER_PCT = {2: (91.0, 5.0), 3: (90.0, 1.0), 4: (78.0, 0.3)}
+
+
+def add_arguments(parser, csv) -> None:
+    parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument("--force", action="store_true", help="solve again cases that already have a file")
+    parser.add_argument("--study", action="store_true", help="also Table I under J_r (all schemes, warm start)")
+    parser.add_argument("--methods", type=csv("method", _study_methods()), default=None,
+                        help="schemes of the --study run (default: configs/study.toml)")
+    parser.add_argument("--no-figure", action="store_true")
+
+
+def _study_methods() -> tuple:
+    return tuple(load_toml(config_path("study.toml"))["study"]["methods"])
+
+
+def _guess_of(record: dict):
+    return np.array(record["X"]), np.array(record["U"]), float(record["s"])
+
+
+def maximize(problem, p: int, cfg: dict, refs: dict, progress=print) -> tuple[Solution, dict]:
+    """The J_r maximizer on the configured scheme: best converged of the configured starts."""
+    S = solvers.get("ipopt")
+    opts = S.load_options()
+    t0 = time.perf_counter()
+    tr = Transcription(problem, cfg["maximize"]["method"], objective=f"{A.PREFIX}{p}")
+    transcription_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    A.lie_derivative.cache_clear()
+    A.lie_derivative(problem, p + 1)
+    lie_s = time.perf_counter() - t0
+    tried = []
+    for start in cfg["maximize"]["starts"]:
+        t0 = time.perf_counter()
+        if start == "multistart":
+            sol = S.solve(tr, None, opts)
+        elif start in refs:
+            sol = S.solve(tr, _guess_of(refs[start]), opts)
+        else:
+            raise ValueError(f"config key 'maximize.starts' entry {start!r} must be 'multistart' or one of "
+                             f"{', '.join(refs)}")
+        wall = time.perf_counter() - t0
+        progress(f"  J_r p={p} from {start}: {sol.status}, J_r (NLP) = "
+                 f"{A.jr_from_objective(sol.objective, tr.objective_info):.6g} ({wall:.1f} s)")
+        tried.append((start, sol, wall))
+    ok = [t for t in tried if t[1].success]
+    best = min(ok or tried, key=lambda t: t[1].objective if np.isfinite(t[1].objective) else np.inf)
+    info = {"transcription_build_s": transcription_s, "lie_derivatives_s": lie_s,
+            "nlpsol_build_s": max(t[1].stats.get("build_s", 0.0) for t in tried), "winner": best[0],
+            "starts": {s: {"status": sol.status, "success": sol.success, "J_r_nlp": A.jr_from_objective(sol.objective, tr.objective_info),
+                           "wall_s": w, "iterations": sol.stats.get("iterations"), "t_final": sol.t_final}
+                       for s, sol, w in tried},
+            "objective_info": tr.objective_info, "tr": tr}
+    return best[1], info
+
+
+def evaluate(problem, p: int, r: float, X, U, s, vcfg) -> dict:
+    v = A.jr_value(problem, X, U, s, p, r, samples="exact", rtol=vcfg["replay_rtol"], atol=vcfg["replay_atol"])
+    return {"J_r": v["J_r"], "J_inf": v["J_inf"], "a_max": float(v["a"].max())}
+
+
+def run_case(problem, p: int, cfg: dict, refs: dict, vcfg: dict, progress=print) -> dict:
+    sol, info = maximize(problem, p, cfg, refs, progress)
+    tr = info.pop("tr")
+    rec = {"p": p, "r": cfg["r"], "method": tr.method.id, "objective": f"{A.PREFIX}{p}", "status": sol.status,
+           "success": sol.success, "J_r_nlp": A.jr_from_objective(sol.objective, tr.objective_info), "t_final": sol.t_final, "m_final": sol.m_final,
+           **info}
+    rec.update(validate.open_loop_check(problem, sol, vcfg))
+    if sol.success:
+        rec["exact"] = evaluate(problem, p, cfg["r"], sol.X, sol.U, sol.s, vcfg)
+        Y = A.gl3_stage_states(tr, tr.pack(sol.X, sol.U, sol.s, sol.Y))
+        rec["stages"] = {"J_r": A.jr_value(problem, sol.X, sol.U, sol.s, p, cfg["r"], samples="stages", Y=Y)["J_r"]}
+    rec["solution"] = sol.to_dict()
+    rec["problem"] = problem.to_dict()
+    rec["adversarial_config"] = {k: v for k, v in cfg.items()}
+    rec["validation_config"] = vcfg
+    rec["versions"] = versions()
+    return rec
+
+
+def reference_record(rec: dict) -> dict:
+    """The J_r maximizer as a best-known record (the format of compare.reference), found by one scheme."""
+    sol = rec["solution"]
+    return {"objective_name": rec["objective"], "objective": sol["objective"], "m_final": rec["m_final"],
+            "t_final": rec["t_final"], "X": sol["X"], "U": sol["U"], "s": sol["s"], "method": rec["method"],
+            "solver": "ipopt", "agreed": None,
+            "agreement": {"note": f"found by {rec['method']} alone (paper Remark 3); no second scheme",
+                          "objective_rgap": None, "state_distance": None},
+            "found_by": {rec["method"]: {"status": rec["status"], "objective": sol["objective"],
+                                         "starts": rec["starts"]}}}
+
+
+def _pct(num, den):
+    return None if num is None or den in (None, 0) else 100.0 * num / den
+
+
+def summarize(cases: dict, refs: dict, problem, cfg, vcfg) -> dict:
+    """Per p: J_r at its maximizer and at the best-known max-/min-fuel answers (exact local trajectories)."""
+    out = {}
+    for p, rec in cases.items():
+        row = {"status": rec["status"], "success": rec["success"], "eps_ol": rec.get("eps_ol"), "ol": rec.get("ol"),
+               "ol_qnorm_drift_max": rec.get("ol_qnorm_drift_max"), "t_final": rec["t_final"],
+               "m_final": rec["m_final"], "winner": rec["winner"], "starts": rec["starts"]}
+        jmax = rec.get("exact", {}).get("J_r") if rec["success"] else None
+        row["jr_max"] = jmax
+        row["jr_max_stage_samples"] = rec.get("stages", {}).get("J_r")
+        for name in ("max-fuel", "min-fuel"):
+            X, U, s = _guess_of(refs[name])
+            ev = evaluate(problem, p, cfg["r"], X, U, s, vcfg)
+            key = name.replace("-", "_")
+            row[f"jr_{key}"] = ev["J_r"]
+            row[f"{key}_pct"] = _pct(ev["J_r"], jmax)
+        row["paper_max_fuel_pct"], row["paper_min_fuel_pct"] = PAPER_PCT.get(p, (None, None))
+        row["build"] = {k: rec[k] for k in ("lie_derivatives_s", "transcription_build_s", "nlpsol_build_s")}
+        out[f"p{p}"] = row
+    return out
+
+
+def _f(v, fmt):
+    return "-" if v is None else format(v, fmt)
+
+
+def markdown(summary: dict, cfg: dict, study_md: str | None) -> str:
+    out = ["# The J_r adversary (paper Sec. III, Fig. 1)", "",
+           f"J_r = sum_k (sum_i a_(k,i)^r)^(1/r), r = {cfg['r']:g}, a_(k,i) = ||d^(p+1)x/dtau^(p+1)|| at the GL3 "
+           "abscissae, maximized by Ipopt on GL3 (lifted stage samples, paper Remark 3). Every J_r below is "
+           "evaluated with the exact local trajectories from the nodes (DOP853, the paper's definition).", "",
+           "| p | status | J_r at its maximizer | t_f | eps_OL | max-fuel % (paper) | min-fuel % (paper) | winning start |",
+           "|---|---|---|---|---|---|---|---|"]
+    for key, r in summary.items():
+        if not key.startswith("p"):
+            continue
+        out.append(f"| {key[1:]} | {r['status']} | {_f(r['jr_max'], '.6g')} | {_f(r['t_final'], '.4f')} "
+                   f"| {_f(r['eps_ol'], '.1e')} | {_f(r['max_fuel_pct'], '.1f')} ({_f(r['paper_max_fuel_pct'], 'g')}) "
+                   f"| {_f(r['min_fuel_pct'], '.2f')} ({_f(r['paper_min_fuel_pct'], 'g')}) | {r['winner']} |")
+    out += ["", "Starts (J_r as the NLP sees it, lifted stage samples):", ""]
+    for key, r in summary.items():
+        if key.startswith("p"):
+            for s, st in r["starts"].items():
+                out.append(f"- p = {key[1:]}, {s}: {st['status']}, J_r = {_f(st['J_r_nlp'], '.6g')}, "
+                           f"{st['iterations']} iterations, {st['wall_s']:.1f} s")
+    out += ["", "Build times (seconds): Lie derivatives alone / GL3 transcription with J_r / Ipopt solver objects "
+            "(Hessian of the Lagrangian):", ""]
+    for key, r in summary.items():
+        if key.startswith("p"):
+            b = r["build"]
+            out.append(f"- p = {key[1:]}: {b['lie_derivatives_s']:.3f} / {b['transcription_build_s']:.2f} / "
+                       f"{b['nlpsol_build_s']:.1f}")
+    if study_md:
+        out += ["", study_md]
+    return "\n".join(out) + "\n"
+
+
+def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, force: bool, progress=print) -> list:
+    """Every scheme maximizes J_r from one warm start at the GL3 maximizer (no multi-start).
+
+    run_case's 'answer' and 'basin' solves start from the same point, so the answer is the basin solve
+    (solved once) and Optim reduces to: is this scheme's own maximizer near the GL3 one."""
+    S = solvers.get("ipopt")
+    opts = S.load_options()
+    start = _guess_of(ref)
+    solved = {}
+
+    def solve(tr, guess=None, warm=False):
+        same = guess is None or all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in zip(guess, start))
+        if not same:
+            return S.solve(tr, guess, opts, warm=warm)
+        if id(tr) not in solved:
+            solved[id(tr)] = (tr, S.solve(tr, start, opts, warm=True))
+        return solved[id(tr)][1]
+
+    name = f"{A.PREFIX}{p}"
+    records = []
+    for i, m in enumerate(methods, 1):
+        path = case_path(out, "ipopt", m, name)
+        if path.is_file() and not force:
+            rec = validate.rejudge(json.loads(path.read_text()), vcfg)
+            progress(f"[{i}/{len(methods)}] {m} {name}: reused {path}")
+        else:
+            t0 = time.perf_counter()
+            rec = study_case(problem, "ipopt", solve, m, name, {name: ref}, vcfg)
+            rec["start"] = "warm: GL3 J_r maximizer"
+            solved.clear()
+            _write_json(path, rec)
+            progress(f"[{i}/{len(methods)}] {m} {name}: {rec['status']}, eps_OL = {rec.get('eps_ol')}, "
+                     f"eps_RefOL = {rec.get('eps_ref_ol')} ({time.perf_counter() - t0:.1f} s)")
+        records.append(rec)
+    return records
+
+
+def study_markdown(records: list, p: int) -> str:
+    out = [f"## Table I under J_r (p = {p}; beyond the paper)", "",
+           "Each scheme maximizes J_r from one warm start at the GL3 J_r maximizer (single start, exact-Hessian "
+           "phase only). OL: its own maximizer replayed open loop, eps_OL <= 1e-2. Ref OL: the GL3 maximizer's "
+           "controls through the scheme's own map. Near GL3: the scheme's maximizer lies within the basin "
+           "tolerances of the GL3 one (objective 1e-3, nodes 5e-2).", "",
+           "| Method | status | J_r (NLP) | eps_OL | OL | eps_RefOL | Ref OL | near GL3 | q-norm drift (OL) |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in records:
+        out.append(f"| {r.get('name', r['method'])} | {r['status']} | {_f(-r['objective_value'] if r.get('objective_value') is not None else None, '.6g')} "
+                   f"| {_f(r.get('eps_ol'), '.1e')} | {validate_mark(r.get('ol'))} | {_f(r.get('eps_ref_ol'), '.1e')} "
+                   f"| {validate_mark(r.get('ref_ol'))} | {validate_mark(r.get('optim'))} "
+                   f"| {_f(r.get('ol_qnorm_drift_max'), '.1e')} |")
+    passed = [r.get("name", r["method"]) for r in records if r.get("ol") and r.get("ref_ol")]
+    out += ["", f"Pass both OL and Ref OL: {len(passed)}/{len(records)} ({', '.join(passed) or 'none'})."]
+    return "\n".join(out)
+
+
+def validate_mark(v):
+    return "-" if v is None else ("✓" if v else "×")
+
+
+def figure(path: Path, trajectories: dict) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(15, 5.2))
+    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
+    ax_alt = fig.add_subplot(1, 3, 2)
+    ax_cr = fig.add_subplot(1, 3, 3)
+    styles = {"J_r p=2": ("tab:blue", "-"), "J_r p=3": ("tab:orange", "-"), "J_r p=4": ("tab:red", "-"),
+              "max-fuel": ("black", "--"), "min-fuel": ("tab:green", ":")}
+    for label, (dense, nodes) in trajectories.items():
+        color, ls = styles.get(label, (None, "-"))
+        ax3.plot(dense[:, 2], dense[:, 3], dense[:, 1], color=color, ls=ls, label=label)
+        ax_alt.plot(dense[:, 2], dense[:, 1], color=color, ls=ls, label=label)
+        ax_alt.plot(nodes[:, 2], nodes[:, 1], "o", color=color, ms=3)
+        ax_cr.plot(dense[:, 2], dense[:, 3], color=color, ls=ls, label=label)
+        ax_cr.plot(nodes[:, 2], nodes[:, 3], "o", color=color, ms=3)
+    ax3.set_xlabel("downrange r_y (nondim.)")
+    ax3.set_ylabel("cross-range r_z (nondim.)")
+    ax3.set_zlabel("altitude r_x (nondim.)")
+    ax3.set_title("landings (open-loop replay)")
+    ax_alt.set_xlabel("downrange r_y (nondimensional)")
+    ax_alt.set_ylabel("altitude r_x (nondimensional)")
+    ax_alt.set_title("altitude")
+    ax_cr.set_xlabel("downrange r_y (nondimensional)")
+    ax_cr.set_ylabel("cross-range r_z (nondimensional)")
+    ax_cr.set_title("cross-range (mirror-aligned: r_z >= 0 on average)")
+    for ax in (ax_alt, ax_cr):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("J_r maximizers (r = 20) and the best-known max-fuel and min-fuel landings; dots: nodes")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _trajectory(problem, X, U, s, vcfg):
+    from .replay import open_loop
+    X, U, _ = validate.canonical(np.asarray(X), np.asarray(U))
+    rep = open_loop(problem, U, s, rtol=vcfg["replay_rtol"], atol=vcfg["replay_atol"])
+    return rep.X, X
+
+
+def run(args, problem) -> int:
+    cfg = A.load_config()
+    vcfg = validate.load_validation()
+    out = args.out
+    refs = {name: load_reference(out, name) for name in ("max-fuel", "min-fuel")}
+    missing = [n for n, r in refs.items() if r is None]
+    if missing:
+        raise SystemExit(f"best-known {', '.join(missing)} minimizer missing: run `python -m compare reference` first")
+    cases = {}
+    for p in cfg["p"]:
+        path = out / "adversarial" / "cases" / f"{cfg['maximize']['method']}_{A.PREFIX}{p}.json"
+        if path.is_file() and not args.force:
+            cases[p] = json.loads(path.read_text())
+            print(f"J_r p={p}: reused {path}")
+        else:
+            print(f"J_r p={p}: maximizing on {cfg['maximize']['method']} ...")
+            cases[p] = run_case(problem, p, cfg, refs, vcfg)
+            _write_json(path, cases[p])
+            print(f"J_r p={p}: {cases[p]['status']}, eps_OL = {cases[p].get('eps_ol')}; wrote {path}")
+        if p == cfg["study"]["p"] and cases[p]["success"]:
+            save_reference(out, reference_record(cases[p]))
+    summary = summarize(cases, refs, problem, cfg, vcfg)
+    summary["build_s"] = {f"p{p}": cases[p]["lie_derivatives_s"] + cases[p]["transcription_build_s"]
+                          + cases[p]["nlpsol_build_s"] for p in cases}
+    study_md = None
+    ps = cfg["study"]["p"]
+    if args.study:
+        ref = load_reference(out, f"{A.PREFIX}{ps}")
+        if ref is None:
+            raise SystemExit(f"no converged J_r p={ps} maximizer to start the study from")
+        records = run_jr_study(problem, ps, out / "adversarial", ref, vcfg, args.methods or _study_methods(),
+                               args.force)
+        study_md = study_markdown(records, ps)
+        summary["study"] = {"p": ps, "start": "warm, GL3 J_r maximizer", "rows": [
+            {k: r.get(k) for k in ("method", "status", "success", "objective_value", "eps_ol", "ol", "eps_ref_ol",
+                                   "ref_ol", "optim", "ol_qnorm_drift_max", "wall_s")} for r in records]}
+    summary["meta"] = {"config": cfg, "validation": vcfg, "versions": versions(), "problem": problem.to_dict()}
+    d = out / "adversarial"
+    _write_json(d / "adversarial.json", summary)
+    (d / "adversarial.md").write_text(markdown(summary, cfg, study_md))
+    if not args.no_figure:
+        trajs = {}
+        for p, rec in cases.items():
+            if rec["success"]:
+                sol = rec["solution"]
+                trajs[f"J_r p={p}"] = _trajectory(problem, sol["X"], sol["U"], sol["s"], vcfg)
+        for name in ("max-fuel", "min-fuel"):
+            trajs[name] = _trajectory(problem, *_guess_of(refs[name]), vcfg)
+        figure(d / "trajectories.png", trajs)
+    print((d / "adversarial.md").read_text())
+    return 0

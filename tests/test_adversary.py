@@ -1,0 +1,132 @@
+"""The J_r adversary: Lie derivatives, the stage samples, Proposition 2, and the transcription hook."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from ocp import adversary as A
+from ocp import load_problem
+from ocp.model import vector_field_np
+from ocp.transcription import Transcription
+
+from compare.reference import load_reference, reference_arrays
+
+RESULTS = Path(__file__).resolve().parent.parent / "results"
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem()
+
+
+@pytest.fixture(scope="module")
+def maxfuel():
+    rec = load_reference(RESULTS, "max-fuel")
+    if rec is None:
+        pytest.skip("no stored max-fuel reference")
+    return reference_arrays(rec)
+
+
+def test_lie_derivative_closed_form_on_a_linear_field():
+    # dx/dt = M x + b: x^(n) = M^(n-1) (M x + b)
+    rng = np.random.default_rng(0)
+    n = 5
+    Mx, b, x0 = rng.normal(size=(n, n)), rng.normal(size=n), rng.normal(size=n)
+    x = ca.SX.sym("x", n)
+    for order in range(1, 6):
+        D = ca.Function("D", [x], [A.time_derivative_sx(ca.mtimes(ca.DM(Mx), x) + ca.DM(b), x, order)])
+        expect = np.linalg.matrix_power(Mx, order - 1) @ (Mx @ x0 + b)
+        assert np.allclose(np.asarray(D(x0)).ravel(), expect, rtol=1e-12, atol=1e-12)
+
+
+def test_third_derivative_matches_finite_differences_of_an_adaptive_replay(problem, maxfuel):
+    # p = 2: x''' in tau from s^3 L_f^2 f, against a central difference of DOP853 (rtol 1e-13) around a node.
+    X, U, s = maxfuel["X"], maxfuel["U"], maxfuel["s"]
+    k = 5
+    x0, u = X[k], U[k]
+
+    def flow(dtau):
+        if dtau == 0.0:
+            return x0
+        sol = solve_ivp(lambda _t, y: s * vector_field_np(y, u, problem), (0.0, dtau), x0, method="DOP853",
+                        rtol=1e-13, atol=1e-13)
+        return sol.y[:, -1]
+
+    def central(d):  # O(d^2) third-derivative stencil
+        return (flow(2 * d) - 2 * flow(d) + 2 * flow(-d) - flow(-2 * d)) / (2 * d ** 3)
+
+    # Richardson: O(d^4) truncation; round-off ~1e-13 |x| / d^3 stays below 1e-4 absolute at d = 2e-3
+    fd = (4 * central(2e-3) - central(4e-3)) / 3
+    sym = s ** 3 * np.asarray(A.lie_derivative(problem, 3)(x0, u)).ravel()
+    assert np.linalg.norm(fd - sym) <= 1e-5 * np.linalg.norm(sym)
+    # and the first derivative is the scaled field itself
+    assert np.allclose(s * np.asarray(A.lie_derivative(problem, 1)(x0, u)).ravel(),
+                       s * vector_field_np(x0, u, problem), rtol=1e-14, atol=1e-14)
+
+
+def test_proposition_2_bounds_on_random_admissible_points(problem, maxfuel):
+    # J_inf <= J_r <= m^(1/r) J_inf (paper Prop. 2), at random perturbations of the max-fuel answer that keep
+    # the controls inside their bounds, for several r and p.
+    rng = np.random.default_rng(1)
+    for trial in range(4):
+        X = maxfuel["X"] + 0.02 * rng.normal(size=maxfuel["X"].shape)
+        U = maxfuel["U"] * (1.0 + 0.05 * rng.uniform(-1, 1, size=maxfuel["U"].shape))
+        s = maxfuel["s"] * (1.0 + 0.1 * rng.uniform(-1, 1))
+        for p, r in ((2, 20.0), (3, 2.0), (4, 7.5)):
+            v = A.jr_value(problem, X, U, s, p, r, samples="substep")
+            m = v["m"]
+            assert m == 3
+            assert v["J_inf"] <= v["J_r"] * (1 + 1e-14)
+            assert v["J_r"] <= m ** (1.0 / r) * v["J_inf"] * (1 + 1e-14)
+            assert v["J_r"] < m ** (1.0 / r) * v["J_inf"] and v["J_inf"] < v["J_r"]  # strict: samples differ
+
+
+def test_substep_samples_follow_the_exact_local_trajectory(problem, maxfuel):
+    X, U, s = maxfuel["X"], maxfuel["U"], maxfuel["s"]
+    ex = A.samples_exact(problem, X, U, s)
+    sub = A.samples_substep(problem, X, U, s, substeps=2)
+    assert ex.shape == sub.shape == (problem.intervals, 3, 14)
+    assert np.max(np.abs(ex - sub)) < 1e-5
+    for p in (2, 3, 4):
+        a = A.jr_value(problem, X, U, s, p, 20.0, samples="exact")["J_r"]
+        b = A.jr_value(problem, X, U, s, p, 20.0, samples="substep")["J_r"]
+        assert abs(a - b) <= 1e-5 * a
+
+
+def test_objective_is_minus_j_r_for_lifted_and_substep_samples():
+    small = dataclasses.replace(load_problem(), nodes=6)
+    rng = np.random.default_rng(2)
+    for method, source in (("gl3", "stages"), ("rk4", "substep")):
+        tr = Transcription(small, method, objective="j_r-p2")
+        assert tr.objective_info["samples"] == source
+        X = np.tile(np.array(small.x_init), (tr.N, 1)) + 0.01 * rng.normal(size=(tr.N, 14))
+        U = np.tile([3.0, 0.1, 0.2], (tr.K, 1))
+        z = tr.pack(X, U, 4.0)
+        f = float(tr.function("f")(z))
+        cfg = A.load_config()
+        if source == "stages":
+            Y = A.gl3_stage_states(tr, z)
+            v = A.jr_value(small, X, U, 4.0, 2, cfg["r"], samples="stages", Y=Y)
+        else:
+            v = A.jr_value(small, X, U, 4.0, 2, cfg["r"], samples="substep", substeps=cfg["substeps"])
+        assert A.jr_from_objective(f, tr.objective_info) == pytest.approx(v["J_r"], rel=1e-10)
+        # the speed-floor rows: one per sample, after the path constraints
+        assert tr.n_path == Transcription(small, method, objective="max-fuel").n_path + 3 * tr.K
+        assert np.all(np.isfinite(np.asarray(tr.function("grad_f")(z)).ravel()))
+
+
+def test_objective_names_are_checked():
+    small = dataclasses.replace(load_problem(), nodes=5)
+    with pytest.raises(ValueError, match="j_r-p"):
+        Transcription(small, "rk4", objective="j_r-3")
+    with pytest.raises(ValueError, match="outside the allowed range"):
+        Transcription(small, "rk4", objective="j_r-p9")
+    assert A.objective_names() == ("j_r-p2", "j_r-p3", "j_r-p4")
+    # the existing objectives are untouched
+    for name in ("min-fuel", "max-fuel", "feasibility"):
+        assert Transcription(small, "rk4", objective=name).objective_info is None
