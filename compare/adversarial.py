@@ -37,6 +37,13 @@ HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min
 PAPER_PCT = {2: (91.0, 5.0), 3: (90.0, 1.0), 4: (78.0, 0.3)}
 
 
+# SCvx takes the objective as linear (its subproblem reads grad f once, at z = 0) and builds its path
+# constraints from ocp.constraints only, so it would silently optimize a different problem here.
+SCVX_STATUS = {"status": "not_supported",
+               "reason": "SCvx assumes a linear objective (grad_f read once at z = 0) and does not linearize "
+                         "Transcription.objective_rows (the speed floor); not run"}
+
+
 def add_arguments(parser, csv) -> None:
     parser.add_argument("--out", type=Path, default=Path("results"))
     parser.add_argument("--force", action="store_true", help="solve again cases that already have a file")
@@ -91,8 +98,11 @@ def maximize(problem, p: int, cfg: dict, refs: dict, progress=print) -> tuple[So
 
 
 def evaluate(problem, p: int, r: float, X, U, s, vcfg) -> dict:
+    """J_r with the exact local trajectories, and the slowest speed among its samples (the floor's margin)."""
     v = A.jr_value(problem, X, U, s, p, r, samples="exact", rtol=vcfg["replay_rtol"], atol=vcfg["replay_atol"])
-    return {"J_r": v["J_r"], "J_inf": v["J_inf"], "a_max": float(v["a"].max())}
+    S = A.samples_exact(problem, X, U, s, vcfg["replay_rtol"], vcfg["replay_atol"])
+    return {"J_r": v["J_r"], "J_inf": v["J_inf"], "a_max": float(v["a"].max()),
+            "min_sample_speed": float(np.min(np.linalg.norm(S[:, :, 4:7], axis=2)))}
 
 
 def run_case(problem, p: int, cfg: dict, refs: dict, vcfg: dict, progress=print) -> dict:
@@ -139,6 +149,10 @@ def summarize(cases: dict, refs: dict, problem, cfg, vcfg) -> dict:
                "m_final": rec["m_final"], "winner": rec["winner"], "starts": rec["starts"]}
         jmax = rec.get("exact", {}).get("J_r") if rec["success"] else None
         row["jr_max"] = jmax
+        if rec["success"]:
+            sol = rec["solution"]
+            row["min_sample_speed"] = evaluate(problem, p, cfg["r"], sol["X"], sol["U"], sol["s"], vcfg)[
+                "min_sample_speed"]
         row["jr_max_stage_samples"] = rec.get("stages", {}).get("J_r")
         for name in ("max-fuel", "min-fuel"):
             X, U, s = _guess_of(refs[name])
@@ -146,7 +160,9 @@ def summarize(cases: dict, refs: dict, problem, cfg, vcfg) -> dict:
             key = name.replace("-", "_")
             row[f"jr_{key}"] = ev["J_r"]
             row[f"{key}_pct"] = _pct(ev["J_r"], jmax)
+            row[f"{key}_min_sample_speed"] = ev["min_sample_speed"]
         row["paper_max_fuel_pct"], row["paper_min_fuel_pct"] = PAPER_PCT.get(p, (None, None))
+        row["scvx"] = SCVX_STATUS
         row["build"] = {k: rec[k] for k in ("lie_derivatives_s", "transcription_build_s", "nlpsol_build_s")}
         out[f"p{p}"] = row
     return out
@@ -161,15 +177,23 @@ def markdown(summary: dict, cfg: dict, study_md: str | None) -> str:
            f"J_r = sum_k (sum_i a_(k,i)^r)^(1/r), r = {cfg['r']:g}, a_(k,i) = ||d^(p+1)x/dtau^(p+1)|| at the GL3 "
            "abscissae, maximized by Ipopt on GL3 (lifted stage samples, paper Remark 3). Every J_r below is "
            "evaluated with the exact local trajectories from the nodes (DOP853, the paper's definition).", "",
-           "| p | status | J_r at its maximizer | t_f | eps_OL | max-fuel % (paper) | min-fuel % (paper) | winning start |",
-           "|---|---|---|---|---|---|---|---|"]
+           "| p | status | J_r at its maximizer | t_f | eps_OL | q-norm drift (OL) | slowest sample speed | max-fuel % (paper) | min-fuel % (paper) | winning start |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for key, r in summary.items():
         if not key.startswith("p"):
             continue
         out.append(f"| {key[1:]} | {r['status']} | {_f(r['jr_max'], '.6g')} | {_f(r['t_final'], '.4f')} "
-                   f"| {_f(r['eps_ol'], '.1e')} | {_f(r['max_fuel_pct'], '.1f')} ({_f(r['paper_max_fuel_pct'], 'g')}) "
+                   f"| {_f(r['eps_ol'], '.1e')} | {_f(r['ol_qnorm_drift_max'], '.1e')} | {_f(r.get('min_sample_speed'), '.4f')} "
+                   f"| {_f(r['max_fuel_pct'], '.1f')} ({_f(r['paper_max_fuel_pct'], 'g')}) "
                    f"| {_f(r['min_fuel_pct'], '.2f')} ({_f(r['paper_min_fuel_pct'], 'g')}) | {r['winner']} |")
-    out += ["", "Starts (J_r as the NLP sees it, lifted stage samples):", ""]
+    out += ["", f"Samples are held at speed >= {cfg['speed_floor']:g} (the touchdown speed): without the floor J_r "
+            "is unbounded for p >= 3, since the drag ||v|| v makes x^(p+1) grow like ||v||^(2-p) as a sample's "
+            "speed goes to zero (tests/test_adversary.py). A slowest sample speed at the floor means the maximizer "
+            "leans on that near-singularity. The best-known max-fuel and min-fuel landings never fly slower than "
+            "their touchdown speed.", "", "J_r (exact samples) of the best-known answers: " + "; ".join(
+                f"p = {k[1:]}: max-fuel {_f(r['jr_max_fuel'], '.6g')}, min-fuel {_f(r['jr_min_fuel'], '.6g')}"
+                for k, r in summary.items() if k.startswith("p")), "",
+            "Starts (J_r as the NLP sees it, lifted stage samples):", ""]
     for key, r in summary.items():
         if key.startswith("p"):
             for s, st in r["starts"].items():
@@ -182,6 +206,7 @@ def markdown(summary: dict, cfg: dict, study_md: str | None) -> str:
             b = r["build"]
             out.append(f"- p = {key[1:]}: {b['lie_derivatives_s']:.3f} / {b['transcription_build_s']:.2f} / "
                        f"{b['nlpsol_build_s']:.1f}")
+    out += ["", f"SCvx: {SCVX_STATUS['status']} ({SCVX_STATUS['reason']})."]
     if study_md:
         out += ["", study_md]
     return "\n".join(out) + "\n"
@@ -233,13 +258,19 @@ def study_markdown(records: list, p: int) -> str:
            "| Method | status | J_r (NLP) | eps_OL | OL | eps_RefOL | Ref OL | near GL3 | q-norm drift (OL) |",
            "|---|---|---|---|---|---|---|---|---|"]
     for r in records:
-        out.append(f"| {r.get('name', r['method'])} | {r['status']} | {_f(-r['objective_value'] if r.get('objective_value') is not None else None, '.6g')} "
+        out.append(f"| {r.get('name', r['method'])} | {r['status']} | {_f(_jr_of(r), '.6g')} "
                    f"| {_f(r.get('eps_ol'), '.1e')} | {validate_mark(r.get('ol'))} | {_f(r.get('eps_ref_ol'), '.1e')} "
                    f"| {validate_mark(r.get('ref_ol'))} | {validate_mark(r.get('optim'))} "
                    f"| {_f(r.get('ol_qnorm_drift_max'), '.1e')} |")
     passed = [r.get("name", r["method"]) for r in records if r.get("ol") and r.get("ref_ol")]
     out += ["", f"Pass both OL and Ref OL: {len(passed)}/{len(records)} ({', '.join(passed) or 'none'})."]
     return "\n".join(out)
+
+
+def _jr_of(rec):
+    info = (rec.get("solution") or {}).get("transcription", {}).get("objective_info")
+    f = rec.get("objective_value")
+    return None if f is None or info is None else A.jr_from_objective(f, info)
 
 
 def validate_mark(v):
@@ -264,6 +295,10 @@ def figure(path: Path, trajectories: dict) -> None:
         ax_alt.plot(nodes[:, 2], nodes[:, 1], "o", color=color, ms=3)
         ax_cr.plot(dense[:, 2], dense[:, 3], color=color, ls=ls, label=label)
         ax_cr.plot(nodes[:, 2], nodes[:, 3], "o", color=color, ms=3)
+    start = next(iter(trajectories.values()))[1][0]
+    for ax, (i, j) in ((ax_alt, (2, 1)), (ax_cr, (2, 3))):
+        ax.plot(start[i], start[j], "k*", ms=11, label="initial state")
+        ax.plot(0.0, 0.0, "kx", ms=9, mew=2, label="landing site")
     ax3.set_xlabel("downrange r_y (nondim.)")
     ax3.set_ylabel("cross-range r_z (nondim.)")
     ax3.set_zlabel("altitude r_x (nondim.)")

@@ -174,13 +174,16 @@ class Transcription:
                         raise ValueError(f"boundary values violate path constraint '{con.name}' at node {k}")
         # --- objective (an adversarial one may bring its own rows: ocp.adversary) ----------------------
         m_N = X[N - 1][0]
-        self.objective_info = None
+        self.objective_info, self.objective_rows = None, slice(0, 0)
         if adversary.is_objective(objective):
             self.f, self.objective_info, rows = adversary.objective_sx(self, objective)
+            # rows of g that are not in path_sites (SCvx must linearize them itself): objective_rows
+            start = self.n_dyn + len(g_path)
             for i in range(0 if rows is None else rows[0].shape[0]):
                 g_path.append(rows[0][i])
                 lbg_path.append(rows[1])
                 ubg_path.append(rows[2])
+            self.objective_rows = slice(start, self.n_dyn + len(g_path))
         else:
             self.f = {"min-fuel": -m_N, "max-fuel": m_N, "feasibility": ca.SX(0)}[objective]
         self.lbz, self.ubz = lbz, ubz

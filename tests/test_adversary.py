@@ -130,3 +130,31 @@ def test_objective_names_are_checked():
     # the existing objectives are untouched
     for name in ("min-fuel", "max-fuel", "feasibility"):
         assert Transcription(small, "rk4", objective=name).objective_info is None
+
+
+def test_samples_are_unbounded_at_zero_speed_for_p_3_and_4(problem, maxfuel):
+    # The drag ||v|| v is homogeneous of degree 2 in v, so omega^(n) ~ ||v||^(2-(n-1)) as v -> 0: x^(p+1) stays
+    # bounded for p = 2 and grows like 1/||v|| (p = 3) and 1/||v||^2 (p = 4). Hence the speed floor.
+    x = np.array(maxfuel["X"][5], float)
+    u = maxfuel["U"][5]
+    direction = x[4:7] / np.linalg.norm(x[4:7])
+
+    def a(p, speed):
+        y = x.copy()
+        y[4:7] = speed * direction
+        return np.linalg.norm(np.asarray(A.lie_derivative(problem, p + 1)(y, u)).ravel())
+
+    slopes = {p: np.log10(a(p, 1e-5) / a(p, 1e-4)) for p in (2, 3, 4)}
+    assert abs(slopes[2]) < 0.05
+    assert slopes[3] == pytest.approx(1.0, abs=0.05)
+    assert slopes[4] == pytest.approx(2.0, abs=0.05)
+
+
+def test_objective_rows_are_the_speed_floor():
+    small = dataclasses.replace(load_problem(), nodes=5)
+    tr = Transcription(small, "gl3", objective="j_r-p3")
+    rows = tr.objective_rows
+    assert rows.stop == tr.g.shape[0] and rows.stop - rows.start == 3 * tr.K
+    floor = A.load_config()["speed_floor"]
+    assert np.all(tr.lbg[rows] == floor ** 2) and np.all(np.isinf(tr.ubg[rows]))
+    assert Transcription(small, "gl3", objective="max-fuel").objective_rows == slice(0, 0)
