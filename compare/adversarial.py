@@ -124,6 +124,40 @@ def run_case(problem, p: int, cfg: dict, refs: dict, vcfg: dict, progress=print)
     return rec
 
 
+def polish(problem, rec: dict, cfg: dict, vcfg: dict, progress=print) -> dict:
+    """Restart the stored maximizer warm from its own nodes (stages re-guessed from the nodes, exact-Hessian
+    phase only) while that raises J_r: the J_r landscape is rugged, and such a restart from a converged
+    maximizer can climb to a higher one (p = 3: 1.94e6 -> 2.04e6). Returns the updated case record."""
+    S = solvers.get("ipopt")
+    opts = S.load_options()
+    tr = Transcription(problem, rec["method"], objective=rec["objective"])
+    best = Solution.from_dict(rec["solution"])
+    history = []
+    for _ in range(cfg["maximize"]["restarts"]):
+        t0 = time.perf_counter()
+        new = S.solve(tr, (best.X, best.U, best.s), opts, warm=True)
+        j_new, j_best = (A.jr_from_objective(x.objective, tr.objective_info) for x in (new, best))
+        history.append({"status": new.status, "success": new.success, "J_r_nlp": j_new,
+                        "wall_s": time.perf_counter() - t0, "iterations": new.stats.get("iterations")})
+        progress(f"  J_r p={rec['p']} restart: {new.status}, J_r (NLP) = {j_new:.6g} (was {j_best:.6g})")
+        if not (new.success and j_new > j_best * (1 + 1e-9)):
+            break
+        best = new
+    rec = dict(rec, restarts=history)
+    if best is not rec["solution"] and history and any(h["success"] and h["J_r_nlp"] > rec["J_r_nlp"] * (1 + 1e-9)
+                                                        for h in history):
+        rec.update({"status": best.status, "success": best.success, "t_final": best.t_final,
+                    "m_final": best.m_final, "winner": rec["winner"] + " + restarts",
+                    "J_r_nlp": A.jr_from_objective(best.objective, tr.objective_info)})
+        rec.update(validate.open_loop_check(problem, best, vcfg))
+        rec["exact"] = evaluate(problem, rec["p"], cfg["r"], best.X, best.U, best.s, vcfg)
+        Y = A.gl3_stage_states(tr, tr.pack(best.X, best.U, best.s, best.Y))
+        rec["stages"] = {"J_r": A.jr_value(problem, best.X, best.U, best.s, rec["p"], cfg["r"], samples="stages",
+                                           Y=Y)["J_r"]}
+        rec["solution"] = best.to_dict()
+    return rec
+
+
 def reference_record(rec: dict) -> dict:
     """The J_r maximizer as a best-known record (the format of compare.reference), found by one scheme."""
     sol = rec["solution"]
@@ -234,13 +268,15 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
     records = []
     for i, m in enumerate(methods, 1):
         path = case_path(out, "ipopt", m, name)
-        if path.is_file() and not force:
-            rec = validate.rejudge(json.loads(path.read_text()), vcfg)
+        stored = json.loads(path.read_text()) if path.is_file() and not force else None
+        if stored is not None and stored.get("start_objective") == ref["objective"]:
+            rec = validate.rejudge(stored, vcfg)
             progress(f"[{i}/{len(methods)}] {m} {name}: reused {path}")
         else:
             t0 = time.perf_counter()
             rec = study_case(problem, "ipopt", solve, m, name, {name: ref}, vcfg)
             rec["start"] = "warm: GL3 J_r maximizer"
+            rec["start_objective"] = ref["objective"]  # a case started from another maximizer is solved again
             solved.clear()
             _write_json(path, rec)
             progress(f"[{i}/{len(methods)}] {m} {name}: {rec['status']}, eps_OL = {rec.get('eps_ol')}, "
@@ -249,21 +285,35 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
     return records
 
 
-def study_markdown(records: list, p: int) -> str:
+def _max_fuel_marks(out: Path, method: str):
+    """OL and Ref OL of the stored Ipopt max-fuel case (the surrogate's Table I), if there is one."""
+    path = case_path(out, "ipopt", method, "max-fuel")
+    if not path.is_file():
+        return None, None
+    rec = json.loads(path.read_text())
+    return rec.get("ol"), rec.get("ref_ol")
+
+
+def study_markdown(records: list, p: int, results_dir: Path = Path("results")) -> str:
     out = [f"## Table I under J_r (p = {p}; beyond the paper)", "",
            "Each scheme maximizes J_r from one warm start at the GL3 J_r maximizer (single start, exact-Hessian "
            "phase only). OL: its own maximizer replayed open loop, eps_OL <= 1e-2. Ref OL: the GL3 maximizer's "
            "controls through the scheme's own map. Near GL3: the scheme's maximizer lies within the basin "
            "tolerances of the GL3 one (objective 1e-3, nodes 5e-2).", "",
-           "| Method | status | J_r (NLP) | eps_OL | OL | eps_RefOL | Ref OL | near GL3 | q-norm drift (OL) |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "The last column is the max-fuel OL / Ref OL of the Ipopt Table I study (results/ipopt/cases).", "",
+           "| Method | status | J_r (NLP) | eps_OL | OL | eps_RefOL | Ref OL | near GL3 | max abs(‖q‖ − 1) at its nodes | max-fuel OL / Ref OL |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    same = 0
     for r in records:
+        mf = _max_fuel_marks(results_dir, r["method"])
+        same += mf == (bool(r.get("ol")), bool(r.get("ref_ol")))
         out.append(f"| {r.get('name', r['method'])} | {r['status']} | {_f(_jr_of(r), '.6g')} "
                    f"| {_f(r.get('eps_ol'), '.1e')} | {validate_mark(r.get('ol'))} | {_f(r.get('eps_ref_ol'), '.1e')} "
                    f"| {validate_mark(r.get('ref_ol'))} | {validate_mark(r.get('optim'))} "
-                   f"| {_f(r.get('ol_qnorm_drift_max'), '.1e')} |")
+                   f"| {_f(r.get('solution_qnorm_drift_max'), '.1e')} | {validate_mark(mf[0])} / {validate_mark(mf[1])} |")
     passed = [r.get("name", r["method"]) for r in records if r.get("ol") and r.get("ref_ol")]
-    out += ["", f"Pass both OL and Ref OL: {len(passed)}/{len(records)} ({', '.join(passed) or 'none'})."]
+    out += ["", f"Pass both OL and Ref OL: {len(passed)}/{len(records)} ({', '.join(passed) or 'none'}). "
+            f"Same OL and Ref OL marks as under max-fuel: {same}/{len(records)} schemes."]
     return "\n".join(out)
 
 
@@ -345,6 +395,9 @@ def run(args, problem) -> int:
             cases[p] = run_case(problem, p, cfg, refs, vcfg)
             _write_json(path, cases[p])
             print(f"J_r p={p}: {cases[p]['status']}, eps_OL = {cases[p].get('eps_ol')}; wrote {path}")
+        if "restarts" not in cases[p] and cases[p]["success"]:
+            cases[p] = polish(problem, cases[p], cfg, vcfg)
+            _write_json(path, cases[p])
         if p == cfg["study"]["p"] and cases[p]["success"]:
             save_reference(out, reference_record(cases[p]))
     summary = summarize(cases, refs, problem, cfg, vcfg)
@@ -358,10 +411,10 @@ def run(args, problem) -> int:
             raise SystemExit(f"no converged J_r p={ps} maximizer to start the study from")
         records = run_jr_study(problem, ps, out / "adversarial", ref, vcfg, args.methods or _study_methods(),
                                args.force)
-        study_md = study_markdown(records, ps)
+        study_md = study_markdown(records, ps, out)
         summary["study"] = {"p": ps, "start": "warm, GL3 J_r maximizer", "rows": [
             {k: r.get(k) for k in ("method", "status", "success", "objective_value", "eps_ol", "ol", "eps_ref_ol",
-                                   "ref_ol", "optim", "ol_qnorm_drift_max", "wall_s")} for r in records]}
+                                   "ref_ol", "optim", "ol_qnorm_drift_max", "solution_qnorm_drift_max", "wall_s")} for r in records]}
     summary["meta"] = {"config": cfg, "validation": vcfg, "versions": versions(), "problem": problem.to_dict()}
     d = out / "adversarial"
     _write_json(d / "adversarial.json", summary)

@@ -78,7 +78,8 @@ def load_config(path: str = "adversarial.toml") -> dict:
     return {"r": number(d, "j_r.r", 1.0, 1e3), "p": list(ps), "samples": choice(d, "j_r.samples", SAMPLES),
             "substeps": number(d, "j_r.substeps", 1, 64, integer=True),
             "speed_floor": number(d, "j_r.speed_floor", 0.0, 3.0), "form": choice(d, "j_r.form", FORMS),
-            "maximize": {"method": d["maximize"]["method"], "starts": list(d["maximize"]["starts"])},
+            "maximize": {"method": d["maximize"]["method"], "starts": list(d["maximize"]["starts"]),
+                         "restarts": number(d, "maximize.restarts", 0, 20, integer=True)},
             "study": {"p": number(d, "study.p", P_RANGE[0], P_RANGE[1], integer=True)}}
 
 
