@@ -69,15 +69,29 @@ def test_third_derivative_matches_finite_differences_of_an_adaptive_replay(probl
                        s * vector_field_np(x0, u, problem), rtol=1e-14, atol=1e-14)
 
 
-def test_proposition_2_bounds_on_random_admissible_points(problem, maxfuel):
-    # J_inf <= J_r <= m^(1/r) J_inf (paper Prop. 2), at random perturbations of the max-fuel answer that keep
-    # the controls inside their bounds, for several r and p.
+def _admissible_points(rng, n):
+    """n stored converged Ipopt answers (each admissible for its own scheme), picked at random."""
+    import json
+    files = sorted((RESULTS / "ipopt" / "cases").glob("*.json"))
+    if not files:
+        pytest.skip("no stored Ipopt cases")
+    out = []
+    for i in rng.choice(len(files), size=min(n, len(files)), replace=False):
+        sol = json.loads(files[i].read_text())["solution"]
+        if sol["success"]:
+            out.append((np.array(sol["X"]), np.array(sol["U"]), float(sol["s"])))
+    return out
+
+
+def test_proposition_2_bounds_on_random_admissible_points(problem):
+    # J_inf <= J_r <= m^(1/r) J_inf (paper Prop. 2) at randomly chosen converged answers of the Table I
+    # study, for random r and each p.
     rng = np.random.default_rng(1)
-    for trial in range(4):
-        X = maxfuel["X"] + 0.02 * rng.normal(size=maxfuel["X"].shape)
-        U = maxfuel["U"] * (1.0 + 0.05 * rng.uniform(-1, 1, size=maxfuel["U"].shape))
-        s = maxfuel["s"] * (1.0 + 0.1 * rng.uniform(-1, 1))
-        for p, r in ((2, 20.0), (3, 2.0), (4, 7.5)):
+    points = _admissible_points(rng, 4)
+    assert len(points) >= 3
+    for X, U, s in points:
+        for p in (2, 3, 4):
+            r = float(rng.uniform(1.0, 40.0))
             v = A.jr_value(problem, X, U, s, p, r, samples="substep")
             m = v["m"]
             assert m == 3
@@ -158,3 +172,24 @@ def test_objective_rows_are_the_speed_floor():
     floor = A.load_config()["speed_floor"]
     assert np.all(tr.lbg[rows] == floor ** 2) and np.all(np.isinf(tr.ubg[rows]))
     assert Transcription(small, "gl3", objective="max-fuel").objective_rows == slice(0, 0)
+
+
+def test_ipopt_maximizes_j_r_on_a_reduced_gl3_case():
+    # A real solve on 6 nodes: converged, J_r above its value at the start, speed floor held at every sample.
+    from compare import solvers
+    from ocp import straight_line_guess
+
+    small = dataclasses.replace(load_problem(), nodes=6)
+    tr = Transcription(small, "gl3", objective="j_r-p2")
+    S = solvers.get("ipopt")
+    guess = straight_line_guess(small, 5.0, lateral_thrust=0.1)
+    sol = S.solve(tr, guess, S.load_options())
+    assert sol.success, sol.status
+    z0 = tr.pack(*guess)
+    j0 = A.jr_from_objective(float(tr.function("f")(z0)), tr.objective_info)
+    j = A.jr_from_objective(sol.objective, tr.objective_info)
+    assert j > j0
+    Y = A.gl3_stage_states(tr, tr.pack(sol.X, sol.U, sol.s, sol.Y))
+    assert np.min(np.linalg.norm(Y[:, :, 4:7], axis=2)) >= A.load_config()["speed_floor"] - 1e-7
+    assert A.jr_value(small, sol.X, sol.U, sol.s, 2, A.load_config()["r"], samples="stages", Y=Y)["J_r"] == \
+        pytest.approx(j, rel=1e-10)
