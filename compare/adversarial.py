@@ -143,9 +143,9 @@ def polish(problem, rec: dict, cfg: dict, vcfg: dict, progress=print) -> dict:
         if not (new.success and j_new > j_best * (1 + 1e-9)):
             break
         best = new
+    improved = any(h["success"] and h["J_r_nlp"] > rec["J_r_nlp"] * (1 + 1e-9) for h in history)
     rec = dict(rec, restarts=history)
-    if best is not rec["solution"] and history and any(h["success"] and h["J_r_nlp"] > rec["J_r_nlp"] * (1 + 1e-9)
-                                                        for h in history):
+    if improved:
         rec.update({"status": best.status, "success": best.success, "t_final": best.t_final,
                     "m_final": best.m_final, "winner": rec["winner"] + " + restarts",
                     "J_r_nlp": A.jr_from_objective(best.objective, tr.objective_info)})
