@@ -26,7 +26,7 @@ from ocp.solution import Solution, versions
 from ocp.transcription import Transcription
 
 from . import solvers, validate
-from .reference import load_reference, reference_arrays, save_reference
+from .reference import load_reference, save_reference
 from .study import _write_json, case_path
 from .study import run_case as study_case
 
