@@ -35,7 +35,8 @@ import importlib
 from . import solvers
 
 # Subcommands defined in their own modules (see the module docstring).
-PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp")
+PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp",
+           "compare.adversarial")
 SUBCOMMANDS = ("methods", "reference", "study")
 
 

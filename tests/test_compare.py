@@ -151,3 +151,16 @@ def test_bench_times_both_families_side_by_side(problem):
         assert 0.0 < r["eval_share"] < 1.0 and 0.0 < r["other_share"] < 1.0
         assert r["eval_share"] + r["other_share"] <= 1.0 + 1e-9
     assert abs(rows[0]["m_final"] - rows[1]["m_final"]) < 1e-3
+
+
+def test_tables_cover_every_case_in_the_folder(study, problem):
+    from compare.cli import _all_cases
+
+    out, refs, vcfg, records, _ = study
+    rk4 = [r for r in records if r["method"] == "rk4"]
+    # a `--methods rk4` run's table still shows the trapezoidal case another run left there
+    both = _all_cases(out, "ipopt", rk4)
+    assert sorted(r["method"] for r in both) == ["rk4", "trapezoidal"]
+    assert both[0] is rk4[0]
+    rows = report.table1(both, problem)
+    assert [r["id"] for r in rows] == ["trapezoidal", "rk4"]
