@@ -150,7 +150,7 @@ def substep_states_sx(problem, xk, u, s, substeps: int) -> list:
 def _stage_samples(tr, k):
     """The scheme's own stage states at the GL3 abscissae, or None where it has none there."""
     states = getattr(tr, "stage_states", {}).get(k)
-    c = getattr(getattr(tr, "_stage", None), "c", None)
+    c = tr.stage_plan.c if tr.stage_plan is not None else None
     if states is None or c is None:
         return None
     out = []
