@@ -14,6 +14,8 @@ from ocp.solver import Solver
 REGISTRY = {
     "ipopt": "nlp.solver:IPOPT",
     "scvx": "scvx.solver:SCVX",
+    "scvx-so": "scvx.solver:SCVX_SECOND_ORDER",
+    "ptr": "scvx.solver:PTR",
     "fatrop": "nlp.fatrop:FATROP",
     "pipeline": "compare.pipeline:PIPELINE",
 }

@@ -517,19 +517,24 @@ def _solution(t, L, st, wall, build_s, history, o, guess_desc, backend):
 
 
 class ScvxSolver:
-    """The SCvx family behind the `ocp.solver.Solver` interface. `warm` changes nothing: the trust region
-    already keeps a start from a near-minimizer local."""
+    """The SCvx family behind the `ocp.solver.Solver` interface; `algorithm` pins an [algorithm] variant
+    (None: the one configs/scvx.toml names). `warm` changes nothing: the trust region (or PTR's proximal
+    term) already keeps a start from a near-minimizer local."""
 
-    name = "scvx"
-    label = "SCvx"
+    def __init__(self, name: str = "scvx", label: str = "SCvx", algorithm: str | None = None):
+        self.name, self.label, self.algorithm = name, label, algorithm
 
     def load_options(self, path: str | None = None, **overrides) -> dict:
         from .options import load_options
 
+        if self.algorithm is not None:
+            overrides.setdefault("algorithm", self.algorithm)
         return load_options(path or "scvx.toml", **overrides)
 
     def solve(self, transcription, guess=None, options=None, warm: bool = False) -> Solution:
-        return solve(transcription, guess=guess, options=options)
+        return solve(transcription, guess=guess, options=options if options is not None else self.load_options())
 
 
 SCVX = ScvxSolver()
+SCVX_SECOND_ORDER = ScvxSolver("scvx-so", "SCvx (2nd order)", "second-order")
+PTR = ScvxSolver("ptr", "PTR", "ptr")
