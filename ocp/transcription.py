@@ -187,6 +187,7 @@ class Transcription:
                         x[i] = v
                     if not con.residual(np.nan_to_num(x), None, 1.0, p) <= 1e-12:
                         raise ValueError(f"boundary values violate path constraint '{con.name}' at node {k}")
+        self.lbz, self.ubz = lbz, ubz  # before the objective: a custom objective may read the bounds
         # --- objective (an adversarial one may bring its own rows: ocp.adversary) ----------------------
         m_N = X[N - 1][0]
         self.objective_info, self.objective_rows = None, slice(0, 0)
@@ -203,7 +204,6 @@ class Transcription:
             self.objective_rows = slice(start, self.n_dyn + len(g_path))
         else:
             self.f = {"min-fuel": -m_N, "max-fuel": m_N, "feasibility": ca.SX(0)}[objective]
-        self.lbz, self.ubz = lbz, ubz
         self.n_path = len(g_path)
         self.g = ca.vertcat(g_dyn, *g_path)
         self.lbg = np.concatenate([np.zeros(self.n_dyn), np.array(lbg_path)])

@@ -344,19 +344,6 @@ class ClarabelSubproblem:
                 out.append((k, self._fam_offset[kind] + first + int(r), uc[sel], self.A.data[self._pos[ids[sel]]]))
         return out
 
-    def active_bounds(self, duals, zf):
-        """1.0 for free variables whose (box) bound row has a positive dual and sits at a variable bound
-        (not merely at the trust-region edge), else 0.0."""
-        L, nf = self.L, self.L.n_free
-        if L.tr_norm != "inf":
-            return None
-        o = self._fam_offset["nonneg"]
-        lo = duals[o + self._b_lo: o + self._b_lo + nf]
-        hi = duals[o + self._b_hi: o + self._b_hi + nf]
-        at_lo = (lo > 1e-9) & np.isclose(zf, L.lbf, rtol=0, atol=1e-9)
-        at_hi = (hi > 1e-9) & np.isclose(zf, L.ubf, rtol=0, atol=1e-9)
-        return (at_lo | at_hi).astype(float)
-
     def _new_settings(self, settings: dict):
         s = clarabel.DefaultSettings()
         s.verbose = False

@@ -21,7 +21,6 @@ KEYS = {
     "noise": "algorithm.noise",
     "sigma": "algorithm.sigma",
     "hessian_repair": "algorithm.hessian_repair",
-    "sigma_active": "algorithm.sigma_active",
     "sigma_increase": "algorithm.shift_increase",
     "delta0": "algorithm.delta0",
     "vc_tol": "penalty.vc_tol",
@@ -124,7 +123,6 @@ def validate(data: dict) -> dict:
     o["noise"] = number(data, "algorithm.noise", 0.0, 1e-6)
     o["sigma"] = number(data, "algorithm.sigma", 0.0)
     o["hessian_repair"] = choice(data, "algorithm.hessian_repair", ("clip", "shift", "global-clip"))
-    o["sigma_active"] = number(data, "algorithm.sigma_active", 0.0)
     o["sigma_increase"] = number(data, "algorithm.shift_increase", 1.0, lo_open=True)
     o["delta0"] = number(data, "algorithm.delta0", **pos)
     o["backend"] = choice(data, "subproblem.backend", BACKENDS)

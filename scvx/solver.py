@@ -109,7 +109,6 @@ class IterationState:
     status: str = "max_iterations"
     iteration: int = 0
     sigma: float = 0.0            # quadratic penalty weight in the merit (second-order model)
-    active_bounds: np.ndarray | None = None  # 1.0 where a variable bound was active in the last subproblem
 
 
 @dataclass
@@ -173,6 +172,21 @@ def _start(t, L, guess, o):
     return st, desc
 
 
+# The shift repair gives up (and clips instead) past this multiple of H's largest diagonal entry.
+SHIFT_LIMIT = 1e12
+
+
+def _dense(L, blocks, Hf) -> np.ndarray:
+    """The free-variable matrix assembled from the interval blocks (and the objective's block)."""
+    full = np.zeros((L.n_free, L.n_free))
+    for b, Bk in zip(L.lin.blocks, blocks):
+        full[np.ix_(b.cols_free, b.cols_free)] += Bk
+    if Hf is not None:
+        oc = L.pos_free[L.hessian.objective_cols]
+        full[np.ix_(oc, oc)] += Hf
+    return full
+
+
 def _convexified_hessian(L, st, vals, o, rec):
     """P's blocks: B_k = H_k + sigma J_k^T J_k (H_k the exact Lagrangian Hessian of interval k, T_min
     curvature included), made positive semidefinite by `hessian_repair`:
@@ -193,10 +207,7 @@ def _convexified_hessian(L, st, vals, o, rec):
     sigma = o["sigma"]
     for k, (mu, alpha) in st.mu.items():
         loc = L.thrust_columns[k]
-        u = z[L.lin.blocks[k].cols[loc]]
-        H[k][np.ix_(loc, loc)] += thrust_min_curvature(u, mu, alpha)
-        e = u / np.linalg.norm(u)
-        H[k][np.ix_(loc, loc)] += o["sigma_active"] * np.outer(e, e)  # stay on the active T_min face
+        H[k][np.ix_(loc, loc)] += thrust_min_curvature(z[L.lin.blocks[k].cols[loc]], mu, alpha)
     Hf = L.hessian.objective_at(z)
     B = [Hk + sigma * (J.T @ J) for Hk, J in zip(H, vals["J"])]
     nf = L.n_free
@@ -205,22 +216,11 @@ def _convexified_hessian(L, st, vals, o, rec):
         B = [psd_clip(Bk) for Bk in B]
         Hf = psd_clip(Hf) if Hf is not None else None
     elif o["hessian_repair"] == "global-clip":
-        full = np.zeros((nf, nf))
-        for b, Bk in zip(L.lin.blocks, B):
-            full[np.ix_(b.cols_free, b.cols_free)] += Bk
-        if Hf is not None:
-            oc = L.pos_free[L.hessian.objective_cols]
-            full[np.ix_(oc, oc)] += Hf
-        B = [psd_clip(full)] + [np.zeros((0, 0))] * (len(B) - 1)
+        B = [psd_clip(_dense(L, B, Hf))] + [np.zeros((0, 0))] * (len(B) - 1)
         Hf = None
     else:
         D = 1.0 / L.scale_free ** 2
-        full = np.zeros((nf, nf))
-        for b, Bk in zip(L.lin.blocks, B):
-            full[np.ix_(b.cols_free, b.cols_free)] += Bk
-        if Hf is not None:
-            oc = L.pos_free[L.hessian.objective_cols]
-            full[np.ix_(oc, oc)] += Hf
+        full = _dense(L, B, Hf)
         scale = max(1.0, float(np.max(np.abs(np.diag(full)))))
         while True:
             try:
@@ -228,14 +228,15 @@ def _convexified_hessian(L, st, vals, o, rec):
                 break
             except np.linalg.LinAlgError:
                 delta = o["delta0"] * scale if delta == 0.0 else delta * o["sigma_increase"]
+                if not delta < SHIFT_LIMIT * scale:  # (or NaN) nothing definite is left to find: clip
+                    B, delta = [psd_clip(Bk) for Bk in B], 0.0
+                    Hf = psd_clip(Hf) if Hf is not None else None
+                    break
     rec.sigma, rec.delta = sigma, delta
     extra_q = np.zeros(nf)
     for b, J in zip(L.lin.blocks, vals["J"]):
         extra_q[b.cols_free] += sigma * (J.T @ st.g[b.rows])
-    diag = delta * D if delta else np.zeros(nf)
-    if st.active_bounds is not None:
-        diag = diag + o["sigma_active"] * st.active_bounds / L.scale_free ** 2
-    return B, Hf, diag, extra_q
+    return B, Hf, (delta / L.scale_free ** 2 if delta else np.zeros(nf)), extra_q
 
 
 def _curvature_values(L, st, vals, o, rec) -> dict:
@@ -376,7 +377,6 @@ def _take_multipliers(L, sub, st, c):
     if c.duals is None:
         return
     st.y = c.duals[: L.n_dyn].copy()
-    st.active_bounds = sub.active_bounds(c.duals, c.z[L.free])
     st.mu = {}
     for k, row, ucomp, coef in sub.thrust_rows():
         mu = float(c.duals[row])

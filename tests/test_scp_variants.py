@@ -107,8 +107,9 @@ def rk4_8():
     return Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="min-fuel")
 
 
-# measured on this project's reference machine; deterministic (one BLAS thread, fixed start)
-EXPECTED_ITERATIONS = {"scvx": None, "second-order": None, "ptr": None}
+# Deterministic (one BLAS thread, fixed start, fixed Clarabel settings): measured once, asserted exactly.
+# rk4 min-fuel on 8 nodes from the default guess; all three reach the same m_N to 1e-8.
+EXPECTED_ITERATIONS = {"scvx": 42, "second-order": 20, "ptr": 57}
 
 
 @pytest.mark.parametrize("variant", ["scvx", "second-order", "ptr"])
@@ -119,8 +120,8 @@ def test_variants_converge_in_a_bounded_number_of_iterations(rk4_8, variant):
     assert sol.stats["iterations"] == again.stats["iterations"]  # deterministic
     assert np.array_equal(sol.X, again.X)
     assert sol.stats["algorithm"] == variant
-    print(variant, sol.stats["iterations"], sol.m_final)
-    assert sol.stats["iterations"] <= 300
+    assert sol.stats["iterations"] == EXPECTED_ITERATIONS[variant]
+    assert sol.m_final == pytest.approx(1.6109559, abs=1e-6)
 
 
 def test_pipeline_adds_both_stages(rk4_8):
