@@ -37,11 +37,12 @@ HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min
 PAPER_PCT = {2: (91.0, 5.0), 3: (90.0, 1.0), 4: (78.0, 0.3)}
 
 
-# SCvx takes the objective as linear (its subproblem reads grad f once, at z = 0) and builds its path
-# constraints from ocp.constraints only, so it would silently optimize a different problem here.
+# SCvx linearizes a nonlinear objective at each reference (and its second-order model takes its Hessian),
+# but it builds its path constraints from ocp.constraints only: without the speed floor
+# (Transcription.objective_rows) J_r is unbounded for p >= 3, so it would optimize a different problem.
 SCVX_STATUS = {"status": "not_supported",
-               "reason": "SCvx assumes a linear objective (grad_f read once at z = 0) and does not linearize "
-                         "Transcription.objective_rows (the speed floor); not run"}
+               "reason": "SCvx does not linearize Transcription.objective_rows (the speed floor, without which "
+                         "J_r is unbounded for p >= 3); not run"}
 
 
 def add_arguments(parser, csv) -> None:
