@@ -133,3 +133,26 @@ def test_pipeline_adds_both_stages(rk4_8):
     assert sol.stats["wall_s"] == pytest.approx(st["scvx"]["wall_s"] + st["ipopt"]["wall_s"])
     # Ipopt's exact-Hessian phase finishes what the loose SCvx stage left: a KKT point of the NLP
     assert sol.stats["max_violation"] <= 1e-7
+
+
+def test_clarabel_duals_are_the_nlp_multipliers(rk4_8):
+    """The second-order model's multipliers: at Ipopt's KKT point, the first nd duals of the subproblem
+    equal Ipopt's multipliers of the dynamics rows (same sign convention: grad f + J^T y = 0)."""
+    import casadi as ca
+
+    t = rk4_8
+    sol = solvers.get("ipopt").solve(t, straight_line_guess(t.problem, 5.0, lateral_thrust=0.1))
+    S = ca.nlpsol("kkt", "ipopt", {"x": t.z, "f": t.f, "g": t.g},
+                  {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10})
+    r = S(x0=t.pack(sol.X, sol.U, sol.s, sol.Y), lbx=t.lbz, ubx=t.ubz, lbg=t.lbg, ubg=t.ubg)
+    z, lam = r["x"].full().ravel(), r["lam_g"].full().ravel()[: t.n_dyn]
+    o = scvx.load_options(algorithm="second-order")
+    L, sub, _ = subproblem_for(t, o)
+    st, _ = _start(t, L, z, o)
+    rec = IterationRecord(iteration=1, objective=0.0, radius=1e-3, defect_inf=0.0, lambda_scale=1.0)
+    st.eta = 1e-3
+    vals = _model(L, st, o, rec)
+    sub.set(vals)
+    res = sub.solve(o["clarabel"])
+    assert res.ok and np.max(np.abs(lam)) > 0.1
+    assert np.max(np.abs(res.duals[: t.n_dyn] - lam)) < 1e-4 * max(1.0, np.max(np.abs(lam)))
