@@ -22,7 +22,6 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from .config import config_path, load_toml
-from .problem import starting_set
 from .solution import Solution
 
 STAT_KEYS = ("iterations", "wall_s", "build_s", "eval_s", "other_s", "max_violation")
@@ -73,9 +72,3 @@ def multistart_set(path: str = "study.toml") -> tuple[list, list]:
     if any(v <= 0 for v in out[0]):
         raise ConfigError(f"config key 'multistart.s' in {path} must hold positive final times (0, inf)")
     return out[0], out[1]
-
-
-def starts(problem, path: str = "study.toml") -> list:
-    """(label, (X, U, s)) for every start of the multi-start set."""
-    s_values, lateral = multistart_set(path)
-    return starting_set(problem, s_values, lateral)

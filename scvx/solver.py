@@ -49,7 +49,7 @@ import cvxpy as cp
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ocp.problem import NU, starting_set
+from ocp.problem import NU, starting_set, straight_line_guess
 from ocp.solution import Solution, best_of
 from ocp.solver import as_z
 
@@ -151,8 +151,6 @@ def _cost(L, lam, z, g, sigma=0.0):
 def _start(t, L, guess, o):
     if guess is None:
         g0 = o["s_guess"], o["tz_guess"]
-        from ocp.problem import straight_line_guess
-
         z0 = t.pack(*straight_line_guess(t.problem, g0[0], lateral_thrust=g0[1]))
         desc = f"straight_line(s={g0[0]}, Tz={g0[1]:g})"
     else:
