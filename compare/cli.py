@@ -18,21 +18,24 @@ import json
 import platform
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 from ocp import load_problem
-from ocp.config import config_path, load_toml
+from ocp import interrupt
+from ocp.config import CONFIGS_ENV, ConfigError, config_path, load_toml, set_config_dir
+from ocp.solver import multistart_set
 from ocp import methods as M
 from ocp.solution import versions
 
 from . import report
 from .reference import compute_reference, load_reference, reference_config, save_reference
 from .study import run_study, solver_function
-from .validate import load_validation
+from .validate import load_study, load_validation
 
 import importlib
 
-from . import solvers
+from . import provenance, solvers
 
 # Subcommands defined in their own modules (see the module docstring).
 PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp",
@@ -55,7 +58,7 @@ def _csv(kind, allowed):
 
 
 def _solver_list(text):
-    both = ",".join(load_toml(config_path("study.toml"))["study"]["both"])
+    both = ",".join(load_study()["both"])
     return _csv("solver", solvers.names())(both if text == "both" else text)
 
 
@@ -63,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m compare", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--problem", default="rocket.toml", help="problem config (default configs/rocket.toml)")
+    ap.add_argument("--debug", action="store_true", help=GLOBAL_HELP["--debug"])
+    ap.add_argument("--configs", metavar="DIR", help=GLOBAL_HELP["--configs"])
     sub = ap.add_subparsers(dest="command")
     m = sub.add_parser("methods", help="left half of Table I (properties computed from the coefficients)")
     m.add_argument("--json", action="store_true")
@@ -73,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--objectives", type=_csv("objective", ("min-fuel", "max-fuel")), default=["min-fuel", "max-fuel"])
     r.add_argument("--out", type=Path, default=Path("results"))
     s = sub.add_parser("study", help="the Table I study (default command)")
-    study_cfg = load_toml(config_path("study.toml"))["study"]
+    study_cfg = load_study()
     s.add_argument("--solver", type=_solver_list, default=list(study_cfg["solvers"]),
                    help=f"one or more of {', '.join(solvers.names())}, comma-separated ('both' = "
                         f"{','.join(study_cfg['both'])})")
@@ -98,14 +103,41 @@ def cmd_methods(args, problem) -> int:
     return 0
 
 
+def _stored_reference(problem, out, obj, fp, opts, progress):
+    """The stored reference for `obj` if it is sound and was computed for this problem and these options."""
+    from .reference import reference_path
+
+    path = reference_path(out, obj)
+    if not path.is_file():
+        return None
+    try:
+        rec = provenance.check_reference(path, obj)
+    except provenance.BadFile as exc:
+        aside = provenance.set_aside(path)
+        progress(f"bad stored reference {path} ({exc}); set aside as {aside.name}, recomputing")
+        return None
+    stored = rec.get("fingerprint")
+    diff = (provenance.legacy_reference_changes(rec, problem, opts) if stored is None
+            else provenance.changed(stored, fp))
+    if diff:
+        progress(f"stored reference {path} is stale ({', '.join(diff)} changed); recomputing")
+        return None
+    return rec
+
+
 def _ensure_references(problem, solver_name, out, objectives, force=False, progress=print, options=None) -> dict:
     refs = {}
+    cfg = reference_config()
+    solve, opts = solver_function(solver_name, options)
     for obj in objectives:
-        rec = None if force else load_reference(out, obj)
+        fp = provenance.fingerprint(**provenance.reference_parts(problem, opts, cfg, obj))
+        rec = None if force else _stored_reference(problem, out, obj, fp, opts, progress)
         if rec is None:
-            progress(f"best-known {obj} minimizer: solving with {', '.join(reference_config()['methods'])} ...")
-            solve, _ = solver_function(solver_name, options)
+            progress(f"best-known {obj} minimizer: solving with {', '.join(cfg['methods'])} ...")
             rec = compute_reference(problem, obj, solve, solver_name, progress=progress)
+            interrupt.check()
+            rec["fingerprint"] = fp
+            rec["problem"] = problem.to_dict()
             path = save_reference(out, rec)
             progress(f"  stored {path} (agreed: {rec['agreed']})")
         refs[obj] = rec
@@ -121,22 +153,25 @@ def cmd_reference(args, problem) -> int:
 
 def _write(path: Path, text: str) -> None:
     """Atomically: a temporary file in the same folder, then a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    provenance.write_text(path, text)
 
 
-def _all_cases(out: Path, solver: str, fresh: list) -> list:
+def _all_cases(out: Path, solver: str, fresh: list, problem=None) -> list:
     """Every case present for a solver (this run's fresh records first), so a table made by a
-    `--methods` run covers the cases other runs left in the folder too."""
+    `--methods` run covers the cases other runs left in the folder too. Files that are unreadable, hold
+    another scheme than their name says, or were solved for another problem are left out (the study names
+    and sets aside a bad file when it reaches that case)."""
     seen = {(r["method"], r["objective"]) for r in fresh}
     records = list(fresh)
+    current = provenance.canonical(problem.to_dict()) if problem is not None else None
     for path in sorted((Path(out) / solver / "cases").glob("*.json")):
+        method, _, objective = path.stem.rpartition("_")
         try:
-            rec = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue  # an unreadable file is left for the study to report when it reuses it
+            rec = provenance.check_case(path, method, objective, solver)
+        except (OSError, provenance.BadFile):
+            continue
+        if current is not None and provenance.canonical(rec.get("problem")) != current:
+            continue
         key = (rec.get("method"), rec.get("objective"))
         if key not in seen and None not in key:
             seen.add(key)
@@ -146,7 +181,7 @@ def _all_cases(out: Path, solver: str, fresh: list) -> list:
 
 def cmd_study(args, problem) -> int:
     vcfg = load_validation()
-    study = load_toml(config_path("study.toml"))["study"]
+    study = load_study()
     methods = args.methods or study["methods"]
     objectives = args.objectives or study["objectives"]
     names = args.solver
@@ -156,7 +191,7 @@ def cmd_study(args, problem) -> int:
     all_records, all_rows = {}, {}
     for solver in names:
         fresh = run_study(problem, solver, methods, objectives, args.out, refs, vcfg, force=args.force)
-        records = _all_cases(args.out, solver, fresh)
+        records = _all_cases(args.out, solver, fresh, problem)
         rows = report.table1(records, problem)
         md = report.table1_markdown(rows, solver, refs)
         cmp_md, summary = report.paper_comparison(rows)
@@ -169,7 +204,7 @@ def cmd_study(args, problem) -> int:
         all_records[solver], all_rows[solver] = records, rows
     if len(names) >= 2:
         md = report.side_by_side(all_rows, all_records, vcfg, {n: solvers.get(n).label for n in names})
-        both = load_toml(config_path("study.toml"))["study"]["both"]
+        both = load_study()["both"]
         name = "table1.md" if list(names) == list(both) else f"table1_{'_'.join(names)}.md"
         _write(args.out / name, md)
         print(f"\n{md}\n\nwrote {args.out / name}")
@@ -177,17 +212,102 @@ def cmd_study(args, problem) -> int:
     return 0
 
 
+# What the error boundary turns into one line on stderr (exit 2): bad configs, arguments, inputs, outputs.
+ANTICIPATED = (ConfigError, ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError,
+               PermissionError, json.JSONDecodeError, tomllib.TOMLDecodeError)
+GLOBAL_HELP = {"--debug": "show the traceback of an error instead of one line",
+               "--configs": "folder of config files (same names as configs/) used instead of the project's; "
+                            f"the environment variable {CONFIGS_ENV} does the same"}
+
+
+def _split_globals(argv: list) -> tuple[list, dict]:
+    """Pull --debug, --configs DIR and --problem FILE out of argv wherever they are (they are global, and
+    `python -m compare --solver ipopt --debug` has no subcommand word before them)."""
+    rest, glob = [], {"debug": False, "configs": None, "problem": None}
+    it = iter(argv)
+    for a in it:
+        name, eq, val = a.partition("=")
+        if a == "--debug":
+            glob["debug"] = True
+        elif name in ("--configs", "--problem"):
+            if not eq:
+                val = next(it, None)
+                if val is None or val.startswith("--"):
+                    raise ValueError(f"{name} needs a value")
+            glob[name[2:]] = val
+        else:
+            rest.append(a)
+    return rest, glob
+
+
+def _error_line(exc: BaseException) -> str:
+    if isinstance(exc, json.JSONDecodeError):
+        return f"not valid JSON: {exc}"
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror or exc}"
+    text = " ".join(str(exc).split())  # one line
+    return text or type(exc).__name__
+
+
+def _check_outputs(args) -> None:
+    out = getattr(args, "out", None)
+    if isinstance(out, Path):
+        provenance.check_writable_folder(out)
+
+
+def _check_configs(args) -> None:
+    """Every config the command will read, validated before any solve (each error names file and key)."""
+    if args.command not in ("study", "reference"):
+        return
+    load_study()
+    load_validation()
+    reference_config()
+    multistart_set()
+    names = set(getattr(args, "solver", None) or [])
+    names = names if isinstance(getattr(args, "solver", None), list) else {args.solver}
+    for name in names | {reference_config()["solver"]}:
+        try:
+            solvers.get(name).load_options()
+        except ConfigError as exc:
+            raise ConfigError(exc if ".toml" in str(exc) else f"options of solver '{name}': {exc}") from None
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        argv, glob = _split_globals(argv)
+        debug = glob["debug"]
+        set_config_dir(glob["configs"])
+        with interrupt.watching():
+            return _main(argv, glob)
+    except KeyboardInterrupt:
+        print("interrupted: every case finished before Ctrl-C is stored (the interrupted one is not); "
+              "run the same command again to resume", file=sys.stderr)
+        return 130
+    except ANTICIPATED as exc:
+        if debug:
+            raise
+        print(f"error: {_error_line(exc)}", file=sys.stderr)
+        return 2
+    finally:
+        set_config_dir(None)
+
+
+def _main(argv: list, glob: dict) -> int:
     plugins = _plugins()
-    if not any(a in SUBCOMMANDS or a in plugins for a in argv if not a.startswith("-")):
-        # `python -m compare --solver NAME` runs the study
-        idx = 0
-        if argv[:1] == ["--problem"]:
-            idx = 2
-        argv.insert(idx, "study")
+    if not any(a in SUBCOMMANDS or a in plugins for a in argv if not a.startswith("-")) \
+            and not (argv and argv[0] in ("-h", "--help")):
+        argv.insert(0, "study")  # `python -m compare --solver NAME` runs the study
+    if glob["problem"] is not None:
+        argv = ["--problem", glob["problem"], *argv]
     args = build_parser().parse_args(argv)
+    if args.command is None:
+        build_parser().print_help()
+        return 0
     problem = load_problem(args.problem)
+    _check_configs(args)
+    _check_outputs(args)
     handlers = {"methods": cmd_methods, "reference": cmd_reference, "study": cmd_study}
     handlers.update({name: mod.run for name, mod in plugins.items()})
     return handlers[args.command](args, problem)

@@ -16,15 +16,21 @@ from .validate import relative_gap, state_distance
 
 
 def reference_config(path: str = "study.toml") -> dict:
-    d = load_toml(config_path(path))
-    r = d["reference"]
+    file = config_path(path)
+    d = load_toml(file)
+    from ocp import methods as M
+    from ocp.config import choice, choice_list
+
     from . import solvers
 
-    if r.get("solver") not in solvers.names():
-        raise ConfigError(f"config key 'reference.solver' = {r.get('solver')!r} must be one of {', '.join(solvers.names())}")
-    return {"solver": r["solver"], "methods": list(r["methods"]), "primary": r["primary"],
-            "agree_objective_rtol": number(d, "reference.agree_objective_rtol", 0.0, 1.0, lo_open=True),
-            "agree_state_tol": number(d, "reference.agree_state_tol", 0.0, 1.0, lo_open=True)}
+    try:
+        methods = choice_list(d, "reference.methods", M.ALL_IDS, min_len=2)
+        return {"solver": choice(d, "reference.solver", tuple(solvers.names())), "methods": methods,
+                "primary": choice(d, "reference.primary", tuple(methods)),
+                "agree_objective_rtol": number(d, "reference.agree_objective_rtol", 0.0, 1.0, lo_open=True),
+                "agree_state_tol": number(d, "reference.agree_state_tol", 0.0, 1.0, lo_open=True)}
+    except ConfigError as exc:
+        raise ConfigError(f"{file}: {exc}") from None
 
 
 def compute_reference(problem, objective: str, solve, solver_name: str, cfg: dict | None = None,
@@ -70,13 +76,9 @@ def load_reference(out: Path, objective: str) -> dict | None:
 
 
 def save_reference(out: Path, record: dict) -> Path:
-    p = reference_path(out, record["objective_name"])
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_suffix(".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(record, fh, indent=1)
-    tmp.replace(p)
-    return p
+    from .provenance import write_json
+
+    return write_json(reference_path(out, record["objective_name"]), record)
 
 
 def reference_arrays(record: dict) -> dict:

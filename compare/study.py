@@ -16,7 +16,9 @@ from ocp.methods import get as get_method
 from ocp.solution import versions
 from ocp.transcription import Transcription
 
-from . import solvers, validate
+from ocp import interrupt
+
+from . import provenance, solvers, validate
 from .reference import reference_arrays
 
 
@@ -32,11 +34,7 @@ def case_path(out: Path, solver: str, method: str, objective: str) -> Path:
 
 
 def _write_json(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(data, fh, indent=1)
-    tmp.replace(path)
+    provenance.write_json(path, data)
 
 
 def run_case(problem, solver: str, solve, method: str, objective: str, refs: dict, vcfg: dict) -> dict:
@@ -80,15 +78,16 @@ def run_case(problem, solver: str, solve, method: str, objective: str, refs: dic
 
 def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, vcfg: dict,
               force: bool = False, options=None, progress=print) -> list:
-    solve, _opts = solver_function(solver, options)
+    solve, opts = solver_function(solver, options)
     cases = [(m, o) for o in objectives for m in methods]
     records = []
     t_all = time.perf_counter()
     for i, (m, o) in enumerate(cases, 1):
         path = case_path(out, solver, m, o)
-        if path.is_file() and not force:
-            with open(path) as fh:
-                rec = json.load(fh)
+        fp = provenance.fingerprint(**provenance.case_parts(problem, opts, vcfg, m, o, solver, refs.get(o)))
+        rec = None if force else _reusable(path, fp, problem, opts, vcfg, m, o, solver, refs.get(o),
+                                           lambda msg: progress(f"[{i}/{len(cases)}] {solver} {m} {o}: {msg}"))
+        if rec is not None:
             judged = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve
             if judged != rec:
                 rec = judged
@@ -97,6 +96,8 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
         else:
             t0 = time.perf_counter()
             rec = run_case(problem, solver, solve, m, o, refs, vcfg)
+            interrupt.check()  # a Ctrl-C a solver swallowed: this case is not stored
+            rec["fingerprint"] = fp
             _write_json(path, rec)
             progress(f"[{i}/{len(cases)}] {solver} {m} {o}: {rec['status']}, m_N = {rec.get('m_final', float('nan')):.6f}"
                      f", optim={_mark(rec.get('optim'))} eps_OL={_num(rec.get('eps_ol'))}"
@@ -105,6 +106,32 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
         records.append(rec)
     progress(f"{solver}: {len(cases)} cases in {time.perf_counter() - t_all:.1f} s")
     return records
+
+
+def _reusable(path: Path, fp: dict, problem, opts, vcfg, method, objective, solver, ref, say):
+    """The stored record at `path` if it may be reused as this case's answer, else None (saying why)."""
+    if not path.is_file():
+        return None
+    try:
+        rec = provenance.check_case(path, method, objective, solver)
+    except provenance.BadFile as exc:
+        aside = provenance.set_aside(path)
+        say(f"bad stored file {path} ({exc}); set aside as {aside.name}, recomputing")
+        return None
+    if provenance.is_failed(rec):
+        say(f"stored case ended in an error ({str(rec.get('status'))[:80]}); recomputing")
+        return None
+    stored = rec.get("fingerprint")
+    if stored is None:  # written before fingerprints: compare what it records
+        diff = provenance.legacy_case_changes(rec, problem, opts, vcfg)
+        if ref is not None and ref.get("fingerprint") is not None:
+            diff.append("reference")  # the reference was recomputed since this case was judged
+    else:
+        diff = provenance.changed(stored, fp)
+    if diff:
+        say(f"stored {path} is stale ({', '.join(diff)} changed); recomputing")
+        return None
+    return rec
 
 
 def _mark(v):

@@ -24,8 +24,46 @@ _MIRROR_X[[IR.start + 2, IV.start + 2, IQ.start, IQ.start + 1, IW.start, IW.star
 _MIRROR_U = np.array([1.0, 1.0, -1.0])   # T_z
 
 
+# Every key of study.toml: a typo anywhere is refused (with the nearest name) instead of silently ignored.
+STUDY_KEYS = ("validation.ol_tol", "validation.ref_ol_tol", "validation.optim_basin_objective_rtol",
+              "validation.optim_basin_state_tol", "validation.optim_same_objective_rtol",
+              "validation.optim_same_state_tol", "validation.map_newton_tol", "validation.map_newton_max_iter",
+              "validation.replay_rtol", "validation.replay_atol",
+              "reference.solver", "reference.methods", "reference.primary", "reference.agree_objective_rtol",
+              "reference.agree_state_tol", "multistart.s", "multistart.lateral_thrust",
+              "study.solvers", "study.both", "study.methods", "study.objectives")
+STUDY_OBJECTIVES = ("min-fuel", "max-fuel")
+
+
+def load_study(path: str = "study.toml") -> dict:
+    """The [study] table of study.toml, every list checked (a bare string "rk4" is refused, not iterated),
+    after the whole file's keys are checked. Raises ConfigError naming the file and the dotted key."""
+    from ocp import methods as M
+    from ocp.config import ConfigError, check_keys, choice_list
+
+    from . import solvers
+
+    file = config_path(path)
+    d = load_toml(file)
+    try:
+        check_keys(d, STUDY_KEYS, "study.toml")
+        return {"solvers": choice_list(d, "study.solvers", solvers.names()),
+                "both": choice_list(d, "study.both", solvers.names(), min_len=2),
+                "methods": choice_list(d, "study.methods", M.ALL_IDS),
+                "objectives": choice_list(d, "study.objectives", STUDY_OBJECTIVES)}
+    except ConfigError as exc:
+        raise ConfigError(f"{file}: {exc}") from None
+
+
 def load_validation(path: str = "study.toml") -> dict:
-    d = load_toml(config_path(path))
+    file = config_path(path)
+    try:
+        return _validation(load_toml(file))
+    except ConfigError as exc:
+        raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
+
+
+def _validation(d: dict) -> dict:
     out = {}
     for key in ("ol_tol", "ref_ol_tol", "optim_basin_objective_rtol", "optim_basin_state_tol",
                 "optim_same_objective_rtol", "optim_same_state_tol"):

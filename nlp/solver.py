@@ -13,6 +13,7 @@ import weakref
 import casadi as ca
 import numpy as np
 
+from ocp import interrupt
 from ocp.problem import starting_set
 from ocp.solution import Solution, best_of
 from ocp.solver import as_z
@@ -82,7 +83,9 @@ def solve_from(tr, z0, options: dict, label: str = "") -> Solution:
             r = S(**args)
             call_s = time.perf_counter() - t_call
             st = S.stats()
+            interrupt.check()  # CasADi swallows a Ctrl-C inside Ipopt (status NonIpopt_Exception_Thrown)
         except RuntimeError as exc:  # evaluation error inside Ipopt (should not happen: no NaN forms)
+            interrupt.check()
             phases.append({"phase": name, "status": f"error: {exc}"})
             break
         status = st["return_status"]

@@ -5,12 +5,28 @@ key's dotted name and the allowed range, before anything is built.
 """
 from __future__ import annotations
 
+import difflib
 import math
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+# Another folder of configs (same file names) for a whole run: `python -m compare --configs DIR` sets it,
+# and so does this environment variable. A name not present there falls back to CONFIG_DIR.
+CONFIGS_ENV = "TJUDGE_CONFIGS"
+_override: Path | None = None
+
+
+def set_config_dir(folder: str | Path | None) -> None:
+    """Point config_path() at another folder (None: back to the environment / the project's configs/)."""
+    global _override
+    if folder is not None:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise ConfigError(f"--configs {folder}: not a folder of config files")
+    _override = folder
 
 
 class ConfigError(ValueError):
@@ -21,8 +37,13 @@ def load_toml(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
-    with open(path, "rb") as fh:
-        return tomllib.load(fh)
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML (not UTF-8 text: {exc.reason})") from None
 
 
 def config_path(name: str) -> Path:
@@ -30,7 +51,27 @@ def config_path(name: str) -> Path:
     p = Path(name)
     if p.is_file():
         return p
+    env = os.environ.get(CONFIGS_ENV)
+    for folder in (_override, Path(env) if env else None):
+        if folder is not None and (folder / name).is_file():
+            return folder / name
     return CONFIG_DIR / name
+
+
+def check_keys(data: dict, known, where: str, prefix: str = "") -> None:
+    """Refuse any key of `data` (nested tables, dotted names) not in `known`, suggesting the nearest name.
+    `known` holds dotted leaf names; a table whose name prefixes a known key is walked into."""
+    known = set(known)
+    for key, val in data.items():
+        dotted = f"{prefix}{key}"
+        if dotted in known:
+            continue
+        if isinstance(val, dict) and any(k.startswith(dotted + ".") for k in known):
+            check_keys(val, known, where, dotted + ".")
+            continue
+        near = difflib.get_close_matches(dotted, sorted(known), n=1, cutoff=0.6)
+        hint = f"; did you mean '{near[0]}'?" if near else f"; known keys: {', '.join(sorted(known))}"
+        raise ConfigError(f"unknown config key '{dotted}' in {where}{hint}")
 
 
 def _lookup(data: dict, key: str) -> Any:
@@ -82,6 +123,39 @@ def choice(data: dict, key: str, allowed: tuple[str, ...]) -> str:
     if val not in allowed:
         raise ConfigError(f"config key '{key}' = {val!r} must be one of {', '.join(map(repr, allowed))}")
     return val
+
+
+def number_list(data: dict, key: str, lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False,
+                min_len: int = 1) -> list:
+    """A list (a TOML array, never a string) of finite numbers in [lo, hi] (or (lo, ...) with lo_open)."""
+    val = _lookup(data, key)
+    if not isinstance(val, list) or len(val) < min_len:
+        raise ConfigError(f"config key '{key}' must be a list of at least {min_len} numbers, got {val!r}")
+    out = []
+    for i, v in enumerate(val):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"config key '{key}[{i}]' must be a finite number, got {v!r}")
+        if (v <= lo if lo_open else v < lo) or v > hi:
+            raise ConfigError(f"config key '{key}[{i}]' = {v!r} is outside the allowed range "
+                              f"{'(' if lo_open else '['}{lo}, {hi}]")
+        out.append(float(v))
+    return out
+
+
+def choice_list(data: dict, key: str, allowed, min_len: int = 1) -> list:
+    """A list (never a bare string: "rk4" would be iterated letter by letter) of names from `allowed`."""
+    val = _lookup(data, key)
+    if not isinstance(val, list) or len(val) < min_len:
+        raise ConfigError(f"config key '{key}' must be a list of names (e.g. [\"{next(iter(allowed))}\"]), "
+                          f"got {val!r}")
+    for i, v in enumerate(val):
+        if v not in allowed:
+            near = difflib.get_close_matches(str(v), list(allowed), n=1) if isinstance(v, str) else []
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise ConfigError(f"config key '{key}[{i}]' = {v!r} must be one of {', '.join(map(repr, allowed))}{hint}")
+    if len(set(val)) != len(val):
+        raise ConfigError(f"config key '{key}' lists a name twice: {val!r}")
+    return list(val)
 
 
 def flag(data: dict, key: str) -> bool:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, choice, config_path, load_toml, number, vector
+from .config import ConfigError, check_keys, choice, config_path, load_toml, number, vector
 
 # State layout x = [m, r_I(3), v_I(3), q(4), omega_B(3)], control u = T_B(3).
 NX, NU = 14, 3
@@ -93,8 +93,31 @@ class Problem:
 SCHEMES_FOR_STARTUP = ("rk4", "rk38", "dopri5", "rk6", "dop853")
 
 
+# Every key of rocket.toml: anything else is a typo (V_mxa) that would otherwise be silently ignored.
+KEYS = ("grid.nodes", "vehicle.m_wet", "vehicle.m_dry", "vehicle.J_B", "vehicle.r_TB", "vehicle.r_cpB",
+        "vehicle.alpha_mdt", "vehicle.beta_mdt", "vehicle.g_I", "aero.rho", "aero.S_A", "aero.C_A",
+        "constraints.T_min", "constraints.T_max", "constraints.gimbal_max_deg", "constraints.tilt_max_deg",
+        "constraints.glide_slope_deg", "constraints.omega_max", "constraints.V_max", "constraints.s_min",
+        "constraints.s_max", "boundary.m_init", "boundary.r_init", "boundary.v_init", "boundary.q_init",
+        "boundary.omega_init", "boundary.r_final", "boundary.v_final", "boundary.q_final", "boundary.omega_final",
+        "boundary.terminal_attitude", "transcription.bdf4_startup", "transcription.bdf6_startup")
+# N nodes: every cost grows without bound in N (variables ~ 17 N + stages, the NLP's factorizations and the
+# SCvx subproblems superlinearly; N = 500 runs for hours). 200 is 13x the paper's 15 and still solves in
+# minutes per case; 3 is the fewest that leaves one interior node.
+NODES_RANGE = (3, 200)
+
+
 def load_problem(path: str | Path = "rocket.toml") -> Problem:
-    d = load_toml(config_path(path))
+    file = config_path(path)
+    d = load_toml(file)
+    try:
+        return _problem(d)
+    except ConfigError as exc:
+        raise ConfigError(f"{file}: {exc}") from None
+
+
+def _problem(d: dict) -> Problem:
+    check_keys(d, KEYS, "rocket.toml")
     pos = dict(lo=0.0, lo_open=True)
     m_wet = number(d, "vehicle.m_wet", **pos)
     m_dry = number(d, "vehicle.m_dry", 0.0, m_wet, lo_open=True, hi_open=True)
@@ -111,7 +134,7 @@ def load_problem(path: str | Path = "rocket.toml") -> Problem:
         if abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 1e-12:
             raise ConfigError(f"config key '{key}' must be a unit quaternion (scalar last), got {q}")
     p = Problem(
-        nodes=number(d, "grid.nodes", 3, 1000, integer=True),
+        nodes=number(d, "grid.nodes", *NODES_RANGE, integer=True),
         m_wet=m_wet, m_dry=m_dry,
         J_B=vector(d, "vehicle.J_B", 3, 0.0, math.inf),
         r_TB=vector(d, "vehicle.r_TB", 3), r_cpB=vector(d, "vehicle.r_cpB", 3),

@@ -31,6 +31,9 @@ from .problem import IQ, NU, NX, Problem
 
 OBJECTIVES = ("min-fuel", "max-fuel", "feasibility")  # and the adversarial "j_r-p<p>" of ocp.adversary
 LIFTINGS = ("paper", "minimal")
+# Bump when a change here changes any transcription's equations: stored results carry it in their fingerprint
+# (compare.provenance) and are recomputed, not reused, after such a change.
+TRANSCRIPTION_VERSION = "1"
 
 
 def _project(x):
@@ -92,10 +95,17 @@ class Transcription:
         # solvers' models use quadratic ones.
         if not callable(objective) and objective not in OBJECTIVES and not adversary.is_objective(objective):
             raise ValueError(f"objective must be one of {OBJECTIVES}, 'j_r-p<p>' or a callable, got {objective!r}")
+        if not isinstance(project_quaternion, bool):  # "no" would read as true
+            raise ValueError(f"project_quaternion must be True or False, got {project_quaternion!r}")
         self.problem = problem
         self.method = M.get(method) if isinstance(method, str) else method
         self.lifting = lifting
-        self.project_quaternion = bool(project_quaternion)
+        self.project_quaternion = project_quaternion
+        k = getattr(self.method, "k", None)
+        if isinstance(k, int) and k > 1 and problem.nodes - 1 <= k - 1:
+            # every interval would be a start-up step: the answer would be the start-up scheme's, labelled BDFk
+            raise ValueError(f"grid.nodes = {problem.nodes} leaves {problem.nodes - 1} intervals, all start-up "
+                             f"steps of {self.method.id}: it needs grid.nodes >= {k + 1}")
         self.objective_name = getattr(objective, "__name__", "custom") if callable(objective) else objective
         p = problem
         N, K = p.nodes, p.intervals

@@ -7,6 +7,7 @@ Unknown keys fail, in the file as in the overrides, so a typo never silently kee
 from __future__ import annotations
 
 import copy
+import difflib
 import math
 
 from ocp.config import ConfigError, choice, config_path, load_toml, number
@@ -84,7 +85,9 @@ def _check_unknown(data: dict) -> None:
         for key in body:
             dotted = f"{section}.{key}"
             if dotted not in TOML_TO_FLAT:
-                raise ConfigError(f"unknown config key '{dotted}' (SCvx keys: {', '.join(sorted(TOML_TO_FLAT))})")
+                near = difflib.get_close_matches(dotted, sorted(TOML_TO_FLAT), n=1)
+                hint = f"did you mean '{near[0]}'?" if near else f"SCvx keys: {', '.join(sorted(TOML_TO_FLAT))}"
+                raise ConfigError(f"unknown config key '{dotted}' in scvx.toml ({hint})")
 
 
 def _clarabel_settings(data: dict) -> dict:
@@ -96,11 +99,16 @@ def _clarabel_settings(data: dict) -> dict:
     defaults = clarabel.DefaultSettings()
     out = {}
     for key, val in raw.items():
-        if key == "verbose":
-            out[key] = bool(val)
+        if key == "verbose":  # only a boolean: "no" would read as true
+            if not isinstance(val, bool):
+                raise ConfigError(f"config key 'clarabel.verbose' must be true or false, got {val!r}")
+            out[key] = val
             continue
         if not hasattr(defaults, key):
-            raise ConfigError(f"unknown config key 'clarabel.{key}' (not a clarabel.DefaultSettings field)")
+            fields = [f for f in dir(defaults) if not f.startswith("_")]
+            near = difflib.get_close_matches(key, fields, n=1)
+            hint = f"; did you mean 'clarabel.{near[0]}'?" if near else ""
+            raise ConfigError(f"unknown config key 'clarabel.{key}' (not a clarabel.DefaultSettings field{hint})")
         ref = getattr(defaults, key)
         if isinstance(ref, bool):
             if not isinstance(val, bool):

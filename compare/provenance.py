@@ -1,0 +1,253 @@
+"""What a stored result depends on, and whether a stored file may be reused.
+
+Every case and reference file records a fingerprint: the sha256 of the canonical JSON of each part it
+depends on (the problem, the solver options, the validation settings, the scheme, the transcription's code
+version) and of all of them together. A rerun reuses a file only when the fingerprint matches and says
+which parts changed otherwise. Files written before fingerprints existed ("legacy") are reused only when
+the problem, options and validation settings they record equal the current ones.
+
+Reading a stored file checks it (it parses, has the keys a record needs, its arrays are finite numbers, it
+is the scheme its name says); a bad file is set aside as `<name>.bad-<n>` (never deleted) and recomputed.
+All writes go through `write_text` / `write_json` / `save_figure`: a temporary file in the same folder,
+then a rename, so an interrupted run never leaves half a file.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+
+from ocp.transcription import TRANSCRIPTION_VERSION
+
+# validation settings that only decide marks from stored numbers (validate.rejudge applies them without a
+# solve); the others (replay and map tolerances) change the stored numbers themselves
+JUDGE_ONLY = ("ol_tol", "ref_ol_tol", "optim_basin_objective_rtol", "optim_basin_state_tol",
+              "optim_same_objective_rtol", "optim_same_state_tol")
+
+
+# ---- atomic writes -------------------------------------------------------------------------------------
+
+def _tmp(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def write_text(path: str | Path, text: str | bytes) -> Path:
+    """Write atomically: a temporary file in the same folder, then a rename over `path`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp(path)
+    try:
+        if isinstance(text, bytes):
+            tmp.write_bytes(text)
+        else:
+            tmp.write_text(text)
+        tmp.replace(path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def write_json(path: str | Path, data, indent: int = 1) -> Path:
+    return write_text(path, json.dumps(data, indent=indent))
+
+
+def save_figure(fig, path: str | Path, **kwargs) -> Path:
+    """fig.savefig atomically (the format from the file's suffix)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp(path)
+    kwargs.setdefault("format", path.suffix.lstrip(".") or "png")
+    try:
+        fig.savefig(tmp, **kwargs)
+        tmp.replace(path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def check_writable_folder(folder: str | Path, what: str = "--out") -> None:
+    """Fail at once (before any work) if `folder` cannot hold results: it is a file, or not writable."""
+    folder = Path(folder)
+    for p in (folder, *folder.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise NotADirectoryError(f"{what} {folder}: {p} is a file, not a folder")
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise PermissionError(f"{what} {folder}: {p} is not writable")
+            return
+
+
+# ---- fingerprints --------------------------------------------------------------------------------------
+
+def canonical(obj) -> str:
+    """Canonical JSON (sorted keys, tuples as lists, no whitespace)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def _sha(obj) -> str:
+    return hashlib.sha256(canonical(obj).encode()).hexdigest()
+
+
+def fingerprint(**parts) -> dict:
+    """{"sha256": of all parts, "parts": {name: sha256 of that part}}."""
+    return {"sha256": _sha(parts), "parts": {k: _sha(v) for k, v in sorted(parts.items())}}
+
+
+def case_parts(problem, options, vcfg: dict, method: str, objective: str, solver: str, reference=None) -> dict:
+    return {"problem": problem.to_dict(), "options": options,
+            "validation": {k: v for k, v in vcfg.items() if k not in JUDGE_ONLY},
+            "scheme": {"method": method, "objective": objective, "solver": solver},
+            "code": {"transcription": TRANSCRIPTION_VERSION},
+            "reference": (reference or {}).get("fingerprint", {}).get("sha256")}
+
+
+def reference_parts(problem, options, cfg: dict, objective: str) -> dict:
+    return {"problem": problem.to_dict(), "options": options, "reference_config": cfg,
+            "scheme": {"methods": cfg["methods"], "objective": objective},
+            "code": {"transcription": TRANSCRIPTION_VERSION}}
+
+
+def changed(stored: dict | None, current: dict) -> list:
+    """Names of the parts whose hash differs (all of them when nothing is stored)."""
+    if not stored or "parts" not in stored:
+        return sorted(current["parts"])
+    return sorted(k for k in set(stored["parts"]) | set(current["parts"])
+                  if stored["parts"].get(k) != current["parts"].get(k))
+
+
+def _same(a, b) -> bool:
+    return json.loads(canonical(a)) == json.loads(canonical(b))
+
+
+def _same_recorded(stored, current) -> bool:
+    """Legacy files: equal on every key the stored record has. A key it lacks was added to the config after
+    it was written, with the value the code used before (acceptance.max_violation = 1e-7 in ipopt.toml)."""
+    stored, current = json.loads(canonical(stored)), json.loads(canonical(current))
+    if isinstance(stored, dict) and isinstance(current, dict):
+        return all(k in current and _same_recorded(v, current[k]) for k, v in stored.items())
+    return stored == current
+
+
+def legacy_case_changes(rec: dict, problem, options, vcfg: dict) -> list:
+    """For a case without a fingerprint: which of the things it records differ from the current ones."""
+    out = []
+    if not _same(rec.get("problem"), problem.to_dict()):
+        out.append("problem")
+    recorded = (rec.get("solution") or {}).get("options")
+    if recorded is None or not _same_recorded(recorded, options):
+        out.append("options")
+    old = {k: v for k, v in (rec.get("validation_config") or {}).items() if k not in JUDGE_ONLY}
+    if not _same(old, {k: v for k, v in vcfg.items() if k not in JUDGE_ONLY}):
+        out.append("validation")
+    return out
+
+
+def legacy_reference_changes(rec: dict, problem, options) -> list:
+    """A reference without a fingerprint records no problem: it is reused only if its solutions record
+    the current solver options and its answer is consistent with the current problem (nodes, initial
+    state, terminal position and velocity, thrust and final-time bounds)."""
+    import numpy as np
+
+    out = []
+    sols = rec.get("solutions") or {}
+    if not sols or not all((s or {}).get("options") is not None and _same_recorded(s["options"], options)
+                           for s in sols.values()):
+        out.append("options")
+    X, U, s = np.asarray(rec["X"], float), np.asarray(rec["U"], float), float(rec["s"])
+    p = problem
+    tol = 1e-6
+    T = np.linalg.norm(U, axis=1)
+    consistent = (X.shape == (p.nodes, 14) and U.shape[0] in (p.nodes - 1, p.nodes)
+                  and np.allclose(X[0], p.x_init, atol=tol)
+                  and np.allclose(X[-1, 1:4], p.r_final, atol=1e-4) and np.allclose(X[-1, 4:7], p.v_final, atol=1e-4)
+                  and T.min() >= p.T_min - tol and T.max() <= p.T_max + tol
+                  and p.s_min - tol <= s <= p.s_max + tol
+                  and np.linalg.norm(X[:, 4:7], axis=1).max() <= p.V_max + tol
+                  and np.linalg.norm(X[:, 11:14], axis=1).max() <= p.omega_max + tol)
+    if not consistent:
+        out.append("problem")
+    return out
+
+
+# ---- reading stored files ------------------------------------------------------------------------------
+
+class BadFile(ValueError):
+    """A stored result that cannot be used (unparseable, incomplete, non-finite, or another scheme's)."""
+
+
+CASE_KEYS = ("method", "objective", "solver", "status", "success")
+REFERENCE_KEYS = ("objective_name", "objective", "X", "U", "s", "agreed")
+
+
+def _finite_array(value, name: str) -> None:
+    import numpy as np
+
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise BadFile(f"'{name}' is not an array of numbers") from None
+    if a.size == 0 or not np.all(np.isfinite(a)):
+        raise BadFile(f"'{name}' holds non-finite numbers (NaN or inf)" if a.size else f"'{name}' is empty")
+
+
+def _parse(path: Path) -> dict:
+    try:
+        rec = json.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise BadFile("not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise BadFile(f"not valid JSON ({exc})") from None
+    if not isinstance(rec, dict):
+        raise BadFile("not a JSON object")
+    return rec
+
+
+def check_case(path: Path, method: str, objective: str, solver: str) -> dict:
+    rec = _parse(path)
+    missing = [k for k in CASE_KEYS if k not in rec]
+    if missing:
+        raise BadFile(f"missing keys {', '.join(missing)}")
+    claimed = (rec["method"], rec["objective"], rec["solver"])
+    if claimed != (method, objective, solver):
+        raise BadFile(f"holds {'/'.join(map(str, claimed))}, but its name says {method}/{objective}/{solver}")
+    sol = rec.get("solution")
+    if rec.get("success") and isinstance(sol, dict):
+        for key in ("X", "U"):
+            _finite_array(sol.get(key), f"solution.{key}")
+        if not isinstance(sol.get("s"), (int, float)) or not math.isfinite(sol["s"]):
+            raise BadFile(f"'solution.s' = {sol.get('s')!r} is not a finite number")
+    return rec
+
+
+def check_reference(path: Path, objective: str) -> dict:
+    rec = _parse(path)
+    missing = [k for k in REFERENCE_KEYS if k not in rec]
+    if missing:
+        raise BadFile(f"missing keys {', '.join(missing)}")
+    if rec["objective_name"] != objective:
+        raise BadFile(f"holds objective {rec['objective_name']!r}, but its name says {objective!r}")
+    for key in ("X", "U"):
+        _finite_array(rec[key], key)
+    for key in ("s", "objective"):
+        if isinstance(rec[key], bool) or not isinstance(rec[key], (int, float)) or not math.isfinite(rec[key]):
+            raise BadFile(f"'{key}' = {rec[key]!r} is not a finite number")
+    return rec
+
+
+def set_aside(path: Path) -> Path:
+    """Rename a bad file to `<name>.bad-<n>` (the first n free); never delete it."""
+    n = 1
+    while (target := path.with_name(f"{path.name}.bad-{n}")).exists():
+        n += 1
+    path.replace(target)
+    return target
+
+
+def is_failed(rec: dict) -> bool:
+    """A case that ended in an exception or a setup error: never reused as finished."""
+    status = str(rec.get("status", ""))
+    return status.startswith(("exception:", "setup_error", "error:")) or "traceback" in rec
