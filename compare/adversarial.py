@@ -29,6 +29,7 @@ from . import solvers, validate
 from .reference import load_reference, save_reference
 from .study import _write_json, case_path
 from .study import run_case as study_case
+from .provenance import save_figure, write_text
 
 COMMAND = "adversarial"
 HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min-fuel by it (Fig. 1)"
@@ -365,8 +366,7 @@ def figure(path: Path, trajectories: dict) -> None:
         ax.legend(fontsize=8)
     fig.suptitle("J_r maximizers (r = 20) and the best-known max-fuel and min-fuel landings; dots: nodes")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -419,7 +419,7 @@ def run(args, problem) -> int:
     summary["meta"] = {"config": cfg, "validation": vcfg, "versions": versions(), "problem": problem.to_dict()}
     d = out / "adversarial"
     _write_json(d / "adversarial.json", summary)
-    (d / "adversarial.md").write_text(markdown(summary, cfg, study_md))
+    write_text(d / "adversarial.md", markdown(summary, cfg, study_md))
     if not args.no_figure:
         trajs = {}
         for p, rec in cases.items():

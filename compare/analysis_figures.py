@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 from ocp import methods as M  # noqa: E402
 
 from .validate import canonical  # noqa: E402
+from .provenance import save_figure
 
 NONDIM = "nondimensional"
 # fixed colours so a scheme looks the same in every figure
@@ -26,8 +27,7 @@ def _name(mid: str) -> str:
 
 
 def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
 

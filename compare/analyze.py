@@ -25,6 +25,7 @@ from .projection import STARTS, compare_case, projected_path, run_projection
 from .reference import load_reference, reference_arrays
 from .study import _write_json, case_path
 from .validate import load_validation, same_point, state_distance
+from .provenance import write_text
 
 COMMAND = "analyze"
 HELP = "the paper's Sec. V mechanisms: quaternion drift, projection, per-step LTE, stiffness, global error"
@@ -425,7 +426,7 @@ def run(args, problem) -> int:
                                {"ipopt": "Ipopt", "scvx": "SCvx"}[solver])
         if p:
             written.append(p)
-    (out / "analysis.md").write_text(markdown(a))
+    write_text(out / "analysis.md", markdown(a))
     print(markdown(a))
     print("wrote " + ", ".join(str(p) for p in [out / "analysis.json", out / "analysis.md", *written]))
     print(f"analyze wall time {time.perf_counter() - t0:.1f} s")

@@ -33,6 +33,7 @@ from ocp.transcription import Transcription
 from . import solvers
 from .replay import open_loop
 from .validate import load_validation
+from .provenance import write_json as provenance_write_json
 
 COMMAND = "divert"
 HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or more solvers"
@@ -164,11 +165,7 @@ def case_path(out: Path, site: str, method: str, solver: str) -> Path:
 
 
 def write_json(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(data, fh, indent=1)
-    tmp.replace(path)
+    provenance_write_json(path, data)
 
 
 def _reusable(rec: dict, site: dict, cfg: dict, overrides: dict) -> bool:

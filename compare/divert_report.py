@@ -15,6 +15,7 @@ from . import solvers
 from .divert import rows, site_problem, write_json
 from .replay import open_loop
 from .validate import load_validation
+from .provenance import save_figure, write_text
 
 # How the paper names the three schemes of its claims (RK5 is Dormand-Prince 5(4), our dopri5).
 PAPER_NAME = {"dopri5": "RK5", "rk6": "RK6", "gl2": "GL2"}
@@ -302,7 +303,7 @@ def fig_trajectories(recs, problem, method, solver_name, path: Path) -> bool:
     ax2.legend(fontsize=8, loc="upper left")
     ax2.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return True
 
@@ -347,7 +348,7 @@ def fig_cost(recs, path: Path) -> None:
         h2, l2 = ax2.get_legend_handles_labels()
         ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left", bbox_to_anchor=(1.06, 1.0))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -379,7 +380,7 @@ def fig_scaling(recs, methods, path: Path) -> None:
     axes[0][0].set_ylabel("wall time per solve, median (s)\n(bars: min-max; x: not feasible)")
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -389,7 +390,7 @@ def write_report(problem, cfg: dict, out: Path, command: str = "python -m compar
     limit_path = out / "limit.json"
     limit = json.loads(limit_path.read_text()) if limit_path.is_file() else None
     write_json(out / "divert.json", rows(recs))
-    (out / "divert.md").write_text(markdown(recs, problem, cfg, limit, command))
+    write_text(out / "divert.md", markdown(recs, problem, cfg, limit, command))
     tm = cfg["trajectory_method"]
     for n in ("ipopt", *[s for s in _solver_order(recs) if s != "ipopt"]):
         if fig_trajectories(recs, problem, tm, n, out / "divert_trajectories.png"):

@@ -19,6 +19,7 @@ import numpy as np  # noqa: E402
 
 from ocp.model import dcm_rows  # noqa: E402
 from ocp.problem import Problem  # noqa: E402
+from .provenance import save_figure
 
 COMMAND = "plot"
 HELP = "plot one stored case: 3-D path, states and controls with limits, SCvx convergence history"
@@ -186,8 +187,7 @@ def plot_case(path: Path, fallback: Problem, out: Path | None = None) -> Path:
     # next to the case its stem is unique; in another folder the solver name keeps the families apart
     name = path.stem + ".png" if out is None else f"{rec.get('solver', 'case')}_{path.stem}.png"
     dest = (out if out is not None else path.parent) / name
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(dest, dpi=100)
+    save_figure(fig, dest, dpi=100)
     plt.close(fig)
     return dest
 

@@ -25,6 +25,7 @@ from ocp.transcription import Transcription
 from . import solvers
 from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
+from .provenance import write_text
 
 COMMAND = "scp"
 HELP = "the SCP variants (scvx, ptr, second-order) side by side: converged starts, iterations, time, same point as Ipopt"
@@ -142,9 +143,7 @@ def run(args, problem) -> int:
     _write_json(base.parent / "variants.json", {"max_iter": args.max_iter, "versions": versions(),
                                                 "records": [{k: v for k, v in r.items() if k not in ("best_X", "best_U", "options", "problem")}
                                                             for r in records]})
-    tmp = base.parent / "variants.md.tmp"
-    tmp.write_text(md + "\n")
-    tmp.replace(base.parent / "variants.md")
+    write_text(base.parent / "variants.md", md + "\n")
     print(md)
     print(f"wrote {base.parent / 'variants.md'} and variants.json ({time.perf_counter() - t0:.0f} s)")
     return 0
