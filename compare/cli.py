@@ -23,13 +23,13 @@ from pathlib import Path
 
 from ocp import load_problem
 from ocp import interrupt
-from ocp.config import CONFIGS_ENV, ConfigError, config_path, load_toml, set_config_dir
+from ocp.config import CONFIGS_ENV, ConfigError, config_path, set_config_dir
 from ocp.solver import multistart_set
 from ocp import methods as M
 from ocp.solution import versions
 
 from . import report
-from .reference import compute_reference, load_reference, reference_config, save_reference
+from .reference import compute_reference, reference_config, save_reference
 from .study import run_study, solver_function
 from .validate import load_study, load_validation
 
@@ -255,6 +255,11 @@ def _check_outputs(args) -> None:
         provenance.check_writable_folder(out)
 
 
+# the options file of each solver module (for naming it in an error; the modules' own messages name the key)
+OPTIONS_FILE = {"nlp.solver": "ipopt.toml", "scvx.solver": "scvx.toml", "nlp.fatrop": "fatrop.toml",
+                "compare.pipeline": "pipeline.toml"}
+
+
 def _check_configs(args) -> None:
     """Every config the command will read, validated before any solve (each error names file and key)."""
     if args.command not in ("study", "reference"):
@@ -265,11 +270,13 @@ def _check_configs(args) -> None:
     multistart_set()
     names = set(getattr(args, "solver", None) or [])
     names = names if isinstance(getattr(args, "solver", None), list) else {args.solver}
-    for name in names | {reference_config()["solver"]}:
+    for name in sorted(names | {reference_config()["solver"]}):
         try:
             solvers.get(name).load_options()
         except ConfigError as exc:
-            raise ConfigError(exc if ".toml" in str(exc) else f"options of solver '{name}': {exc}") from None
+            module = solvers.REGISTRY[name].split(":")[0]
+            file = config_path(OPTIONS_FILE[module]) if module in OPTIONS_FILE else f"options of solver '{name}'"
+            raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
 
 
 def main(argv=None) -> int:

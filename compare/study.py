@@ -6,7 +6,6 @@ a solver failure.
 """
 from __future__ import annotations
 
-import json
 import time
 import traceback
 from pathlib import Path

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ocp.config import config_path, load_toml, number
+from ocp.config import ConfigError, config_path, load_toml, number
 from ocp.constraints import max_violation
 from ocp.problem import IQ, IR, IV, IW, Problem
 from ocp.solution import Solution

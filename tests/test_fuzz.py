@@ -1,0 +1,487 @@
+"""Hostile input: every bad config value, argument, stored file and API call is refused with one line that
+names the key (exit 2, no traceback), before any solve; failed, stale and corrupt results are never reused;
+a Ctrl-C stops the study at once (exit 130) without storing the interrupted case.
+
+The CLI runs in process (`compare.cli.main`) against temporary copies of the configs (`--configs DIR`).
+The table cases must fail before any solve: the study's solve entry points are replaced by a function that
+fails the test if it is reached.
+"""
+import json
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import compare.cli as cli
+from compare import provenance
+from ocp.config import CONFIG_DIR
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _patch(path: Path, section: str, key: str, value: str | None) -> None:
+    """Set `key = value` (TOML text) in [section] of a TOML file; None deletes the key; a missing key or
+    section is added."""
+    lines = path.read_text().splitlines()
+    start = next((i for i, l in enumerate(lines) if re.match(rf"^\[{re.escape(section)}\]", l)), None)
+    if start is None:
+        lines += ["", f"[{section}]", f"{key} = {value}"]
+    else:
+        end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("[")), len(lines))
+        hit = next((i for i in range(start + 1, end) if re.match(rf"^{re.escape(key)}\s*=", lines[i])), None)
+        if hit is not None:  # a multi-line array continues until its brackets balance
+            depth, last = 0, hit
+            for last in range(hit, end):
+                code = lines[last].split("#")[0]
+                depth += code.count("[") - code.count("]")
+                if depth <= 0:
+                    break
+            del lines[hit + 1:last + 1]
+        if value is None:
+            assert hit is not None, (section, key)
+            del lines[hit]
+        elif hit is None:
+            lines.insert(start + 1, f"{key} = {value}")
+        else:
+            lines[hit] = f"{key} = {value}"
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _configs(folder: Path, edits=()) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in CONFIG_DIR.glob("*.toml"):
+        shutil.copy(f, folder / f.name)
+    for name, section, key, value in edits:
+        _patch(folder / name, section, key, value)
+    return folder
+
+
+def _run(argv, capsys):
+    try:
+        rc = cli.main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse's own usage errors
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture
+def no_solve(monkeypatch):
+    def reached(*a, **k):
+        raise AssertionError("a solve was reached: the bad input was not refused up front")
+    monkeypatch.setattr(cli, "_ensure_references", reached)
+    monkeypatch.setattr(cli, "run_study", reached)
+
+
+# (file, section, key, TOML value or None to delete, text the message must contain)
+CONFIG_CASES = [
+    ("rocket.toml", "grid", "nodes", "2", "grid.nodes"),
+    ("rocket.toml", "grid", "nodes", "201", "[3, 200]"),
+    ("rocket.toml", "grid", "nodes", "500", "[3, 200]"),
+    ("rocket.toml", "grid", "nodes", "15.5", "grid.nodes"),
+    ("rocket.toml", "grid", "nodes", '"15"', "grid.nodes"),
+    ("rocket.toml", "grid", "nodes", "true", "grid.nodes"),
+    ("rocket.toml", "grid", "nodes", "nan", "grid.nodes"),
+    ("rocket.toml", "grid", "nodes", None, "grid.nodes"),
+    ("rocket.toml", "grid", "node", "15", "grid.nodes"),
+    ("rocket.toml", "vehicle", "m_wet", "inf", "vehicle.m_wet"),
+    ("rocket.toml", "vehicle", "m_dry", "3.0", "vehicle.m_dry"),
+    ("rocket.toml", "vehicle", "J_B", "[1.0, 2.0]", "vehicle.J_B"),
+    ("rocket.toml", "vehicle", "J_B", '"0.1"', "vehicle.J_B"),
+    ("rocket.toml", "vehicle", "J_B", "[0.0, 0.1, 0.1]", "vehicle.J_B"),
+    ("rocket.toml", "vehicle", "g_I", "[nan, 0.0, 0.0]", "vehicle.g_I[0]"),
+    ("rocket.toml", "vehicle", "r_TB", "[true, 0.0, 0.0]", "vehicle.r_TB[0]"),
+    ("rocket.toml", "aero", "rho", "-1.0", "aero.rho"),
+    ("rocket.toml", "constraints", "T_min", "0.0", "constraints.T_min"),
+    ("rocket.toml", "constraints", "T_max", "1.0", "constraints.T_max"),
+    ("rocket.toml", "constraints", "gimbal_max_deg", "90.0", "constraints.gimbal_max_deg"),
+    ("rocket.toml", "constraints", "glide_slope_deg", "-5.0", "constraints.glide_slope_deg"),
+    ("rocket.toml", "constraints", "V_max", '"fast"', "constraints.V_max"),
+    ("rocket.toml", "constraints", "V_mxa", "3.0", "constraints.V_max"),
+    ("rocket.toml", "constraints", "s_min", "0.0", "constraints.s_min"),
+    ("rocket.toml", "constraints", "s_max", "0.5", "constraints.s_max"),
+    ("rocket.toml", "boundary", "q_init", "[0.0, 0.0, 0.0, 2.0]", "boundary.q_init"),
+    ("rocket.toml", "boundary", "q_final", "[0.0, 0.0, 0.5, 0.5]", "boundary.q_final"),
+    ("rocket.toml", "boundary", "m_init", "0.5", "boundary.m_init"),
+    ("rocket.toml", "boundary", "terminal_attitude", '"partial"', "boundary.terminal_attitude"),
+    ("rocket.toml", "transcription", "bdf4_startup", '"euler"', "transcription.bdf4_startup"),
+    ("rocket.toml", "extra", "foo", "1", "extra"),
+    ("study.toml", "study", "methods", '"rk4"', "study.methods"),
+    ("study.toml", "study", "methods", '["rk5"]', "rk5"),
+    ("study.toml", "study", "methods", "[]", "study.methods"),
+    ("study.toml", "study", "methods", '["rk4", "rk4"]', "study.methods"),
+    ("study.toml", "study", "methods", "[4]", "study.methods[0]"),
+    ("study.toml", "study", "objectives", '"min-fuel"', "study.objectives"),
+    ("study.toml", "study", "objectives", '["min-fuel", "maxfuel"]', "max-fuel"),
+    ("study.toml", "study", "solvers", '"ipopt"', "study.solvers"),
+    ("study.toml", "study", "solvers", '["ipoptx"]', "ipopt"),
+    ("study.toml", "study", "both", '["ipopt"]', "study.both"),
+    ("study.toml", "study", "method", '["rk4"]', "study.methods"),
+    ("study.toml", "multistart", "s", "[true]", "multistart.s"),
+    ("study.toml", "multistart", "s", "[-1.0]", "multistart.s"),
+    ("study.toml", "multistart", "s", '"4.0"', "multistart.s"),
+    ("study.toml", "multistart", "s", "[]", "multistart.s"),
+    ("study.toml", "multistart", "lateral_thrust", "[nan]", "multistart.lateral_thrust"),
+    ("study.toml", "validation", "ol_tol", "-1.0", "validation.ol_tol"),
+    ("study.toml", "validation", "ol_tol", '"1e-2"', "validation.ol_tol"),
+    ("study.toml", "validation", "ol_tl", "1e-2", "validation.ol_tol"),
+    ("study.toml", "validation", "replay_rtol", "1.0", "validation.replay_rtol"),
+    ("study.toml", "validation", "map_newton_max_iter", "0", "validation.map_newton_max_iter"),
+    ("study.toml", "reference", "solver", '"ipoptt"', "reference.solver"),
+    ("study.toml", "reference", "methods", '"gl3"', "reference.methods"),
+    ("study.toml", "reference", "methods", '["gl3"]', "reference.methods"),
+    ("study.toml", "reference", "primary", '"rk4"', "reference.primary"),
+    ("study.toml", "reference", "agree_state_tol", "0.0", "reference.agree_state_tol"),
+    ("ipopt.toml", "ipopt", "linear_solver", '"mumpz"', "ipopt.linear_solver"),
+    ("ipopt.toml", "ipopt", "tol", "nan", "ipopt.tol"),
+    ("ipopt.toml", "ipopt", "tl", "1e-8", "ipopt.tol"),
+    ("ipopt.toml", "ipopt", "print_level", "13", "ipopt.print_level"),
+    ("ipopt.toml", "warm", "mu_init", "-1.0", "warm.mu_init"),
+    ("ipopt.toml", "phase1", "enabled", '"no"', "phase1.enabled"),
+    ("ipopt.toml", "phase2", "max_iter", "1.5", "phase2.max_iter"),
+    ("ipopt.toml", "acceptance", "max_violation", "0.0", "acceptance.max_violation"),
+    ("scvx.toml", "clarabel", "verbose", '"no"', "clarabel.verbose"),
+    ("scvx.toml", "clarabel", "max_itr", "10", "clarabel.max_iter"),
+    ("scvx.toml", "convergence", "max_iter", "0", "convergence.max_iter"),
+    ("scvx.toml", "trust_region", "eta0", "100.0", "trust_region.eta0"),
+    ("scvx.toml", "trust_region", "norm", '"1"', "trust_region.norm"),
+    ("scvx.toml", "trust_region", "eta_mn", "1e-8", "trust_region.eta_min"),
+    ("scvx.toml", "penalty", "lambda", "-5.0", "penalty.lambda"),
+    ("scvx.toml", "algorithm", "variant", '"newton"', "algorithm.variant"),
+    ("scvx.toml", "guess", "s", "nan", "guess.s"),
+]
+
+
+def _assert_refused(rc, err, must):
+    assert rc == 2, err
+    assert "Traceback" not in err
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert len(lines) == 1 or lines[0].startswith("usage:"), err
+    assert must in err, err
+
+
+@pytest.mark.parametrize("name,section,key,value,must", CONFIG_CASES,
+                         ids=[f"{c[0]}:{c[1]}.{c[2]}={c[3]}" for c in CONFIG_CASES])
+def test_bad_config_value_is_one_line_naming_the_key(tmp_path, capsys, no_solve, name, section, key, value, must):
+    d = _configs(tmp_path / "cfg", [(name, section, key, value)])
+    argv = ["--configs", d, "--out", tmp_path / "out"] + (["--solver", "scvx"] if name == "scvx.toml" else [])
+    rc, _, err = _run(argv, capsys)
+    _assert_refused(rc, err, must)
+    if name != "study.toml" or section in ("validation", "multistart", "reference", "study"):
+        assert name in err  # the file is named
+    assert not (tmp_path / "out").exists()  # nothing was written before the refusal
+
+
+@pytest.mark.parametrize("name", ["rocket.toml", "study.toml", "ipopt.toml", "scvx.toml"])
+def test_toml_syntax_error_names_the_file(tmp_path, capsys, no_solve, name):
+    d = _configs(tmp_path / "cfg")
+    (d / name).write_text((d / name).read_text() + "\n[broken\nx = = 1\n")
+    rc, _, err = _run(["--configs", d, "--solver", "ipopt,scvx", "--out", tmp_path / "out"], capsys)
+    _assert_refused(rc, err, name)
+    assert "not valid TOML" in err
+
+
+CLI_CASES = [
+    (["--methods", "rk5"], "rk5"),
+    (["--methods", ""], "method"),
+    (["--objectives", "minfuel"], "minfuel"),
+    (["--solver", "ipoptx"], "ipoptx"),
+    (["--solver", ""], "solver"),
+    (["--problem", "missing.toml"], "missing.toml"),
+    (["--configs"], "--configs"),
+    (["--configs", "no/such/folder"], "--configs"),
+    (["reference", "--objectives", "xyz"], "xyz"),
+    (["reference", "--solver", "nope"], "nope"),
+    (["methods", "--lifting", "full"], "full"),
+    (["nosuchcommand", "--force"], "nosuchcommand"),
+]
+
+
+@pytest.mark.parametrize("argv,must", CLI_CASES, ids=[" ".join(c[0]) or "empty" for c in CLI_CASES])
+def test_bad_argument_is_refused(capsys, no_solve, argv, must):
+    rc, _, err = _run(argv, capsys)
+    _assert_refused(rc, err, must)
+
+
+@pytest.mark.parametrize("where", ["file", "below-file"])
+def test_out_pointing_at_a_file_fails_before_any_work(tmp_path, capsys, no_solve, where):
+    f = tmp_path / "taken"
+    f.write_text("x")
+    out = f if where == "file" else f / "sub"
+    rc, _, err = _run(["--out", out], capsys)
+    _assert_refused(rc, err, str(f))
+
+
+def test_debug_shows_the_traceback(tmp_path, no_solve):
+    d = _configs(tmp_path / "cfg", [("rocket.toml", "grid", "nodes", "2")])
+    with pytest.raises(Exception, match="grid.nodes"):
+        cli.main(["--configs", str(d), "--debug", "--out", str(tmp_path / "out")])
+
+
+def test_help_alone_prints_the_top_level_help(capsys):
+    rc, out, _ = _run(["--help"], capsys)
+    assert rc == 0 and "{methods,reference,study" in out and "--configs" in out
+
+
+# ---- stored files: each is named, refused, and (in the study) set aside and recomputed -------------------
+
+def _case_record():
+    return {"method": "rk4", "objective": "min-fuel", "solver": "ipopt", "status": "Solve_Succeeded",
+            "success": True, "solution": {"X": [[1.0, 2.0]], "U": [[0.0]], "s": 5.0}}
+
+
+def _ref_record():
+    return {"objective_name": "min-fuel", "objective": -1.6, "X": [[1.0]], "U": [[1.0]], "s": 4.9, "agreed": True}
+
+
+def _mutated(base, **changes):
+    rec = base()
+    for k, v in changes.items():
+        head, _, leaf = k.partition("__")
+        if leaf:
+            rec[head][leaf] = v
+        elif v is KeyError:
+            del rec[head]
+        else:
+            rec[head] = v
+    return json.dumps(rec, allow_nan=True)
+
+
+STORED_CASES = [
+    ("case", "{", "not valid JSON"),
+    ("case", "", "not valid JSON"),
+    ("case", "[1, 2]", "not a JSON object"),
+    ("case", b"\xff\xfe\x00garbage", "not UTF-8"),
+    ("case", _mutated(_case_record, status=KeyError), "missing keys status"),
+    ("case", _mutated(_case_record, method="gl3"), "holds gl3"),
+    ("case", _mutated(_case_record, objective="max-fuel"), "holds rk4/max-fuel"),
+    ("case", _mutated(_case_record, solution__X=[[math.nan, 1.0]]), "solution.X"),
+    ("case", _mutated(_case_record, solution__U=[["a"]]), "solution.U"),
+    ("case", _mutated(_case_record, solution__s=math.inf), "solution.s"),
+    ("reference", "{\"objective_name\": ", "not valid JSON"),
+    ("reference", _mutated(_ref_record, X=[[math.nan]]), "'X'"),
+    ("reference", _mutated(_ref_record, U=[]), "'U'"),
+    ("reference", _mutated(_ref_record, objective_name="max-fuel"), "max-fuel"),
+    ("reference", _mutated(_ref_record, s="x"), "'s'"),
+    ("reference", _mutated(_ref_record, objective=None), "'objective'"),
+    ("reference", _mutated(_ref_record, agreed=KeyError), "missing keys agreed"),
+]
+
+
+@pytest.mark.parametrize("kind,content,must", STORED_CASES, ids=[f"{c[0]}-{i}" for i, c in enumerate(STORED_CASES)])
+def test_bad_stored_file_is_refused_and_set_aside(tmp_path, kind, content, must):
+    path = tmp_path / ("rk4_min-fuel.json" if kind == "case" else "min-fuel.json")
+    (path.write_bytes if isinstance(content, bytes) else path.write_text)(content)
+    with pytest.raises(provenance.BadFile, match=re.escape(must)):
+        if kind == "case":
+            provenance.check_case(path, "rk4", "min-fuel", "ipopt")
+        else:
+            provenance.check_reference(path, "min-fuel")
+    aside = provenance.set_aside(path)
+    assert aside.name == f"{path.name}.bad-1" and aside.exists() and not path.exists()
+
+
+def test_sound_stored_files_pass():
+    for path in sorted((ROOT / "results" / "ipopt" / "cases").glob("*_min-fuel.json"))[:3]:
+        method = path.stem.rpartition("_")[0]
+        provenance.check_case(path, method, "min-fuel", "ipopt")
+    provenance.check_reference(ROOT / "results" / "reference" / "min-fuel.json", "min-fuel")
+
+
+# ---- the Python API ---------------------------------------------------------------------------------------
+
+def _api_cases():
+    import dataclasses
+
+    import nlp
+    from compare import solvers
+    from ocp import load_problem
+    from ocp.transcription import Transcription
+
+    p = load_problem()
+    return [
+        (lambda: Transcription(p, "rk4", project_quaternion="no"), "project_quaternion"),
+        (lambda: Transcription(p, "rk4", project_quaternion=1), "project_quaternion"),
+        (lambda: Transcription(dataclasses.replace(p, nodes=6), "bdf6"), "grid.nodes"),
+        (lambda: Transcription(dataclasses.replace(p, nodes=4), "bdf4"), "grid.nodes"),
+        (lambda: Transcription(p, "rk4", lifting="full"), "lifting"),
+        (lambda: Transcription(p, "rk4", objective="minfuel"), "objective"),
+        (lambda: solvers.get("scvx").load_options(clarabel={"verbose": "no"}), "clarabel.verbose"),
+        (lambda: nlp.load_options(**{"phase1.enabled": "no"}), "phase1.enabled"),
+        (lambda: nlp.load_options(**{"warm.mu_init": -1.0}), "warm.mu_init"),
+        (lambda: nlp.load_options(**{"multistart.s": [True]}), "multistart.s"),
+    ]
+
+
+@pytest.mark.parametrize("i", range(10))
+def test_bad_api_call_raises_naming_the_argument(i):
+    call, must = _api_cases()[i]
+    with pytest.raises(ValueError, match=re.escape(must)):
+        call()
+
+
+def test_load_problem_refuses_nodes_outside_the_range(tmp_path):
+    from ocp import ConfigError, load_problem
+
+    d = _configs(tmp_path, [("rocket.toml", "grid", "nodes", "500")])
+    with pytest.raises(ConfigError, match=r"grid\.nodes.*\[3, 200\]"):
+        load_problem(d / "rocket.toml")
+
+
+# ---- scenarios on a reduced case (8 nodes, one start, rk4 min-fuel) --------------------------------------
+
+REDUCED = [("rocket.toml", "grid", "nodes", "8"), ("study.toml", "multistart", "s", "[5.0]"),
+           ("study.toml", "multistart", "lateral_thrust", "[0.1]")]
+ARGS = ["--solver", "ipopt", "--methods", "rk4", "--objectives", "min-fuel"]
+
+
+@pytest.fixture(scope="module")
+def reduced(tmp_path_factory):
+    """A finished reduced study: (configs folder, results folder)."""
+    base = tmp_path_factory.mktemp("reduced")
+    d = _configs(base / "cfg", REDUCED)
+    out = base / "out"
+    assert cli.main(["--configs", str(d), *ARGS, "--out", str(out)]) == 0
+    return d, out
+
+
+def _copy(reduced, tmp_path):
+    d, out = reduced
+    shutil.copytree(out, tmp_path / "out")
+    return d, tmp_path / "out"
+
+
+def test_rerun_reuses_everything(reduced, tmp_path, capsys):
+    d, out = _copy(reduced, tmp_path)
+    rc, text, _ = _run(["--configs", d, *ARGS, "--out", out], capsys)
+    assert rc == 0 and "reused" in text and "recomputing" not in text and "solving with" not in text
+    rec = json.loads((out / "ipopt" / "cases" / "rk4_min-fuel.json").read_text())
+    assert set(rec["fingerprint"]["parts"]) == {"problem", "options", "validation", "scheme", "code", "reference"}
+
+
+def test_stale_case_is_recomputed_naming_what_changed(reduced, tmp_path, capsys):
+    d, out = _copy(reduced, tmp_path)
+    d2 = _configs(tmp_path / "cfg2", REDUCED + [("study.toml", "validation", "replay_rtol", "1e-9")])
+    rc, text, _ = _run(["--configs", d2, *ARGS, "--out", out], capsys)
+    assert rc == 0 and "is stale (validation changed); recomputing" in text
+    assert "solving with" not in text  # the references do not depend on the validation settings
+
+
+def test_case_and_reference_for_another_problem_are_not_reused(reduced):
+    import dataclasses
+
+    from compare.study import _reusable, case_path, solver_function
+    from compare.validate import load_validation
+    from ocp import load_problem
+    from ocp.config import set_config_dir
+
+    d, out = reduced
+    set_config_dir(d)
+    try:
+        p = dataclasses.replace(load_problem(), T_max=4.0)
+        _, opts = solver_function("ipopt")
+        vcfg = load_validation()
+        said = []
+        ref = json.loads((out / "reference" / "min-fuel.json").read_text())
+        fp = provenance.fingerprint(**provenance.case_parts(p, opts, vcfg, "rk4", "min-fuel", "ipopt", ref))
+        path = case_path(out, "ipopt", "rk4", "min-fuel")
+        assert _reusable(path, fp, p, opts, vcfg, "rk4", "min-fuel", "ipopt", ref, said.append) is None
+        assert "problem changed" in said[0]
+        from compare.reference import reference_config
+        rfp = provenance.fingerprint(**provenance.reference_parts(p, opts, reference_config(), "min-fuel"))
+        assert cli._stored_reference(p, out, "min-fuel", rfp, opts, said.append) is None
+        assert "problem changed" in said[1]
+        # legacy files (no fingerprint) are judged by what they record
+        legacy = {k: v for k, v in json.loads(path.read_text()).items() if k != "fingerprint"}
+        assert provenance.legacy_case_changes(legacy, p, opts, vcfg) == ["problem"]
+        assert provenance.legacy_case_changes(legacy, load_problem(), opts, vcfg) == []
+    finally:
+        set_config_dir(None)
+
+
+def test_committed_legacy_results_are_reused():
+    from compare import solvers
+    from compare.validate import load_validation
+    from ocp import load_problem
+
+    p, vcfg = load_problem(), load_validation()
+    opts = solvers.get("ipopt").load_options()
+    rec = json.loads((ROOT / "results" / "ipopt" / "cases" / "rk4_min-fuel.json").read_text())
+    assert "fingerprint" not in rec and provenance.legacy_case_changes(rec, p, opts, vcfg) == []
+    ref = json.loads((ROOT / "results" / "reference" / "min-fuel.json").read_text())
+    assert provenance.legacy_reference_changes(ref, p, opts) == []
+    import dataclasses
+    assert provenance.legacy_reference_changes(ref, dataclasses.replace(p, T_max=4.0), opts) == ["problem"]
+
+
+def test_failed_case_is_recomputed(reduced, tmp_path, capsys):
+    d, out = _copy(reduced, tmp_path)
+    path = out / "ipopt" / "cases" / "rk4_min-fuel.json"
+    rec = json.loads(path.read_text())
+    path.write_text(json.dumps({**rec, "status": "exception: Invalid options", "success": False,
+                                "traceback": "..."}))
+    rc, text, _ = _run(["--configs", d, *ARGS, "--out", out], capsys)
+    assert rc == 0 and "ended in an error" in text
+    assert json.loads(path.read_text())["status"] == rec["status"]
+
+
+def test_corrupt_files_are_set_aside_and_recomputed(reduced, tmp_path, capsys):
+    d, out = _copy(reduced, tmp_path)
+    case = out / "ipopt" / "cases" / "rk4_min-fuel.json"
+    ref = out / "reference" / "min-fuel.json"
+    case.write_text("{ truncated")
+    r = json.loads(ref.read_text())
+    r["X"][3][2] = float("nan")
+    ref.write_text(json.dumps(r))
+    rc, text, _ = _run(["--configs", d, *ARGS, "--out", out], capsys)
+    assert rc == 0
+    assert f"bad stored file {case}" in text and f"bad stored reference {ref}" in text
+    assert (case.parent / "rk4_min-fuel.json.bad-1").read_text() == "{ truncated"
+    assert (ref.parent / "min-fuel.json.bad-1").is_file()
+    provenance.check_case(case, "rk4", "min-fuel", "ipopt")
+    provenance.check_reference(ref, "min-fuel")
+
+
+def test_split_study_gives_one_table(reduced, tmp_path, capsys):
+    d, out = _copy(reduced, tmp_path)
+    rc, _, _ = _run(["--configs", d, "--solver", "ipopt", "--methods", "trapezoidal", "--objectives", "min-fuel",
+                     "--out", out], capsys)
+    assert rc == 0
+    rows = json.loads((out / "ipopt" / "table1.json").read_text())["rows"]
+    assert {r["id"] for r in rows} >= {"rk4", "trapezoidal"}
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_sigint_stops_the_study_without_storing_the_case(tmp_path):
+    """One real process: Ctrl-C during the solves ends it within seconds, exit 130, one line on stderr,
+    and every file present is whole and fingerprinted."""
+    d = _configs(tmp_path / "cfg", REDUCED)
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "compare", "--configs", str(d), *ARGS, "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        for line in proc.stdout:  # wait until the solving has started
+            if "solving with" in line:
+                break
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=30)
+        stopped_after = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err and "run the same command again" in err
+    assert not (out / "ipopt" / "cases" / "rk4_min-fuel.json").exists()
+    for f in out.rglob("*.json") if out.exists() else ():
+        assert "fingerprint" in json.loads(f.read_text())
+    assert not list(out.rglob("*.tmp")) if out.exists() else True
