@@ -280,18 +280,20 @@ def _check_configs(args) -> None:
 
 
 def main(argv=None) -> int:
+    command_line = argv is None  # the process exits after this call
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     try:
         argv, glob = _split_globals(argv)
         debug = glob["debug"]
         set_config_dir(glob["configs"])
-        with interrupt.watching():
-            return _main(argv, glob)
-    except KeyboardInterrupt:
-        print("interrupted: every case finished before Ctrl-C is stored (the interrupted one is not); "
-              "run the same command again to resume", file=sys.stderr)
-        return 130
+        with interrupt.watching(ignore_after=command_line):  # the message is printed while further Ctrl-C are still ignored
+            try:
+                return _main(argv, glob)
+            except KeyboardInterrupt:
+                print("interrupted: every case finished before Ctrl-C is stored (the interrupted one is not); "
+                      "run the same command again to resume", file=sys.stderr)
+                return 130
     except ANTICIPATED as exc:
         if debug:
             raise

@@ -17,6 +17,8 @@ INTERRUPTED_STATUSES = ("User_Requested_Stop", "NonIpopt_Exception_Thrown")
 
 def _handler(signum, frame):
     global _requested
+    if _requested:  # a burst of Ctrl-C: the first one is already stopping the run; no traceback from the rest
+        return
     _requested = True
     raise KeyboardInterrupt
 
@@ -32,8 +34,10 @@ def check() -> None:
 
 
 @contextlib.contextmanager
-def watching():
-    """Install the flagging SIGINT handler for the block (main thread only; elsewhere a no-op)."""
+def watching(ignore_after: bool = False):
+    """Install the flagging SIGINT handler for the block (main thread only; elsewhere a no-op).
+    `ignore_after`: if interrupted, leave SIGINT ignored (a process about to exit: the rest of a Ctrl-C
+    burst must not end in a traceback)."""
     global _requested
     _requested = False
     try:
@@ -44,5 +48,5 @@ def watching():
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGINT, signal.SIG_IGN if (_requested and ignore_after) else previous)
         _requested = False

@@ -472,10 +472,10 @@ def test_sigint_stops_the_study_without_storing_the_case(tmp_path):
             if "solving with" in line:
                 break
         time.sleep(0.3)
-        proc.send_signal(signal.SIGINT)
-        t0 = time.monotonic()
-        _, err = proc.communicate(timeout=30)
-        stopped_after = time.monotonic() - t0
+        for _ in range(3):  # a burst: the first stops the run, the others must not cause a traceback
+            proc.send_signal(signal.SIGINT)
+            time.sleep(0.05)
+        _, err = proc.communicate(timeout=30)  # a hang guard, not a timing claim
     finally:
         if proc.poll() is None:
             proc.kill()
