@@ -85,14 +85,30 @@ def machine() -> str:
             f"{platform.python_version()}, {platform.system()}")
 
 
+def _number(lo, hi, cast=float):
+    """An argparse type: a finite number in [lo, hi] (nan or 0 repeats would fail deep inside the bench)."""
+    import argparse
+    import math
+
+    def parse(text):
+        try:
+            v = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(v) or not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text} is outside the allowed range [{lo}, {hi}]")
+        return v
+    return parse
+
+
 def add_arguments(p, csv) -> None:
     p.add_argument("--solver", type=csv("solver", solvers.names()), default=["ipopt"],
                    help="comma-separated solvers timed side by side in one run (e.g. ipopt,scvx)")
     p.add_argument("--methods", type=csv("method", M.ALL_IDS), default=["rk4", "rk6", "gl2", "gl3"])
     p.add_argument("--objective", choices=("min-fuel", "max-fuel", "feasibility"), default="min-fuel")
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--s-guess", type=float, default=5.0, help="t_f of the straight-line guess")
-    p.add_argument("--lateral-thrust", type=float, default=0.1,
+    p.add_argument("--repeats", type=_number(1, 1000, int), default=5)
+    p.add_argument("--s-guess", type=_number(1e-3, 1e3), default=5.0, help="t_f of the straight-line guess")
+    p.add_argument("--lateral-thrust", type=_number(-1e3, 1e3), default=0.1,
                    help="body-z thrust of the guess; 0 keeps both families in the plane (a saddle)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of a table")
 

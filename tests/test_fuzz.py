@@ -201,6 +201,11 @@ CLI_CASES = [
     (["reference", "--solver", "nope"], "nope"),
     (["methods", "--lifting", "full"], "full"),
     (["nosuchcommand", "--force"], "nosuchcommand"),
+    (["bench", "--s-guess", "nan"], "--s-guess"),
+    (["bench", "--s-guess", "-1"], "--s-guess"),
+    (["bench", "--repeats", "0"], "--repeats"),
+    (["bench", "--lateral-thrust", "inf"], "--lateral-thrust"),
+    (["bench", "--methods", "rk4,,rk9"], "rk9"),
 ]
 
 
