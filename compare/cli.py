@@ -260,11 +260,18 @@ OPTIONS_FILE = {"nlp.solver": "ipopt.toml", "scvx.solver": "scvx.toml", "nlp.fat
                 "compare.pipeline": "pipeline.toml"}
 
 
-def _check_configs(args) -> None:
+def _check_configs(args, problem) -> None:
     """Every config the command will read, validated before any solve (each error names file and key)."""
     if args.command not in ("study", "reference"):
         return
-    load_study()
+    study = load_study()
+    from ocp.transcription import check_grid
+
+    for m in (getattr(args, "methods", None) or study["methods"]) + reference_config()["methods"]:
+        try:
+            check_grid(problem, m)
+        except ValueError as exc:
+            raise ConfigError(f"{config_path(args.problem)}: {exc}") from None
     load_validation()
     reference_config()
     multistart_set()
@@ -315,7 +322,7 @@ def _main(argv: list, glob: dict) -> int:
         build_parser().print_help()
         return 0
     problem = load_problem(args.problem)
-    _check_configs(args)
+    _check_configs(args, problem)
     _check_outputs(args)
     handlers = {"methods": cmd_methods, "reference": cmd_reference, "study": cmd_study}
     handlers.update({name: mod.run for name, mod in plugins.items()})

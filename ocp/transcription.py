@@ -86,6 +86,16 @@ class _StagePlan:
         return any(k in (StageKind.AFFINE, StageKind.END, StageKind.ELIMINATED) for k in self.kind)
 
 
+def check_grid(problem: Problem, method) -> None:
+    """Refuse a k-step BDF whose N-1 intervals would all be start-up steps (its answer would be the
+    start-up scheme's, labelled BDFk)."""
+    method = M.get(method) if isinstance(method, str) else method
+    k = getattr(method, "k", None)
+    if isinstance(k, int) and k > 1 and problem.nodes - 1 <= k - 1:
+        raise ValueError(f"grid.nodes = {problem.nodes} leaves {problem.nodes - 1} intervals, all start-up "
+                         f"steps of {method.id}: it needs grid.nodes >= {k + 1}")
+
+
 class Transcription:
     def __init__(self, problem: Problem, method, lifting: str = "paper", project_quaternion: bool = False,
                  objective="min-fuel"):
@@ -101,11 +111,7 @@ class Transcription:
         self.method = M.get(method) if isinstance(method, str) else method
         self.lifting = lifting
         self.project_quaternion = project_quaternion
-        k = getattr(self.method, "k", None)
-        if isinstance(k, int) and k > 1 and problem.nodes - 1 <= k - 1:
-            # every interval would be a start-up step: the answer would be the start-up scheme's, labelled BDFk
-            raise ValueError(f"grid.nodes = {problem.nodes} leaves {problem.nodes - 1} intervals, all start-up "
-                             f"steps of {self.method.id}: it needs grid.nodes >= {k + 1}")
+        check_grid(problem, self.method)
         self.objective_name = getattr(objective, "__name__", "custom") if callable(objective) else objective
         p = problem
         N, K = p.nodes, p.intervals

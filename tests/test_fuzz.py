@@ -113,6 +113,7 @@ CONFIG_CASES = [
     ("rocket.toml", "boundary", "terminal_attitude", '"partial"', "boundary.terminal_attitude"),
     ("rocket.toml", "transcription", "bdf4_startup", '"euler"', "transcription.bdf4_startup"),
     ("rocket.toml", "extra", "foo", "1", "extra"),
+    ("rocket.toml", "grid", "nodes", "6", "grid.nodes >= 7"),  # the study's bdf6: all start-up steps
     ("study.toml", "study", "methods", '"rk4"', "study.methods"),
     ("study.toml", "study", "methods", '["rk5"]', "rk5"),
     ("study.toml", "study", "methods", "[]", "study.methods"),
