@@ -29,7 +29,7 @@ from . import solvers, validate
 from .reference import load_reference, save_reference
 from .study import _write_json, case_path
 from .study import run_case as study_case
-from .provenance import save_figure, write_text
+from .provenance import save_figure, write_text, read_json
 
 COMMAND = "adversarial"
 HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min-fuel by it (Fig. 1)"
@@ -270,7 +270,7 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
     records = []
     for i, m in enumerate(methods, 1):
         path = case_path(out, "ipopt", m, name)
-        stored = json.loads(path.read_text()) if path.is_file() and not force else None
+        stored = read_json(path) if path.is_file() and not force else None
         if stored is not None and stored.get("start_objective") == ref["objective"]:
             rec = validate.rejudge(stored, vcfg)
             progress(f"[{i}/{len(methods)}] {m} {name}: reused {path}")
@@ -292,7 +292,7 @@ def _max_fuel_marks(out: Path, method: str):
     path = case_path(out, "ipopt", method, "max-fuel")
     if not path.is_file():
         return None, None
-    rec = json.loads(path.read_text())
+    rec = read_json(path)
     return rec.get("ol"), rec.get("ref_ol")
 
 
@@ -389,7 +389,7 @@ def run(args, problem) -> int:
     for p in cfg["p"]:
         path = out / "adversarial" / "cases" / f"{cfg['maximize']['method']}_{A.PREFIX}{p}.json"
         if path.is_file() and not args.force:
-            cases[p] = json.loads(path.read_text())
+            cases[p] = read_json(path)
             print(f"J_r p={p}: reused {path}")
         else:
             print(f"J_r p={p}: maximizing on {cfg['maximize']['method']} ...")

@@ -26,6 +26,7 @@ from .reference import load_reference, reference_arrays
 from .study import _write_json, case_path
 from .validate import load_validation, same_point, state_distance
 from .provenance import write_text
+from .provenance import read_json
 
 COMMAND = "analyze"
 HELP = "the paper's Sec. V mechanisms: quaternion drift, projection, per-step LTE, stiffness, global error"
@@ -75,16 +76,14 @@ def _clean(v):
 
 # --- the measured parts -----------------------------------------------------------------------------
 def _load(path: Path) -> dict:
-    with open(path) as fh:
-        return json.load(fh)
+    return read_json(path)
 
 
 def _stored_case(results: Path, solver: str, method: str, objective: str) -> dict | None:
     p = case_path(results, solver, method, objective)
     if not p.is_file():
         return None
-    with open(p) as fh:
-        return json.load(fh)
+    return read_json(p)
 
 
 def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, progress=print) -> dict:
@@ -180,8 +179,7 @@ def projection(problem, results: Path, out: Path, solve_for: tuple, methods, sta
                 if st == start and m in recs:
                     recs[key] = recs.pop(m)
                 elif p.is_file():
-                    with open(p) as fh:
-                        recs[key] = json.load(fh)
+                    recs[key] = read_json(p)
         if recs:
             res[solver] = {}
             for key, rec in recs.items():

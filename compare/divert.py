@@ -33,7 +33,7 @@ from ocp.transcription import Transcription
 from . import solvers
 from .replay import open_loop
 from .validate import load_validation
-from .provenance import write_json as provenance_write_json
+from .provenance import write_json as provenance_write_json, read_json
 
 COMMAND = "divert"
 HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or more solvers"
@@ -186,7 +186,7 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
             for name in solver_names:
                 path = case_path(out, site["site"], method, name)
                 if path.is_file() and not force:
-                    rec = json.loads(path.read_text())
+                    rec = read_json(path)
                     if _reusable(rec, site, cfg, overrides.get(name, {})):
                         records.append(rec)
                         continue

@@ -15,14 +15,14 @@ from . import solvers
 from .divert import rows, site_problem, write_json
 from .replay import open_loop
 from .validate import load_validation
-from .provenance import save_figure, write_text
+from .provenance import save_figure, write_text, read_json
 
 # How the paper names the three schemes of its claims (RK5 is Dormand-Prince 5(4), our dopri5).
 PAPER_NAME = {"dopri5": "RK5", "rk6": "RK6", "gl2": "GL2"}
 
 
 def load_records(out: Path) -> list:
-    recs = [json.loads(p.read_text()) for p in sorted((Path(out) / "cases").glob("*.json"))]
+    recs = [read_json(p) for p in sorted((Path(out) / "cases").glob("*.json"))]
     order = {m: i for i, m in enumerate(M.TABLE_ORDER)}
     sorder = {n: i for i, n in enumerate(solvers.names())}
     return sorted(recs, key=lambda r: (r["distance"], order.get(r["method"], 99), sorder.get(r["solver"], 99)))
@@ -388,7 +388,7 @@ def write_report(problem, cfg: dict, out: Path, command: str = "python -m compar
     out = Path(out)
     recs = [r for r in load_records(out) if "status" in r]
     limit_path = out / "limit.json"
-    limit = json.loads(limit_path.read_text()) if limit_path.is_file() else None
+    limit = read_json(limit_path) if limit_path.is_file() else None
     write_json(out / "divert.json", rows(recs))
     write_text(out / "divert.md", markdown(recs, problem, cfg, limit, command))
     tm = cfg["trajectory_method"]

@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 from ocp.model import dcm_rows  # noqa: E402
 from ocp.problem import Problem  # noqa: E402
 from .provenance import save_figure
+from .provenance import read_json
 
 COMMAND = "plot"
 HELP = "plot one stored case: 3-D path, states and controls with limits, SCvx convergence history"
@@ -34,8 +35,7 @@ def add_arguments(ap, csv) -> None:
 def load_case(path: Path) -> dict:
     if not path.is_file():
         raise SystemExit(f"case: no such file {path}")
-    with open(path) as fh:
-        rec = json.load(fh)
+    rec = read_json(path)
     sol = rec.get("solution")
     if not isinstance(sol, dict) or not all(k in sol for k in ("X", "U", "s")):
         raise SystemExit(f"case: {path} has no solution with X, U and s (status {rec.get('status')!r})")

@@ -19,6 +19,7 @@ from ocp.transcription import Transcription
 from . import solvers, validate
 from .reference import reference_arrays
 from .study import _write_json, case_path
+from .provenance import read_json
 
 STARTS = ("multistart", "best-known")
 # what the comparison shows for every case, projected and unprojected alike
@@ -74,8 +75,7 @@ def run_projection(problem, solver_name: str, methods, ref: dict, vcfg: dict, ou
     for m in methods:
         path = projected_path(out, solver_name, m, start)
         if path.is_file() and not force:
-            with open(path) as fh:
-                recs[m] = validate.rejudge(json.load(fh), vcfg)
+            recs[m] = validate.rejudge(read_json(path), vcfg)
             progress(f"projection {solver_name} {m} ({start}): reused {path}")
             continue
         t0 = time.perf_counter()
@@ -101,8 +101,7 @@ def compare_case(results: Path, solver_name: str, method: str, projected: dict |
     p = case_path(results, solver_name, method, "max-fuel")
     unproj = None
     if p.is_file():
-        with open(p) as fh:
-            unproj = json.load(fh)
+        unproj = read_json(p)
     a, b = summary(unproj, m_init), summary(projected, m_init)
     out = {"unprojected": a, "projected": b}
     if a and b:

@@ -81,6 +81,17 @@ def check_writable_folder(folder: str | Path, what: str = "--out") -> None:
             return
 
 
+def read_json(path: str | Path):
+    """A stored JSON file; a parse error names the file (ValueError, one line at the CLI's boundary)."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+
+
 # ---- fingerprints --------------------------------------------------------------------------------------
 
 def canonical(obj) -> str:

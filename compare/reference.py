@@ -13,6 +13,7 @@ from ocp.config import ConfigError, config_path, load_toml, number
 from ocp.transcription import Transcription
 
 from .validate import relative_gap, state_distance
+from .provenance import read_json
 
 
 def reference_config(path: str = "study.toml") -> dict:
@@ -71,8 +72,7 @@ def load_reference(out: Path, objective: str) -> dict | None:
     p = reference_path(out, objective)
     if not p.is_file():
         return None
-    with open(p) as fh:
-        return json.load(fh)
+    return read_json(p)
 
 
 def save_reference(out: Path, record: dict) -> Path:

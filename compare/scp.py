@@ -25,7 +25,7 @@ from ocp.transcription import Transcription
 from . import solvers
 from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
-from .provenance import write_text
+from .provenance import write_text, read_json
 
 COMMAND = "scp"
 HELP = "the SCP variants (scvx, ptr, second-order) side by side: converged starts, iterations, time, same point as Ipopt"
@@ -65,7 +65,7 @@ def _against_ipopt(out, rec, vcfg) -> dict:
     path = Path(out) / "ipopt" / "cases" / f"{rec['method']}_{rec['objective']}.json"
     if rec["best_X"] is None or not path.is_file():
         return {"same_as_ipopt": None, "ipopt_objective": None, "node_distance_to_ipopt": None}
-    ip = json.loads(path.read_text())
+    ip = read_json(path)
     if not ip.get("success"):
         return {"same_as_ipopt": None, "ipopt_objective": ip.get("objective_value"), "node_distance_to_ipopt": None}
     sol = ip["solution"]
@@ -124,7 +124,7 @@ def run(args, problem) -> int:
     for i, (v, m, o) in enumerate(cases, 1):
         path = case_file(args.out, v, m, o)
         if path.is_file() and not args.force:
-            rec = json.loads(path.read_text())
+            rec = read_json(path)
             if rec.get("max_iter") == args.max_iter:
                 print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}", flush=True)
                 continue
@@ -136,7 +136,7 @@ def run(args, problem) -> int:
               f"{rec['median_iterations']:g} iterations, same as Ipopt {rec['same_as_ipopt']} "
               f"({time.perf_counter() - t1:.0f} s; elapsed {done:.0f} s, about {done / i * (len(cases) - i):.0f} s left)",
               flush=True)
-    records = [json.loads(p.read_text()) for p in sorted((Path(args.out) / "scvx" / "variants" / "cases").glob("*.json"))]
+    records = [read_json(p) for p in sorted((Path(args.out) / "scvx" / "variants" / "cases").glob("*.json"))]
     records = [r for r in records if r.get("max_iter") == args.max_iter]
     md = markdown(records, args.max_iter)
     base = Path(args.out) / "scvx" / "variants"

@@ -294,6 +294,14 @@ def test_bad_stored_file_is_refused_and_set_aside(tmp_path, kind, content, must)
     assert aside.name == f"{path.name}.bad-1" and aside.exists() and not path.exists()
 
 
+@pytest.mark.parametrize("content", ["{", "", b"\xff\x00"])
+def test_plot_of_a_corrupt_case_names_the_file(tmp_path, capsys, content):
+    path = tmp_path / "rk4_min-fuel.json"
+    (path.write_bytes if isinstance(content, bytes) else path.write_text)(content)
+    rc, _, err = _run(["plot", path, "--out", tmp_path], capsys)
+    _assert_refused(rc, err, str(path))
+
+
 def test_sound_stored_files_pass():
     for path in sorted((ROOT / "results" / "ipopt" / "cases").glob("*_min-fuel.json"))[:3]:
         method = path.stem.rpartition("_")[0]
