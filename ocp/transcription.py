@@ -107,8 +107,13 @@ class Transcription:
             raise ValueError(f"objective must be one of {OBJECTIVES}, 'j_r-p<p>' or a callable, got {objective!r}")
         if not isinstance(project_quaternion, bool):  # "no" would read as true
             raise ValueError(f"project_quaternion must be True or False, got {project_quaternion!r}")
+        from .problem import NODES_RANGE
+
+        lo, hi = NODES_RANGE
+        if isinstance(problem.nodes, bool) or not isinstance(problem.nodes, int) or not lo <= problem.nodes <= hi:
+            raise ValueError(f"grid.nodes = {problem.nodes!r} must be an integer in [{lo}, {hi}]")
         self.problem = problem
-        self.method = M.get(method) if isinstance(method, str) else method
+        self.method = M.get(method) if isinstance(method, str) else method  # KeyError naming the known ids
         self.lifting = lifting
         self.project_quaternion = project_quaternion
         check_grid(problem, self.method)

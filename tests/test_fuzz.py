@@ -326,6 +326,8 @@ def _api_cases():
         (lambda: Transcription(dataclasses.replace(p, nodes=6), "bdf6"), "grid.nodes"),
         (lambda: Transcription(dataclasses.replace(p, nodes=4), "bdf4"), "grid.nodes"),
         (lambda: Transcription(p, "rk4", lifting="full"), "lifting"),
+        (lambda: Transcription(dataclasses.replace(p, nodes=2), "rk4"), "grid.nodes"),
+        (lambda: Transcription(dataclasses.replace(p, nodes=8.0), "rk4"), "grid.nodes"),
         (lambda: Transcription(p, "rk4", objective="minfuel"), "objective"),
         (lambda: solvers.get("scvx").load_options(clarabel={"verbose": "no"}), "clarabel.verbose"),
         (lambda: nlp.load_options(**{"phase1.enabled": "no"}), "phase1.enabled"),
@@ -334,7 +336,7 @@ def _api_cases():
     ]
 
 
-@pytest.mark.parametrize("i", range(10))
+@pytest.mark.parametrize("i", range(12))
 def test_bad_api_call_raises_naming_the_argument(i):
     call, must = _api_cases()[i]
     with pytest.raises(ValueError, match=re.escape(must)):
