@@ -213,8 +213,9 @@ def cmd_study(args, problem) -> int:
 
 
 # What the error boundary turns into one line on stderr (exit 2): bad configs, arguments, inputs, outputs.
-ANTICIPATED = (ConfigError, ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError,
-               PermissionError, json.JSONDecodeError, tomllib.TOMLDecodeError)
+# OSError covers the file errors named in full (missing, not a folder, a folder, no permission, exists as a
+# file, disk full): each carries the file name, which the line shows.
+ANTICIPATED = (ConfigError, ValueError, OSError, json.JSONDecodeError, tomllib.TOMLDecodeError)
 GLOBAL_HELP = {"--debug": "show the traceback of an error instead of one line",
                "--configs": "folder of config files (same names as configs/) used instead of the project's; "
                             f"the environment variable {CONFIGS_ENV} does the same"}

@@ -225,6 +225,14 @@ def test_out_pointing_at_a_file_fails_before_any_work(tmp_path, capsys, no_solve
     _assert_refused(rc, err, str(f))
 
 
+def test_a_file_where_the_study_writes_its_cases_is_one_line(reduced, tmp_path, capsys):
+    d, out = _copy(reduced, tmp_path)
+    shutil.rmtree(out / "ipopt")
+    (out / "ipopt").write_text("not a folder")
+    rc, _, err = _run(["--configs", d, *ARGS, "--out", out], capsys)
+    _assert_refused(rc, err, str(out / "ipopt"))
+
+
 def test_debug_shows_the_traceback(tmp_path, no_solve):
     d = _configs(tmp_path / "cfg", [("rocket.toml", "grid", "nodes", "2")])
     with pytest.raises(Exception, match="grid.nodes"):
