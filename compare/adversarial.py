@@ -29,7 +29,7 @@ from . import solvers, validate
 from .reference import load_reference, save_reference
 from .study import _write_json, case_path
 from .study import run_case as study_case
-from .provenance import save_figure, write_text, read_json
+from .provenance import is_failed, read_json, save_figure, write_text
 
 COMMAND = "adversarial"
 HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min-fuel by it (Fig. 1)"
@@ -271,7 +271,7 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
     for i, m in enumerate(methods, 1):
         path = case_path(out, "ipopt", m, name)
         stored = read_json(path) if path.is_file() and not force else None
-        if stored is not None and stored.get("start_objective") == ref["objective"]:
+        if stored is not None and stored.get("start_objective") == ref["objective"] and not is_failed(stored):
             rec = validate.rejudge(stored, vcfg)
             progress(f"[{i}/{len(methods)}] {m} {name}: reused {path}")
         else:

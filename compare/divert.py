@@ -33,7 +33,8 @@ from ocp.transcription import Transcription
 from . import solvers
 from .replay import open_loop
 from .validate import load_validation
-from .provenance import write_json as provenance_write_json, read_json
+from .provenance import is_failed, read_json
+from .provenance import write_json as provenance_write_json
 
 COMMAND = "divert"
 HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or more solvers"
@@ -187,7 +188,7 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
                 path = case_path(out, site["site"], method, name)
                 if path.is_file() and not force:
                     rec = read_json(path)
-                    if _reusable(rec, site, cfg, overrides.get(name, {})):
+                    if _reusable(rec, site, cfg, overrides.get(name, {})) and not is_failed(rec):
                         records.append(rec)
                         continue
                 try:

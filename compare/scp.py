@@ -25,7 +25,7 @@ from ocp.transcription import Transcription
 from . import solvers
 from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
-from .provenance import write_text, read_json
+from .provenance import is_failed, read_json, write_text
 
 COMMAND = "scp"
 HELP = "the SCP variants (scvx, ptr, second-order) side by side: converged starts, iterations, time, same point as Ipopt"
@@ -125,7 +125,7 @@ def run(args, problem) -> int:
         path = case_file(args.out, v, m, o)
         if path.is_file() and not args.force:
             rec = read_json(path)
-            if rec.get("max_iter") == args.max_iter:
+            if rec.get("max_iter") == args.max_iter and not is_failed(rec):
                 print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}", flush=True)
                 continue
         t1 = time.perf_counter()
