@@ -152,7 +152,7 @@ def legacy_case_changes(rec: dict, problem, options, vcfg: dict) -> list:
     if recorded is None or not _same_recorded(recorded, options):
         out.append("options")
     old = {k: v for k, v in (rec.get("validation_config") or {}).items() if k not in JUDGE_ONLY}
-    if not _same(old, {k: v for k, v in vcfg.items() if k not in JUDGE_ONLY}):
+    if not _same_recorded(old, {k: v for k, v in vcfg.items() if k not in JUDGE_ONLY}):
         out.append("validation")
     return out
 

@@ -437,8 +437,9 @@ def test_committed_legacy_results_are_reused():
 
     p, vcfg = load_problem(), load_validation()
     opts = solvers.get("ipopt").load_options()
-    rec = json.loads((ROOT / "results" / "ipopt" / "cases" / "rk4_min-fuel.json").read_text())
-    assert "fingerprint" not in rec and provenance.legacy_case_changes(rec, p, opts, vcfg) == []
+    for path in sorted((ROOT / "results" / "ipopt" / "cases").glob("*.json")):  # a plain rerun solves nothing
+        rec = json.loads(path.read_text())
+        assert "fingerprint" not in rec and provenance.legacy_case_changes(rec, p, opts, vcfg) == [], path.name
     ref = json.loads((ROOT / "results" / "reference" / "min-fuel.json").read_text())
     assert provenance.legacy_reference_changes(ref, p, opts) == []
     import dataclasses
