@@ -25,6 +25,7 @@ from ocp.transcription import Transcription
 from . import solvers
 from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
+from .provenance import is_failed, read_json, write_text
 
 COMMAND = "scp"
 HELP = "the SCP variants (scvx, ptr, second-order) side by side: converged starts, iterations, time, same point as Ipopt"
@@ -64,7 +65,7 @@ def _against_ipopt(out, rec, vcfg) -> dict:
     path = Path(out) / "ipopt" / "cases" / f"{rec['method']}_{rec['objective']}.json"
     if rec["best_X"] is None or not path.is_file():
         return {"same_as_ipopt": None, "ipopt_objective": None, "node_distance_to_ipopt": None}
-    ip = json.loads(path.read_text())
+    ip = read_json(path)
     if not ip.get("success"):
         return {"same_as_ipopt": None, "ipopt_objective": ip.get("objective_value"), "node_distance_to_ipopt": None}
     sol = ip["solution"]
@@ -123,8 +124,8 @@ def run(args, problem) -> int:
     for i, (v, m, o) in enumerate(cases, 1):
         path = case_file(args.out, v, m, o)
         if path.is_file() and not args.force:
-            rec = json.loads(path.read_text())
-            if rec.get("max_iter") == args.max_iter:
+            rec = read_json(path)
+            if rec.get("max_iter") == args.max_iter and not is_failed(rec):
                 print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}", flush=True)
                 continue
         t1 = time.perf_counter()
@@ -135,16 +136,14 @@ def run(args, problem) -> int:
               f"{rec['median_iterations']:g} iterations, same as Ipopt {rec['same_as_ipopt']} "
               f"({time.perf_counter() - t1:.0f} s; elapsed {done:.0f} s, about {done / i * (len(cases) - i):.0f} s left)",
               flush=True)
-    records = [json.loads(p.read_text()) for p in sorted((Path(args.out) / "scvx" / "variants" / "cases").glob("*.json"))]
+    records = [read_json(p) for p in sorted((Path(args.out) / "scvx" / "variants" / "cases").glob("*.json"))]
     records = [r for r in records if r.get("max_iter") == args.max_iter]
     md = markdown(records, args.max_iter)
     base = Path(args.out) / "scvx" / "variants"
     _write_json(base.parent / "variants.json", {"max_iter": args.max_iter, "versions": versions(),
                                                 "records": [{k: v for k, v in r.items() if k not in ("best_X", "best_U", "options", "problem")}
                                                             for r in records]})
-    tmp = base.parent / "variants.md.tmp"
-    tmp.write_text(md + "\n")
-    tmp.replace(base.parent / "variants.md")
+    write_text(base.parent / "variants.md", md + "\n")
     print(md)
     print(f"wrote {base.parent / 'variants.md'} and variants.json ({time.perf_counter() - t0:.0f} s)")
     return 0
