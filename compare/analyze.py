@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp import methods as M
-from ocp.config import config_path, load_toml, number
+from ocp.config import check_keys, config_path, load_toml, number
 from ocp.solution import versions
 from ocp.transcription import Transcription
 
@@ -50,6 +50,8 @@ def add_arguments(ap, csv) -> None:
 
 def load_config(path: str = "analysis.toml") -> dict:
     d = load_toml(config_path(path))
+    check_keys(d, ("replay.rtol", "replay.atol", "stiffness.zero_rtol", "stiffness.paper_bound", "plot.log_floor"),
+               str(config_path(path)))
     return {"replay_rtol": number(d, "replay.rtol", 0.0, 1e-6, lo_open=True),
             "replay_atol": number(d, "replay.atol", 0.0, 1e-6, lo_open=True),
             "zero_rtol": number(d, "stiffness.zero_rtol", 0.0, 1e-3, lo_open=True),

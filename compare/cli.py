@@ -263,6 +263,10 @@ OPTIONS_FILE = {"nlp.solver": "ipopt.toml", "scvx.solver": "scvx.toml", "nlp.fat
 
 def _check_configs(args, problem) -> None:
     """Every config the command will read, validated before any solve (each error names file and key)."""
+    if args.command in COMMAND_CONFIGS:
+        names = COMMAND_CONFIGS[args.command](args)
+        _check_solver_options(names, getattr(args, "_overrides", {}))
+        return
     if args.command not in ("study", "reference"):
         return
     study = load_study()
@@ -278,13 +282,67 @@ def _check_configs(args, problem) -> None:
     multistart_set()
     names = set(getattr(args, "solver", None) or [])
     names = names if isinstance(getattr(args, "solver", None), list) else {args.solver}
-    for name in sorted(names | {reference_config()["solver"]}):
+    _check_solver_options(names | {reference_config()["solver"]})
+
+
+def _check_solver_options(names, overrides=None) -> None:
+    """Load the options of each named solver (with its command-line overrides), naming file and key."""
+    for name in sorted(set(names)):
         try:
-            solvers.get(name).load_options()
+            solvers.get(name).load_options(**(overrides or {}).get(name, {}))
         except ConfigError as exc:
             module = solvers.REGISTRY[name].split(":")[0]
             file = config_path(OPTIONS_FILE[module]) if module in OPTIONS_FILE else f"options of solver '{name}'"
             raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
+
+
+# The plugin commands: each reads its own config (validated here, before any solve) and returns the
+# solvers whose options it will load.
+def _named(file: str, load):
+    """load(); a ConfigError that does not name its file gets the file in front."""
+    try:
+        return load()
+    except ConfigError as exc:
+        path = str(config_path(file))
+        raise ConfigError(exc if path in str(exc) else f"{path}: {exc}") from None
+
+
+def _divert_configs(args) -> set:
+    from .divert import load_divert, parse_overrides
+
+    cfg = _named("divert.toml", load_divert)
+    load_validation()
+    args._overrides = parse_overrides(getattr(args, "option", []) or [])
+    return set(args.solver or cfg["solvers"]) | {cfg["limit"]["solver"]}
+
+
+def _adversarial_configs(args) -> set:
+    from ocp import adversary
+
+    _named("adversarial.toml", adversary.load_config)
+    load_validation()
+    return {"ipopt"}
+
+
+def _analyze_configs(args) -> set:
+    from .analyze import load_config
+
+    _named("analysis.toml", load_config)
+    load_validation()
+    return {"ipopt", "scvx"} if args.solver == "both" else {args.solver}
+
+
+def _scp_configs(args) -> set:
+    load_validation()
+    return {"scvx"}
+
+
+def _bench_configs(args) -> set:
+    return set(args.solver)
+
+
+COMMAND_CONFIGS = {"divert": _divert_configs, "adversarial": _adversarial_configs, "analyze": _analyze_configs,
+                   "scp": _scp_configs, "bench": _bench_configs}
 
 
 def main(argv=None) -> int:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp import methods as M
-from ocp.config import ConfigError, config_path, load_toml, number
+from ocp.config import ConfigError, check_keys, config_path, load_toml, number
 from ocp.problem import IR, straight_line_guess
 from ocp.solution import versions
 from ocp.transcription import Transcription
@@ -44,8 +44,14 @@ ROW_KEYS = ("site", "distance", "method", "solver", "status", "feasible", "itera
 
 
 # --- configuration ------------------------------------------------------------------------------
+DIVERT_KEYS = ("sites.distances", "guess.s", "guess.lateral_thrust", "timing.repeats", "study.methods",
+               "study.solvers", "study.trajectory_method", "study.scaling_methods", "limit.method",
+               "limit.solver", "limit.lo", "limit.hi", "limit.tol")
+
+
 def load_divert(path: str = "divert.toml") -> dict:
     d = load_toml(config_path(path))
+    check_keys(d, DIVERT_KEYS, str(config_path(path)))
     dist = d.get("sites", {}).get("distances")
     if not isinstance(dist, list) or not dist:
         raise ConfigError(f"config key 'sites.distances' in {path} must be a non-empty list of numbers")

@@ -40,7 +40,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import methods as M
-from .config import ConfigError, choice, config_path, load_toml, number
+from .config import ConfigError, check_keys, choice, config_path, load_toml, number
 from .model import vector_field_np, vector_field_sx
 from .constraints import INF
 from .problem import IV, NU, NX, Problem
@@ -68,8 +68,13 @@ class Adversary:
         return f"{PREFIX}{self.p}"
 
 
+CONFIG_KEYS = ("j_r.r", "j_r.p", "j_r.samples", "j_r.substeps", "j_r.speed_floor", "j_r.form", "maximize.method",
+               "maximize.starts", "maximize.restarts", "study.p")
+
+
 def load_config(path: str = "adversarial.toml") -> dict:
     d = load_toml(config_path(path))
+    check_keys(d, CONFIG_KEYS, str(config_path(path)))
     ps = d.get("j_r", {}).get("p")
     if not isinstance(ps, list) or not ps or not all(isinstance(v, int) and not isinstance(v, bool)
                                                      and P_RANGE[0] <= v <= P_RANGE[1] for v in ps):
@@ -78,9 +83,25 @@ def load_config(path: str = "adversarial.toml") -> dict:
     return {"r": number(d, "j_r.r", 1.0, 1e3), "p": list(ps), "samples": choice(d, "j_r.samples", SAMPLES),
             "substeps": number(d, "j_r.substeps", 1, 64, integer=True),
             "speed_floor": number(d, "j_r.speed_floor", 0.0, 3.0), "form": choice(d, "j_r.form", FORMS),
-            "maximize": {"method": d["maximize"]["method"], "starts": list(d["maximize"]["starts"]),
+            "maximize": {"method": _maximize_method(d, path), "starts": _starts(d, path),
                          "restarts": number(d, "maximize.restarts", 0, 20, integer=True)},
             "study": {"p": number(d, "study.p", P_RANGE[0], P_RANGE[1], integer=True)}}
+
+
+def _maximize_method(d: dict, path: str) -> str:
+    m = d.get("maximize", {}).get("method")
+    if m not in M.ALL_IDS:
+        raise ConfigError(f"config key 'maximize.method' in {path} = {m!r} must be one of {', '.join(M.ALL_IDS)}")
+    return m
+
+
+def _starts(d: dict, path: str) -> list:
+    st = d.get("maximize", {}).get("starts")
+    allowed = ("multistart", "max-fuel", "min-fuel")  # the multi-start set or a best-known minimizer
+    if not isinstance(st, list) or not st or not all(v in allowed for v in st):
+        raise ConfigError(f"config key 'maximize.starts' in {path} must be a non-empty list from "
+                          f"{', '.join(allowed)}, got {st!r}")
+    return list(st)
 
 
 def is_objective(name: str) -> bool:

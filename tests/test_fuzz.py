@@ -510,3 +510,73 @@ def test_sigint_stops_the_study_without_storing_the_case(tmp_path):
     for f in out.rglob("*.json") if out.exists() else ():
         assert "fingerprint" in json.loads(f.read_text())
     assert not list(out.rglob("*.tmp")) if out.exists() else True
+
+
+# ---- the plugin subcommands: each validates every config it will read before any solve ----------------
+
+@pytest.fixture
+def no_plugin_run(monkeypatch):
+    import importlib
+
+    def reached(*a, **k):
+        raise AssertionError("the command ran: the bad input was not refused up front")
+    for name in cli.PLUGINS:
+        monkeypatch.setattr(importlib.import_module(name), "run", reached)
+
+
+# (command line after the subcommand word, file, section, key, TOML value, text the message must contain)
+PLUGIN_CASES = [
+    (["divert"], "divert.toml", "timing", "repeatz", "5", "timing.repeats"),
+    (["divert"], "divert.toml", "timing", "repeats", "0", "timing.repeats"),
+    (["divert"], "divert.toml", "study", "solvers", '["ipoptx"]', "study.solvers"),
+    (["divert"], "divert.toml", "sites", "distances", "[3.0, nan]", "v"),
+    (["divert"], "ipopt.toml", "ipopt", "tol", "nan", "ipopt.tol"),
+    (["divert"], "fatrop.toml", "fatrop", "tl", "1e-8", "fatrop.tl"),
+    (["divert", "--solver", "scvx"], "scvx.toml", "clarabel", "verbose", '"no"', "clarabel.verbose"),
+    (["divert", "--solver", "pipeline"], "pipeline.toml", "scvx", "max_itr", "150", "max_iter"),
+    (["divert", "--solver", "ipopt"], "study.toml", "validation", "ol_tol", "-1.0", "validation.ol_tol"),
+    (["adversarial"], "adversarial.toml", "j_r", "rr", "20", "j_r.r"),
+    (["adversarial"], "adversarial.toml", "j_r", "p", "[7]", "j_r.p"),
+    (["adversarial"], "adversarial.toml", "maximize", "method", '"rk9"', "maximize.method"),
+    (["adversarial"], "adversarial.toml", "maximize", "starts", '["warm"]', "maximize.starts"),
+    (["adversarial"], "ipopt.toml", "warm", "mu_init", "-1.0", "warm.mu_init"),
+    (["analyze"], "analysis.toml", "replay", "rtl", "1e-13", "replay.rtol"),
+    (["analyze"], "analysis.toml", "replay", "rtol", "-1.0", "replay.rtol"),
+    (["analyze", "--solver", "scvx"], "scvx.toml", "trust_region", "eta_mn", "1e-8", "trust_region.eta_min"),
+    (["analyze"], "ipopt.toml", "phase1", "enabled", '"no"', "phase1.enabled"),
+    (["scp"], "scvx.toml", "penalty", "lambda", "-5.0", "penalty.lambda"),
+    (["scp"], "study.toml", "validation", "replay_rtol", "1.0", "validation.replay_rtol"),
+    (["bench", "--solver", "fatrop"], "fatrop.toml", "fatrop", "max_iter", "1.5", "fatrop.max_iter"),
+    (["bench", "--solver", "pipeline"], "pipeline.toml", "scvx", "max_iter", "0", "max_iter"),
+    (["bench", "--solver", "ipopt,scvx"], "scvx.toml", "convergence", "max_iter", "0", "convergence.max_iter"),
+]
+
+
+@pytest.mark.parametrize("cmd,name,section,key,value,must", PLUGIN_CASES,
+                         ids=[f"{' '.join(c[0])}|{c[1]}:{c[2]}.{c[3]}={c[4]}" for c in PLUGIN_CASES])
+def test_plugin_command_validates_its_configs_first(tmp_path, capsys, no_plugin_run, cmd, name, section, key,
+                                                    value, must):
+    d = _configs(tmp_path / "cfg", [(name, section, key, value)])
+    out = [] if cmd[0] == "bench" else ["--out", tmp_path / "out"]
+    rc, _, err = _run(["--configs", d, *cmd, *out], capsys)
+    _assert_refused(rc, err, must)
+    assert name in err  # the file is named
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv,must", [
+    (["divert", "--option", "ipopt:phase1.enabled=maybe"], "--option"),
+    (["divert", "--option", "ipopt:phase1.enabled=\"no\""], "phase1.enabled"),
+    (["divert", "--option", "nosolver:tol=1"], "--option"),
+])
+def test_divert_overrides_are_checked_first(tmp_path, capsys, no_plugin_run, argv, must):
+    rc, _, err = _run([*argv, "--out", tmp_path / "out"], capsys)
+    _assert_refused(rc, err, must)
+
+
+@pytest.mark.parametrize("cmd", [["divert"], ["adversarial"], ["analyze"], ["scp"]])
+def test_plugin_out_pointing_at_a_file_fails_first(tmp_path, capsys, no_plugin_run, cmd):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    rc, _, err = _run([*cmd, "--out", f / "sub"], capsys)
+    _assert_refused(rc, err, "afile")
