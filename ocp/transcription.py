@@ -113,7 +113,10 @@ class Transcription:
         if isinstance(problem.nodes, bool) or not isinstance(problem.nodes, int) or not lo <= problem.nodes <= hi:
             raise ValueError(f"grid.nodes = {problem.nodes!r} must be an integer in [{lo}, {hi}]")
         self.problem = problem
-        self.method = M.get(method) if isinstance(method, str) else method  # KeyError naming the known ids
+        try:  # an unknown id is a bad argument value: ValueError, naming it and the known ids
+            self.method = M.get(method) if isinstance(method, str) else method
+        except KeyError as exc:
+            raise ValueError(exc.args[0]) from None
         self.lifting = lifting
         self.project_quaternion = project_quaternion
         check_grid(problem, self.method)

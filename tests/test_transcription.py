@@ -448,7 +448,7 @@ def test_bad_arguments(p):
     with pytest.raises(ValueError) as e:
         Transcription(p, "rk4", objective="bogus")
     assert "bogus" in str(e.value) and all(v in str(e.value) for v in OBJECTIVES)
-    with pytest.raises(KeyError) as e:
-        Transcription(p, "rk5")
+    with pytest.raises(ValueError) as e:
+        Transcription(p, "rk9")
     msg = str(e.value)
-    assert "rk5" in msg and all(mid in msg for mid in ALL)
+    assert "rk9" in msg and all(mid in msg for mid in ALL)
