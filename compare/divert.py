@@ -30,7 +30,9 @@ from ocp.problem import IR, straight_line_guess
 from ocp.solution import versions
 from ocp.transcription import Transcription
 
-from . import solvers
+from ocp.transcription import TRANSCRIPTION_VERSION
+
+from . import provenance, reuse, solvers
 from .replay import open_loop
 from .validate import load_validation
 from .provenance import is_failed, read_json
@@ -175,10 +177,23 @@ def write_json(path: Path, data) -> None:
     provenance_write_json(path, data)
 
 
-def _reusable(rec: dict, site: dict, cfg: dict, overrides: dict) -> bool:
-    return (rec.get("distance") == site["distance"] and rec.get("option_overrides", {}) == overrides
-            and rec.get("guess") == {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}
-            and "status" in rec)
+def case_setup(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg: dict, overrides: dict):
+    """(fingerprint, legacy comparison) of one case: what its stored record must match to be reused.
+    The repeat count is left out on purpose: it changes only the timing spread, not the answer (as before).
+    Legacy records do not record the replay tolerances, so they are compared on the rest."""
+    p = site_problem(problem, site["distance"])
+    opts = solvers.get(solver_name).load_options(**overrides)
+    guess = {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}
+    scheme = {"site": site["site"], "distance": site["distance"], "method": method, "solver": solver_name}
+    fp = provenance.fingerprint(problem=p.to_dict(), options=opts, overrides=overrides, guess=guess, scheme=scheme,
+                                validation={k: vcfg[k] for k in ("replay_rtol", "replay_atol")},
+                                code={"transcription": TRANSCRIPTION_VERSION})
+
+    def legacy(rec: dict) -> dict:
+        return {"problem": (rec.get("problem"), p.to_dict()), "options": (rec.get("options"), opts),
+                "overrides": (rec.get("option_overrides", {}), overrides), "guess": (rec.get("guess"), guess),
+                "scheme": ({k: rec.get(k) for k in ("site", "distance", "method", "solver")}, scheme)}
+    return fp, legacy
 
 
 def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: int, force: bool = False,
@@ -192,16 +207,16 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
         for method in methods:
             for name in solver_names:
                 path = case_path(out, site["site"], method, name)
-                if path.is_file() and not force:
-                    rec = read_json(path)
-                    if _reusable(rec, site, cfg, overrides.get(name, {})) and not is_failed(rec):
-                        records.append(rec)
-                        continue
+                fp, legacy = case_setup(problem, site, method, name, cfg, vcfg, overrides.get(name, {}))
+                if not force and (rec := reuse.stored(path, fp, legacy, progress)) is not None:
+                    records.append(rec)
+                    continue
                 try:
                     rec = run_case(problem, site, method, name, cfg, vcfg, repeats, overrides.get(name))
                 except Exception as exc:  # a bug or a crash is recorded, never lost
                     rec = {"site": site["site"], "distance": site["distance"], "method": method, "solver": name,
                            "status": f"exception: {exc}", "feasible": False, "traceback": traceback.format_exc()}
+                rec["fingerprint"] = fp
                 write_json(path, rec)
                 records.append(rec)
                 progress(f"  {site['site']} ({site['distance']:g}) {method:12s} {name:7s} {rec['status'][:40]:40s} "

@@ -20,9 +20,9 @@ import numpy as np
 from ocp import methods as M
 from ocp.problem import starting_set
 from ocp.solution import versions
-from ocp.transcription import Transcription
+from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import solvers
+from . import provenance, reuse, solvers
 from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
 from .provenance import is_failed, read_json, write_text
@@ -34,6 +34,30 @@ VARIANTS = ("scvx", "ptr", "second-order")
 
 def case_file(out: Path, variant: str, method: str, objective: str) -> Path:
     return Path(out) / "scvx" / "variants" / "cases" / f"{variant}_{method}_{objective}.json"
+
+
+# Options the SCvx code no longer has, with the value that made them a no-op. A legacy record holding one at
+# that value was solved by the same arithmetic as today's code, so the key is not a difference:
+# sigma_active (removed with the active-set experiment) only ever added sigma_active * (...) to the model
+# Hessian; every committed variants case records 0.0.
+REMOVED_OPTIONS = {"sigma_active": 0.0}
+
+
+def case_setup(problem, variant, method, objective, max_iter):
+    """(fingerprint, legacy comparison) a stored variants case must match to be reused. The Ipopt comparison
+    columns are not part of it: they are read from the stored Ipopt case."""
+    o = solvers.get("scvx").load_options(algorithm=variant, max_iter=max_iter)
+    scheme = {"variant": variant, "method": method, "objective": objective, "max_iter": max_iter}
+    fp = provenance.fingerprint(problem=problem.to_dict(), options=o, scheme=scheme,
+                                code={"transcription": TRANSCRIPTION_VERSION})
+
+    def legacy(rec: dict) -> dict:
+        opts = rec.get("options")
+        if isinstance(opts, dict):
+            opts = {k: v for k, v in opts.items() if not (k in REMOVED_OPTIONS and v == REMOVED_OPTIONS[k])}
+        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (opts, o),
+                "scheme": ({k: rec.get(k) for k in scheme}, scheme)}
+    return fp, legacy
 
 
 def run_case(problem, variant, method, objective, max_iter, out, vcfg) -> dict:
@@ -123,13 +147,13 @@ def run(args, problem) -> int:
     cases = [(v, m, o) for o in args.objectives for m in args.methods for v in args.variants]
     for i, (v, m, o) in enumerate(cases, 1):
         path = case_file(args.out, v, m, o)
-        if path.is_file() and not args.force:
-            rec = read_json(path)
-            if rec.get("max_iter") == args.max_iter and not is_failed(rec):
-                print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}", flush=True)
-                continue
+        fp, legacy = case_setup(problem, v, m, o, args.max_iter)
+        if not args.force and reuse.stored(path, fp, legacy) is not None:
+            print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}", flush=True)
+            continue
         t1 = time.perf_counter()
         rec = run_case(problem, v, m, o, args.max_iter, args.out, vcfg)
+        rec["fingerprint"] = fp
         _write_json(path, rec)
         done = time.perf_counter() - t0
         print(f"[{i}/{len(cases)}] {v} {m} {o}: {rec['converged']}/{rec['starts']} converged, median "

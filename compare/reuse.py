@@ -1,0 +1,52 @@
+"""Fingerprint-keyed reuse of the case files of the divert, scp, adversarial and analysis-projection sweeps,
+the rule the study applies to its own cases (compare.provenance):
+
+- a record written now carries `fingerprint` = provenance.fingerprint(**parts) of what it depends on;
+- a stored record with a fingerprint is reused only when every part's hash matches; otherwise the rerun
+  says which parts changed and recomputes;
+- a legacy record (no fingerprint) is reused only when what it records equals the current setup, part by
+  part (`legacy`: part name -> (recorded value, current value)); a part it does not record counts as changed;
+- a record that ended in an exception or setup error is never reused; an unreadable one is set aside.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import provenance
+
+
+def legacy_changes(legacy: dict) -> list:
+    """Names of the parts whose recorded value differs from the current one. Options compare on the keys the
+    record has (a key added to a config since keeps the value the code used before, as for the study)."""
+    out = []
+    for name, (recorded, current) in legacy.items():
+        if recorded is None:
+            out.append(name)
+        elif name == "options":
+            if not provenance._same_recorded(recorded, current):
+                out.append(name)
+        elif not provenance._same(recorded, current):
+            out.append(name)
+    return sorted(out)
+
+
+def stored(path: Path, fp: dict, legacy, progress=print) -> dict | None:
+    """The record at `path` if it may be reused for the setup `fp` / `legacy` describe, else None (and why)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        rec = provenance._parse(path)
+    except provenance.BadFile as exc:
+        aside = provenance.set_aside(path)
+        progress(f"bad stored case {path} ({exc}); set aside as {aside.name}, recomputing")
+        return None
+    if provenance.is_failed(rec):
+        progress(f"stored case {path} ended in '{str(rec.get('status'))[:60]}'; recomputing")
+        return None
+    diff = (provenance.changed(rec["fingerprint"], fp) if rec.get("fingerprint") is not None
+            else legacy_changes(legacy(rec)))
+    if diff:
+        progress(f"stored case {path} is stale ({', '.join(diff)} changed); recomputing")
+        return None
+    return rec
