@@ -23,9 +23,11 @@ import numpy as np
 from ocp import adversary as A
 from ocp.config import config_path, load_toml
 from ocp.solution import Solution, versions
-from ocp.transcription import Transcription
+from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import solvers, validate
+from nlp.solver import warm_options
+
+from . import provenance, reuse, solvers, validate
 from .reference import load_reference, save_reference
 from .study import _write_json, case_path
 from .study import run_case as study_case
@@ -105,6 +107,31 @@ def evaluate(problem, p: int, r: float, X, U, s, vcfg) -> dict:
     S = A.samples_exact(problem, X, U, s, vcfg["replay_rtol"], vcfg["replay_atol"])
     return {"J_r": v["J_r"], "J_inf": v["J_inf"], "a_max": float(v["a"].max()),
             "min_sample_speed": float(np.min(np.linalg.norm(S[:, :, 4:7], axis=2)))}
+
+
+def case_setup(problem, p: int, cfg: dict, refs: dict, vcfg: dict):
+    """(fingerprint, legacy comparison) a stored J_r maximizer must match to be reused. Its starts include the
+    best-known minimizers, so their fingerprints are part of it (legacy cases do not record them)."""
+    opts = solvers.get("ipopt").load_options()
+    scheme = {"p": p, "method": cfg["maximize"]["method"], "objective": f"{A.PREFIX}{p}"}
+    fp = provenance.fingerprint(problem=problem.to_dict(), options=opts, config=cfg,
+                                validation=reuse.validation_part(vcfg), scheme=scheme,
+                                code={"transcription": TRANSCRIPTION_VERSION},
+                                references={k: (r or {}).get("fingerprint", {}).get("sha256") for k, r in refs.items()})
+
+    def legacy(rec: dict) -> dict:
+        # the stored solution is the cold maximizer's or, when a polishing restart raised J_r, a warm
+        # solve's: either form of today's options matches
+        recorded = (rec.get("solution") or {}).get("options")
+        current = opts if recorded is None or reuse.legacy_changes({"options": (recorded, opts)}) == [] \
+            else warm_options(opts)
+        return {"problem": (rec.get("problem"), problem.to_dict()),
+                "options": (recorded, current),
+                "config": (rec.get("adversarial_config"), cfg),
+                "validation": (reuse.validation_part(rec.get("validation_config")) if "validation_config" in rec
+                               else None, reuse.validation_part(vcfg)),
+                "scheme": ({k: rec.get(k) for k in scheme}, scheme)}
+    return fp, legacy
 
 
 def run_case(problem, p: int, cfg: dict, refs: dict, vcfg: dict, progress=print) -> dict:
@@ -388,12 +415,14 @@ def run(args, problem) -> int:
     cases = {}
     for p in cfg["p"]:
         path = out / "adversarial" / "cases" / f"{cfg['maximize']['method']}_{A.PREFIX}{p}.json"
-        if path.is_file() and not args.force:
-            cases[p] = read_json(path)
+        fp, legacy = case_setup(problem, p, cfg, refs, vcfg)
+        if not args.force and (rec := reuse.stored(path, fp, legacy)) is not None:
+            cases[p] = rec
             print(f"J_r p={p}: reused {path}")
         else:
             print(f"J_r p={p}: maximizing on {cfg['maximize']['method']} ...")
             cases[p] = run_case(problem, p, cfg, refs, vcfg)
+            cases[p]["fingerprint"] = fp
             _write_json(path, cases[p])
             print(f"J_r p={p}: {cases[p]['status']}, eps_OL = {cases[p].get('eps_ol')}; wrote {path}")
         if "restarts" not in cases[p] and cases[p]["success"]:

@@ -14,9 +14,9 @@ import traceback
 from pathlib import Path
 
 from ocp.solution import versions
-from ocp.transcription import Transcription
+from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import solvers, validate
+from . import provenance, reuse, solvers, validate
 from .reference import reference_arrays
 from .study import _write_json, case_path
 from .provenance import read_json
@@ -68,18 +68,37 @@ def solve_projected(problem, solver_name: str, method: str, ref: dict, vcfg: dic
     return rec
 
 
+def case_setup(problem, solver_name: str, method: str, ref: dict, vcfg: dict, start: str):
+    """(fingerprint, legacy comparison) a stored projected case must match to be reused."""
+    opts = solvers.get(solver_name).load_options()
+    scheme = {"method": method, "objective": "max-fuel", "solver": solver_name, "start": start,
+              "project_quaternion": True}
+    fp = provenance.fingerprint(problem=problem.to_dict(), options=opts, validation=reuse.validation_part(vcfg),
+                                scheme=scheme, code={"transcription": TRANSCRIPTION_VERSION},
+                                reference=(ref or {}).get("fingerprint", {}).get("sha256"))
+
+    def legacy(rec: dict) -> dict:
+        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("solver_options"), opts),
+                "validation": (reuse.validation_part(rec.get("validation_config")) if "validation_config" in rec
+                               else None, reuse.validation_part(vcfg)),
+                "scheme": ({k: rec.get(k) for k in scheme}, scheme)}
+    return fp, legacy
+
+
 def run_projection(problem, solver_name: str, methods, ref: dict, vcfg: dict, out: Path, start: str = "multistart",
                    force: bool = False, progress=print) -> dict:
     """{method: record} for the projected cases, solving only those without a finished file."""
     recs = {}
     for m in methods:
         path = projected_path(out, solver_name, m, start)
-        if path.is_file() and not force:
-            recs[m] = validate.rejudge(read_json(path), vcfg)
+        fp, legacy = case_setup(problem, solver_name, m, ref, vcfg, start)
+        if not force and (rec := reuse.stored(path, fp, legacy, progress)) is not None:
+            recs[m] = validate.rejudge(rec, vcfg)
             progress(f"projection {solver_name} {m} ({start}): reused {path}")
             continue
         t0 = time.perf_counter()
         rec = solve_projected(problem, solver_name, m, ref, vcfg, start)
+        rec["fingerprint"] = fp
         _write_json(path, rec)
         progress(f"projection {solver_name} {m} ({start}): {rec['status']}, m_N = {rec.get('m_final', float('nan')):.6f}, "
                  f"optim = {rec.get('optim')}, eps_OL = {rec.get('eps_ol')} ({time.perf_counter() - t0:.1f} s)")

@@ -15,14 +15,34 @@ from pathlib import Path
 from . import provenance
 
 
+# parts compared on the keys the legacy record has: settings added to a config since (with the value the
+# code used before) are not a difference
+SUBSET_PARTS = ("options", "config", "validation")
+
+
+# Options the SCvx code no longer has, with the value that made them a no-op. A legacy record holding one at
+# that value was solved by the same arithmetic as today's code for that option, so the key is not a
+# difference: sigma_active (removed with the active-set experiment) only ever added sigma_active * (...) to
+# the model Hessian, and every committed record holding it has 0.0.
+REMOVED_OPTIONS = {"sigma_active": 0.0}
+
+
+def _without_removed(options):
+    if not isinstance(options, dict):
+        return options
+    return {k: v for k, v in options.items() if not (k in REMOVED_OPTIONS and v == REMOVED_OPTIONS[k])}
+
+
 def legacy_changes(legacy: dict) -> list:
-    """Names of the parts whose recorded value differs from the current one. Options compare on the keys the
-    record has (a key added to a config since keeps the value the code used before, as for the study)."""
+    """Names of the parts whose recorded value differs from the current one (SUBSET_PARTS on the keys the
+    record has, as the study does)."""
     out = []
     for name, (recorded, current) in legacy.items():
         if recorded is None:
             out.append(name)
-        elif name == "options":
+        elif name in SUBSET_PARTS:
+            if name == "options":
+                recorded = _without_removed(recorded)
             if not provenance._same_recorded(recorded, current):
                 out.append(name)
         elif not provenance._same(recorded, current):
@@ -50,3 +70,8 @@ def stored(path: Path, fp: dict, legacy, progress=print) -> dict | None:
         progress(f"stored case {path} is stale ({', '.join(diff)} changed); recomputing")
         return None
     return rec
+
+
+def validation_part(vcfg: dict) -> dict:
+    """The validation settings that change stored numbers (the judge-only ones are re-applied on reuse)."""
+    return {k: v for k, v in (vcfg or {}).items() if k not in provenance.JUDGE_ONLY}

@@ -36,13 +36,6 @@ def case_file(out: Path, variant: str, method: str, objective: str) -> Path:
     return Path(out) / "scvx" / "variants" / "cases" / f"{variant}_{method}_{objective}.json"
 
 
-# Options the SCvx code no longer has, with the value that made them a no-op. A legacy record holding one at
-# that value was solved by the same arithmetic as today's code, so the key is not a difference:
-# sigma_active (removed with the active-set experiment) only ever added sigma_active * (...) to the model
-# Hessian; every committed variants case records 0.0.
-REMOVED_OPTIONS = {"sigma_active": 0.0}
-
-
 def case_setup(problem, variant, method, objective, max_iter):
     """(fingerprint, legacy comparison) a stored variants case must match to be reused. The Ipopt comparison
     columns are not part of it: they are read from the stored Ipopt case."""
@@ -52,10 +45,7 @@ def case_setup(problem, variant, method, objective, max_iter):
                                 code={"transcription": TRANSCRIPTION_VERSION})
 
     def legacy(rec: dict) -> dict:
-        opts = rec.get("options")
-        if isinstance(opts, dict):
-            opts = {k: v for k, v in opts.items() if not (k in REMOVED_OPTIONS and v == REMOVED_OPTIONS[k])}
-        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (opts, o),
+        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("options"), o),
                 "scheme": ({k: rec.get(k) for k in scheme}, scheme)}
     return fp, legacy
 

@@ -72,3 +72,30 @@ def test_committed_divert_and_variants_cases_are_reused():
         m, o = rest.rsplit("_", 1)
         fp, leg = scp.case_setup(p, v, m, o, 300)
         assert reuse.stored(f, fp, leg, print) is not None, f
+
+
+def test_committed_adversarial_and_projection_cases_are_reused():
+    from ocp import adversary as A, load_problem
+    from compare import adversarial, projection
+    from compare.reference import load_reference
+    from compare.validate import load_validation
+
+    p, vcfg, R = load_problem(), load_validation(), ROOT / "results"
+    refs = {n: load_reference(R, n) for n in ("max-fuel", "min-fuel")}
+    cfg = A.load_config()
+    for q in cfg["p"]:
+        fp, leg = adversarial.case_setup(p, q, cfg, refs, vcfg)
+        path = R / "adversarial" / "cases" / f"{cfg['maximize']['method']}_{A.PREFIX}{q}.json"
+        assert reuse.stored(path, fp, leg, print) is not None, path
+    files = sorted((R / "analysis" / "projection").glob("*/*.json"))
+    assert len(files) == 7
+    for f in files:
+        start = "best-known" if f.stem.endswith("_warm") else "multistart"
+        fp, leg = projection.case_setup(p, f.parent.name, f.stem.split("_")[0], refs["max-fuel"], vcfg, start)
+        assert reuse.stored(f, fp, leg, print) is not None, f
+
+
+def test_removed_option_is_a_difference_unless_at_its_no_op_value():
+    assert reuse.legacy_changes({"options": ({"a": 1, "sigma_active": 0.0}, {"a": 1})}) == []
+    assert reuse.legacy_changes({"options": ({"a": 1, "sigma_active": 1.0}, {"a": 1})}) == ["options"]
+    assert reuse.legacy_changes({"options": ({"a": 1, "b": 2}, {"a": 1})}) == ["options"]
