@@ -50,22 +50,28 @@ def legacy_changes(legacy: dict) -> list:
     return sorted(out)
 
 
-def stored(path: Path, fp: dict, legacy, progress=print) -> dict | None:
-    """The record at `path` if it may be reused for the setup `fp` / `legacy` describe, else None (and why)."""
+def stored(path: Path, fp: dict, legacy, progress=print, parse=None, legacy_diff=None) -> dict | None:
+    """The record at `path` if it may be reused for the setup `fp` / `legacy` describe, else None (and why).
+
+    `parse(path)` reads and checks the file (default: provenance's parse; the study's also checks the scheme
+    and objective the file claims); `legacy_diff(rec)` lists the changed parts of a record without a
+    fingerprint (default: `legacy_changes(legacy(rec))`)."""
     path = Path(path)
     if not path.is_file():
         return None
     try:
-        rec = provenance._parse(path)
+        rec = (parse or provenance._parse)(path)
     except provenance.BadFile as exc:
         aside = provenance.set_aside(path)
-        progress(f"bad stored case {path} ({exc}); set aside as {aside.name}, recomputing")
+        progress(f"bad stored file {path} ({exc}); set aside as {aside.name}, recomputing")
         return None
     if provenance.is_failed(rec):
-        progress(f"stored case {path} ended in '{str(rec.get('status'))[:60]}'; recomputing")
+        progress(f"stored case {path} ended in an error ({str(rec.get('status'))[:80]}); recomputing")
         return None
-    diff = (provenance.changed(rec["fingerprint"], fp) if rec.get("fingerprint") is not None
-            else legacy_changes(legacy(rec)))
+    if rec.get("fingerprint") is not None:
+        diff = provenance.changed(rec["fingerprint"], fp)
+    else:
+        diff = legacy_diff(rec) if legacy_diff is not None else legacy_changes(legacy(rec))
     if diff:
         progress(f"stored case {path} is stale ({', '.join(diff)} changed); recomputing")
         return None

@@ -17,7 +17,7 @@ from ocp.transcription import Transcription
 
 from ocp import interrupt
 
-from . import provenance, solvers, validate
+from . import provenance, reuse, solvers, validate
 from .reference import reference_arrays
 
 
@@ -108,29 +108,16 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
 
 
 def _reusable(path: Path, fp: dict, problem, opts, vcfg, method, objective, solver, ref, say):
-    """The stored record at `path` if it may be reused as this case's answer, else None (saying why)."""
-    if not path.is_file():
-        return None
-    try:
-        rec = provenance.check_case(path, method, objective, solver)
-    except provenance.BadFile as exc:
-        aside = provenance.set_aside(path)
-        say(f"bad stored file {path} ({exc}); set aside as {aside.name}, recomputing")
-        return None
-    if provenance.is_failed(rec):
-        say(f"stored case ended in an error ({str(rec.get('status'))[:80]}); recomputing")
-        return None
-    stored = rec.get("fingerprint")
-    if stored is None:  # written before fingerprints: compare what it records
+    """The stored record at `path` if it may be reused as this case's answer, else None (saying why):
+    the shared rule of `compare.reuse.stored`, with the study's checks of the file and of legacy records."""
+    def legacy_diff(rec):  # written before fingerprints: compare what it records
         diff = provenance.legacy_case_changes(rec, problem, opts, vcfg)
         if ref is not None and ref.get("fingerprint") is not None:
             diff.append("reference")  # the reference was recomputed since this case was judged
-    else:
-        diff = provenance.changed(stored, fp)
-    if diff:
-        say(f"stored {path} is stale ({', '.join(diff)} changed); recomputing")
-        return None
-    return rec
+        return diff
+
+    return reuse.stored(path, fp, None, say, parse=lambda p: provenance.check_case(p, method, objective, solver),
+                        legacy_diff=legacy_diff)
 
 
 def _mark(v):
