@@ -29,13 +29,13 @@ from ocp import methods as M
 from ocp.solution import versions
 
 from . import report
-from .reference import compute_reference, reference_config, save_reference
+from .reference import reference_config, save_reference
 from .study import run_study, solver_function
 from .validate import load_study, load_validation
 
 import importlib
 
-from . import provenance, solvers
+from . import executor, provenance, solvers
 
 # Subcommands defined in their own modules (see the module docstring).
 PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp",
@@ -77,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--solver", choices=solvers.names(), default=reference_config()["solver"])
     r.add_argument("--objectives", type=_csv("objective", ("min-fuel", "max-fuel")), default=["min-fuel", "max-fuel"])
     r.add_argument("--out", type=Path, default=Path("results"))
+    executor.add_arguments(r)
     s = sub.add_parser("study", help="the Table I study (default command)")
     study_cfg = load_study()
     s.add_argument("--solver", type=_solver_list, default=list(study_cfg["solvers"]),
@@ -86,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--objectives", type=_csv("objective", ("min-fuel", "max-fuel")), default=None)
     s.add_argument("--out", type=Path, default=Path("results"))
     s.add_argument("--force", action="store_true", help="recompute cases that already have a result file")
+    executor.add_arguments(s)
     for name, mod in _plugins().items():
         mod.add_arguments(sub.add_parser(name, help=mod.HELP), _csv)
     return ap
@@ -125,29 +127,57 @@ def _stored_reference(problem, out, obj, fp, opts, progress):
     return rec
 
 
-def _ensure_references(problem, solver_name, out, objectives, force=False, progress=print, options=None) -> dict:
-    refs = {}
+def _ensure_references(problem, solver_name, out, objectives, force=False, progress=print, options=None,
+                       workers: int | None = 0, scheduler: str | None = None) -> dict:
+    """The best-known minimizer of each objective: the stored one when sound and current, else solved by
+    each reference method (one sweep case a method and objective, on the executor) and stored."""
+    from .reference import assemble_reference, reference_solve
+
+    refs, fps, tasks = {}, {}, []
     cfg = reference_config()
-    solve, opts = solver_function(solver_name, options)
+    opts = options if options is not None else solvers.get(solver_name).load_options()
     for obj in objectives:
-        fp = provenance.fingerprint(**provenance.reference_parts(problem, opts, cfg, obj))
-        rec = None if force else _stored_reference(problem, out, obj, fp, opts, progress)
+        fps[obj] = provenance.fingerprint(**provenance.reference_parts(problem, opts, cfg, obj))
+        rec = None if force else _stored_reference(problem, out, obj, fps[obj], opts, progress)
         if rec is None:
             progress(f"best-known {obj} minimizer: solving with {', '.join(cfg['methods'])} ...")
-            rec = compute_reference(problem, obj, solve, solver_name, progress=progress)
-            interrupt.check()
-            rec["fingerprint"] = fp
+            tasks += [executor.Task((obj, m), reference_solve, (problem, obj, m, solver_name, opts),
+                                    label=f"reference {obj} {m}") for m in cfg["methods"]]
+        else:
+            refs[obj] = rec
+    sols: dict = {}
+
+    def done(task, sol):
+        obj, m = task.key
+        if isinstance(sol, executor.Failure):
+            raise RuntimeError(f"reference {obj} {m} failed: {sol.message}")
+        progress(f"  reference {obj} {m}: {sol.status}, m_N = {sol.m_final:.7f}, t_f = {sol.t_final:.4f} "
+                 f"({sol.stats.get('multistart_wall_s', sol.stats.get('wall_s', 0.0)):.1f} s)")
+        sols.setdefault(obj, {})[m] = sol
+        if len(sols[obj]) == len(cfg["methods"]):  # both methods in: judge, store
+            rec = assemble_reference(obj, sols[obj], solver_name, cfg)
+            rec["fingerprint"] = fps[obj]
             rec["problem"] = problem.to_dict()
             path = save_reference(out, rec)
             progress(f"  stored {path} (agreed: {rec['agreed']})")
-        refs[obj] = rec
-        if not rec["agreed"]:
-            progress(f"WARNING: the {obj} reference methods disagree: {rec['agreement']}")
-    return refs
+            refs[obj] = rec
+
+    executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    for obj in objectives:
+        if not refs[obj]["agreed"]:
+            progress(f"WARNING: the {obj} reference methods disagree: {refs[obj]['agreement']}")
+    return {obj: refs[obj] for obj in objectives}
+
+
+def _say(ex: dict):
+    """The log of a sweep command: print, or nothing under --quiet."""
+    return (lambda *_: None) if ex["quiet"] else print
 
 
 def cmd_reference(args, problem) -> int:
-    refs = _ensure_references(problem, args.solver, args.out, args.objectives, force=True)
+    ex = executor.from_args(args)
+    refs = _ensure_references(problem, args.solver, args.out, args.objectives, force=True,
+                              progress=_say(ex), workers=ex["workers"], scheduler=ex["scheduler"])
     return 0 if all(r["agreed"] for r in refs.values()) else 1
 
 
@@ -187,10 +217,15 @@ def cmd_study(args, problem) -> int:
     names = args.solver
     t0 = time.perf_counter()
     # The best-known minimizers come from the NLP family (paper Sec. IV); both families are judged by them.
-    refs = _ensure_references(problem, reference_config()["solver"], args.out, ("min-fuel", "max-fuel"))
+    ex = executor.from_args(args)
+    say = _say(ex)
+    say(f"cases run on: {executor.describe(ex['workers'], ex['scheduler'])}")
+    refs = _ensure_references(problem, reference_config()["solver"], args.out, ("min-fuel", "max-fuel"),
+                              progress=say, workers=ex["workers"], scheduler=ex["scheduler"])
     all_records, all_rows = {}, {}
     for solver in names:
-        fresh = run_study(problem, solver, methods, objectives, args.out, refs, vcfg, force=args.force)
+        fresh = run_study(problem, solver, methods, objectives, args.out, refs, vcfg, force=args.force,
+                          progress=say, workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
         records = _all_cases(args.out, solver, fresh, problem)
         rows = report.table1(records, problem)
         md = report.table1_markdown(rows, solver, refs)
@@ -198,7 +233,8 @@ def cmd_study(args, problem) -> int:
         md += "\n\n## Against the paper's Table I\n\n" + cmp_md + "\n"
         _write(args.out / solver / "table1.md", md)
         meta = {"solver": solver, "versions": versions(), "problem": problem.to_dict(), "validation": vcfg,
-                "machine": platform.platform(), "wall_s": time.perf_counter() - t0}
+                "machine": platform.platform(), "cores": executor.available_cores(),
+                "executor": executor.describe(ex["workers"], ex["scheduler"]), "wall_s": time.perf_counter() - t0}
         _write(args.out / solver / "table1.json", json.dumps({"meta": meta, "rows": rows}, indent=1))
         print(f"\n{md}\n\nwrote {args.out / solver / 'table1.md'} and table1.json")
         all_records[solver], all_rows[solver] = records, rows
@@ -280,6 +316,7 @@ def _check_configs(args, problem) -> None:
     load_validation()
     reference_config()
     multistart_set()
+    executor.load_settings()
     names = set(getattr(args, "solver", None) or [])
     names = names if isinstance(getattr(args, "solver", None), list) else {args.solver}
     _check_solver_options(names | {reference_config()["solver"]})

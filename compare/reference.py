@@ -34,18 +34,17 @@ def reference_config(path: str = "study.toml") -> dict:
         raise ConfigError(f"{file}: {exc}") from None
 
 
-def compute_reference(problem, objective: str, solve, solver_name: str, cfg: dict | None = None,
-                      progress=print) -> dict:
-    """Solve `objective` with each reference method; return the record (agreement checked)."""
+def reference_solve(problem, objective: str, method: str, solver_name: str, options: dict):
+    """One reference method's multi-start solve (a sweep case: everything comes as arguments)."""
+    from . import solvers
+
+    tr = Transcription(problem, method, objective=objective)
+    return solvers.get(solver_name).solve(tr, options=options)
+
+
+def assemble_reference(objective: str, sols: dict, solver_name: str, cfg: dict | None = None) -> dict:
+    """The reference record from each reference method's answer: agreement checked, the primary's stored."""
     cfg = cfg or reference_config()
-    sols = {}
-    for mid in cfg["methods"]:
-        t0 = time.perf_counter()
-        tr = Transcription(problem, mid, objective=objective)
-        sol = solve(tr)
-        progress(f"  reference {objective} {mid}: {sol.status}, m_N = {sol.m_final:.7f}, "
-                 f"t_f = {sol.t_final:.4f} ({time.perf_counter() - t0:.1f} s)")
-        sols[mid] = sol
     a, b = (sols[m] for m in cfg["methods"][:2])
     gap = relative_gap(a.objective, b.objective)
     dist = state_distance(a.X, a.U, b.X, b.U)

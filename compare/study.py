@@ -17,7 +17,7 @@ from ocp.transcription import Transcription
 
 from ocp import interrupt
 
-from . import provenance, reuse, solvers, validate
+from . import executor, provenance, reuse, solvers, validate
 from .reference import reference_arrays
 
 
@@ -69,42 +69,69 @@ def run_case(problem, solver: str, solve, method: str, objective: str, refs: dic
     if (objective == "max-fuel" or adversary.is_objective(objective)) and ref is not None:  # J_r: its maximizer
         rec.update(validate.ref_open_loop(tr, reference_arrays(ref), vcfg))
     rec["solution"] = sol.to_dict()
+    rec["case_wall_s"] = time.perf_counter() - t0  # build, multi-start, basin solve and the checks
     rec["problem"] = problem.to_dict()
     rec["validation_config"] = vcfg
     rec["versions"] = versions()
     return rec
 
 
+def study_case(problem, solver: str, options: dict, method: str, objective: str, refs: dict, vcfg: dict) -> dict:
+    """One case, as a worker runs it (everything it needs comes as arguments; nothing is written here)."""
+    solve, _ = solver_function(solver, options)
+    return run_case(problem, solver, solve, method, objective, refs, vcfg)
+
+
 def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, vcfg: dict,
-              force: bool = False, options=None, progress=print) -> list:
-    solve, opts = solver_function(solver, options)
+              force: bool = False, options=None, progress=print, workers: int | None = 0,
+              scheduler: str | None = None, quiet: bool = False) -> list:
+    """Every scheme x objective case of one solver: stored ones reused (fingerprint rule), the rest run on
+    the executor (`workers`, `scheduler`: compare.executor.run) and written here, in the driver, as each
+    finishes. Returns the records in case order."""
+    opts = options if options is not None else solvers.get(solver).load_options()
     cases = [(m, o) for o in objectives for m in methods]
-    records = []
+    records, tasks, fps = {}, [], {}
     t_all = time.perf_counter()
-    for i, (m, o) in enumerate(cases, 1):
+    bar = executor.Progress(len(cases), f"{solver} study", quiet=quiet, log=progress)
+    for m, o in cases:
         path = case_path(out, solver, m, o)
         fp = provenance.fingerprint(**provenance.case_parts(problem, opts, vcfg, m, o, solver, refs.get(o)))
         rec = None if force else _reusable(path, fp, problem, opts, vcfg, m, o, solver, refs.get(o),
-                                           lambda msg: progress(f"[{i}/{len(cases)}] {solver} {m} {o}: {msg}"))
+                                           lambda msg, m=m, o=o: bar.note(f"{solver} {m} {o}: {msg}"))
         if rec is not None:
             judged = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve
             if judged != rec:
                 rec = judged
                 _write_json(path, rec)
-            progress(f"[{i}/{len(cases)}] {solver} {m} {o}: reused {path}")
+            records[(m, o)] = rec
+            bar.step(f"{solver} {m} {o}: reused {path}")
         else:
-            t0 = time.perf_counter()
-            rec = run_case(problem, solver, solve, m, o, refs, vcfg)
-            interrupt.check()  # a Ctrl-C a solver swallowed: this case is not stored
-            rec["fingerprint"] = fp
-            _write_json(path, rec)
-            progress(f"[{i}/{len(cases)}] {solver} {m} {o}: {rec['status']}, m_N = {rec.get('m_final', float('nan')):.6f}"
-                     f", optim={_mark(rec.get('optim'))} eps_OL={_num(rec.get('eps_ol'))}"
-                     + (f" eps_refOL={_num(rec.get('eps_ref_ol'))}" if o == "max-fuel" else "")
-                     + f" ({time.perf_counter() - t0:.1f} s)")
-        records.append(rec)
-    progress(f"{solver}: {len(cases)} cases in {time.perf_counter() - t_all:.1f} s")
-    return records
+            fps[(m, o)] = fp
+            tasks.append(executor.Task((m, o), study_case, (problem, solver, opts, m, o, refs, vcfg),
+                                       label=f"{solver} {m} {o}"))
+
+    def done(task, rec):
+        m, o = task.key
+        if isinstance(rec, executor.Failure):  # the worker itself failed: recorded, never reused as finished
+            rec = {"method": m, "objective": o, "solver": solver, "status": rec.status, "success": False,
+                   "traceback": rec.traceback}
+        rec["fingerprint"] = fps[(m, o)]
+        path = case_path(out, solver, m, o)
+        _write_json(path, rec)
+        records[(m, o)] = rec
+        bar.step(f"{solver} {m} {o}: {rec['status']}, m_N = {_num6(rec.get('m_final'))}"
+                 f", optim={_mark(rec.get('optim'))} eps_OL={_num(rec.get('eps_ol'))}"
+                 + (f" eps_refOL={_num(rec.get('eps_ref_ol'))}" if o == "max-fuel" else "")
+                 + (f" ({rec['case_wall_s']:.1f} s)" if rec.get("case_wall_s") is not None else ""))
+
+    try:
+        info = executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    finally:
+        bar.close()
+    if tasks:
+        progress(f"{solver}: {len(tasks)} cases solved ({info['where']}), {len(cases) - len(tasks)} reused, "
+                 f"in {time.perf_counter() - t_all:.1f} s")
+    return [records[c] for c in cases]
 
 
 def _reusable(path: Path, fp: dict, problem, opts, vcfg, method, objective, solver, ref, say):
@@ -126,3 +153,7 @@ def _mark(v):
 
 def _num(v):
     return "-" if v is None else f"{v:.2e}"
+
+
+def _num6(v):
+    return "-" if v is None else f"{v:.6f}"

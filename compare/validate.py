@@ -31,7 +31,8 @@ STUDY_KEYS = ("validation.ol_tol", "validation.ref_ol_tol", "validation.optim_ba
               "validation.replay_rtol", "validation.replay_atol",
               "reference.solver", "reference.methods", "reference.primary", "reference.agree_objective_rtol",
               "reference.agree_state_tol", "multistart.s", "multistart.lateral_thrust",
-              "study.solvers", "study.both", "study.methods", "study.objectives")
+              "study.solvers", "study.both", "study.methods", "study.objectives", "executor.workers",
+              "executor.scheduler")
 STUDY_OBJECTIVES = ("min-fuel", "max-fuel")
 
 
