@@ -220,7 +220,8 @@ def cmd_study(args, problem) -> int:
     ex = executor.from_args(args)
     say = _say(ex)
     say(f"cases run on: {executor.describe(ex['workers'], ex['scheduler'])}")
-    refs = _ensure_references(problem, reference_config()["solver"], args.out, ("min-fuel", "max-fuel"),
+    # only the objectives this run solves need their best-known minimizer
+    refs = _ensure_references(problem, reference_config()["solver"], args.out, objectives,
                               progress=say, workers=ex["workers"], scheduler=ex["scheduler"])
     all_records, all_rows = {}, {}
     for solver in names:
@@ -290,6 +291,10 @@ def _check_outputs(args) -> None:
     out = getattr(args, "out", None)
     if isinstance(out, Path):
         provenance.check_writable_folder(out)
+    if hasattr(args, "workers"):  # a sweep command: its cluster is reachable before any work
+        ex = executor.from_args(args)
+        if ex["scheduler"]:
+            executor.check_scheduler(ex["scheduler"])
 
 
 # the options file of each solver module (for naming it in an error; the modules' own messages name the key)

@@ -23,6 +23,7 @@ driver; a case whose worker died more often than Dask allows does too.
 """
 from __future__ import annotations
 
+import asyncio
 import os
 import sys
 import time
@@ -274,7 +275,18 @@ def _cluster(workers: int | None):
 
     n = available_cores() if workers is None else workers
     return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                        silence_logs=logging.ERROR, env=dict(THREAD_ENV))
+                        silence_logs=logging.ERROR, env=dict(THREAD_ENV), preload=["compare.executor"])
+
+
+def dask_setup(worker) -> None:
+    """Run by each local worker process as it starts (Dask preload): Ctrl-C at the terminal reaches the
+    whole process group, and it is the driver's to handle (cancel, shut the cluster down, one line);
+    a worker that took it too would die with a traceback of its own."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _run_dask(tasks, on_done, workers, scheduler) -> None:
@@ -282,7 +294,7 @@ def _run_dask(tasks, on_done, workers, scheduler) -> None:
 
     cluster = None if scheduler else _cluster(workers)
     try:
-        with Client(scheduler or cluster, set_as_default=False) as client:
+        with _client(scheduler or cluster) as client:
             bundle = client.scatter(config_bundle(), broadcast=True) if scheduler else config_bundle()
             by_future = {}
             for task in tasks:
@@ -307,6 +319,56 @@ def _run_dask(tasks, on_done, workers, scheduler) -> None:
     finally:
         if cluster is not None:
             cluster.close(timeout=10)
+
+
+CONNECT_TIMEOUT_S = 10
+
+
+def _client(target):
+    """A client of the local cluster, or of the scheduler at an address (checked first: a one-line error
+    when nothing answers there within CONNECT_TIMEOUT_S, instead of Dask's retries and tracebacks)."""
+    from distributed import Client
+
+    if not isinstance(target, str):
+        return Client(target, set_as_default=False)
+    check_scheduler(target)
+    return Client(target, set_as_default=False, timeout=CONNECT_TIMEOUT_S)
+
+
+def check_scheduler(address: str) -> None:
+    """Refuse an address that is malformed or where no TCP listener answers (tcp:// and tls:// addresses;
+    other protocols are left to Dask)."""
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        proto, loc = parse_address(address)
+        if proto not in ("tcp", "tls"):
+            return
+        host, port = parse_host_port(loc)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
+                          f"({_message(exc)})") from None
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise ConfigError(f"--scheduler {address}: no Dask scheduler answers there "
+                          f"({exc.strerror or _message(exc)})") from None
+    try:  # something listens: is it a Dask scheduler?
+        info = asyncio.run(asyncio.wait_for(_identity(address), CONNECT_TIMEOUT_S))
+    except Exception as exc:  # anything else that listens there fails in its own way
+        raise ConfigError(f"--scheduler {address}: what answers there is not a Dask scheduler "
+                          f"({type(exc).__name__}: {_message(exc)[:120]})") from None
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        raise ConfigError(f"--scheduler {address}: what answers there is not a Dask scheduler")
+
+
+async def _identity(address: str):
+    from distributed.core import rpc
+
+    async with rpc(address) as r:
+        return await r.identity()
 
 
 def _slug(text: str) -> str:
