@@ -35,6 +35,7 @@ from typing import Any, Callable
 from ocp import interrupt
 from ocp.config import CONFIG_DIR, ConfigError, config_path, load_toml
 
+WORKERS_ENV = "TJUDGE_WORKERS"  # overrides [executor] workers; --workers overrides both
 THREAD_ENV = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                                 "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")}
 
@@ -83,6 +84,14 @@ def load_settings(path: str = "study.toml") -> dict:
         raise ConfigError(f"{file}: unknown config key 'executor.{sorted(unknown)[0]}'; known keys: "
                           "executor.scheduler, executor.workers")
     workers = d.get("workers", "auto")
+    env = os.environ.get(WORKERS_ENV)
+    if env is not None:  # a whole environment's default (a CI job, a test run), over the config's
+        try:
+            workers = "auto" if env.strip() == "auto" else int(env)
+        except ValueError:
+            raise ConfigError(f"environment variable {WORKERS_ENV} must be \"auto\" or an integer in [0, 1024], "
+                              f"got {env!r}") from None
+        file = f"{WORKERS_ENV} (environment)"
     if workers == "auto":
         workers = None
     elif isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= 1024:

@@ -75,13 +75,19 @@ def test_a_failing_case_comes_back_as_failure_serial_and_dask():
         assert isinstance(got[1], executor.Failure) and "invalid literal" in got[1].message
 
 
-def test_duplicate_keys_and_bad_settings_are_refused(tmp_path):
+def test_duplicate_keys_and_bad_settings_are_refused(tmp_path, monkeypatch):
+    monkeypatch.delenv(executor.WORKERS_ENV, raising=False)
     with pytest.raises(ValueError, match="share a key"):
         executor.run([executor.Task(1, int), executor.Task(1, int)], lambda *a: None, workers=0)
     (tmp_path / "study.toml").write_text((CONFIG_DIR / "study.toml").read_text()
                                          .replace('workers = "auto"', "workers = -2"))
     with pytest.raises(ConfigError, match=r"executor.workers.*\[0, 1024\]"):
         executor.load_settings(str(tmp_path / "study.toml"))
+    monkeypatch.setenv(executor.WORKERS_ENV, "two")
+    with pytest.raises(ConfigError, match="TJUDGE_WORKERS"):
+        executor.load_settings()
+    monkeypatch.setenv(executor.WORKERS_ENV, "3")
+    assert executor.load_settings()["workers"] == 3
     with pytest.raises(ConfigError, match="no Dask scheduler answers there"):
         executor.check_scheduler("tcp://127.0.0.1:9")
     with pytest.raises(ConfigError, match="not a scheduler address"):
