@@ -32,7 +32,7 @@ from ocp.transcription import Transcription
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
-from . import provenance, reuse, solvers
+from . import executor, provenance, reuse, solvers
 from .replay import open_loop
 from .validate import load_validation
 from .provenance import is_failed, read_json
@@ -113,7 +113,9 @@ def eps_ol_to_site(problem, U, s, vcfg: dict):
 
 
 def run_case(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg: dict, repeats: int,
-             overrides: dict | None = None) -> dict:
+             overrides: dict | None = None, executor_info: dict | None = None) -> dict:
+    """One case, as a worker runs it (nothing is written here). `executor_info`: how many cases ran at once
+    (`concurrency`), stored with the timings."""
     p = site_problem(problem, site["distance"])
     solver = solvers.get(solver_name)
     overrides = dict(overrides or {})
@@ -121,6 +123,7 @@ def run_case(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg
     rec = {"site": site["site"], "distance": site["distance"], "method": method, "solver": solver_name,
            "option_overrides": overrides,
            "load_average_1min": os.getloadavg()[0],  # the machine may be shared: read timings with this
+           "executor": executor_info,  # and with how many cases of this sweep were solving at once
            "r_site": list(p.r_final), "guess": {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}}
     t0 = time.perf_counter()
     tr = Transcription(p, method, objective="feasibility")
@@ -196,32 +199,61 @@ def case_setup(problem, site: dict, method: str, solver_name: str, cfg: dict, vc
     return fp, legacy
 
 
+def concurrency(workers, scheduler, n_tasks: int) -> dict:
+    """How the cases of one sweep shared the machine, recorded in each case beside its wall times: a timing
+    measured with other cases solving at once is not the timing of a solve alone."""
+    n = None if scheduler else (1 if workers == 0 else (executor.available_cores() if workers is None else workers))
+    return {"where": executor.describe(workers, scheduler), "workers": n, "cases_in_sweep": n_tasks,
+            "at_once": None if n is None else min(n, n_tasks)}
+
+
 def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: int, force: bool = False,
-          progress=print, overrides: dict | None = None) -> list:
-    """Every (site, method, solver) case, reused from `out/cases` unless `force`. Returns the records.
+          progress=print, overrides: dict | None = None, workers: int | None = 0, scheduler: str | None = None,
+          quiet: bool = False) -> list:
+    """Every (site, method, solver) case, reused from `out/cases` unless `force`; the rest run on the executor
+    (`workers`, `scheduler`: compare.executor.run) and written here, in the driver, as each finishes.
+    Returns the records in case order.
     `overrides`: solver name -> {dotted option key: value} applied to that solver's configured options."""
     overrides = overrides or {}
     vcfg = load_validation()
-    records = []
-    for site in sites:
-        for method in methods:
-            for name in solver_names:
-                path = case_path(out, site["site"], method, name)
-                fp, legacy = case_setup(problem, site, method, name, cfg, vcfg, overrides.get(name, {}))
-                if not force and (rec := reuse.stored(path, fp, legacy, progress)) is not None:
-                    records.append(rec)
-                    continue
-                try:
-                    rec = run_case(problem, site, method, name, cfg, vcfg, repeats, overrides.get(name))
-                except Exception as exc:  # a bug or a crash is recorded, never lost
-                    rec = {"site": site["site"], "distance": site["distance"], "method": method, "solver": name,
-                           "status": f"exception: {exc}", "feasible": False, "traceback": traceback.format_exc()}
-                rec["fingerprint"] = fp
-                write_json(path, rec)
-                records.append(rec)
-                progress(f"  {site['site']} ({site['distance']:g}) {method:12s} {name:7s} {rec['status'][:40]:40s} "
-                         f"it={rec.get('iterations')} wall={_fmt(rec.get('wall_s'))} eps_ol={_fmt(rec.get('eps_ol'))}")
-    return records
+    cases = [(site["site"], method, name) for site in sites for method in methods for name in solver_names]
+    by_site = {site["site"]: site for site in sites}
+    records, fps, todo = {}, {}, []
+    bar = executor.Progress(len(cases), "divert", quiet=quiet, log=progress)
+    for key in cases:
+        site, method, name = by_site[key[0]], key[1], key[2]
+        path = case_path(out, *key)
+        fp, legacy = case_setup(problem, site, method, name, cfg, vcfg, overrides.get(name, {}))
+        if not force and (rec := reuse.stored(path, fp, legacy, bar.note)) is not None:
+            records[key] = rec
+            bar.step()  # counted, not listed: a rerun of the whole benchmark would print every case
+        else:
+            fps[key] = fp
+            todo.append(key)
+    where = concurrency(workers, scheduler, len(todo))
+    tasks = [executor.Task(key, run_case, (problem, by_site[key[0]], key[1], key[2], cfg, vcfg, repeats,
+                                           overrides.get(key[2])), {"executor_info": where},
+                           label=f"divert {' '.join(key)}") for key in todo]
+    if tasks:
+        bar.note(f"divert: {len(cases) - len(tasks)} cases reused, {len(tasks)} to solve ({where['where']})")
+
+    def done(task, rec):
+        site = by_site[task.key[0]]
+        if isinstance(rec, executor.Failure):  # a bug or a crash is recorded, never lost (nor reused)
+            rec = {"site": site["site"], "distance": site["distance"], "method": task.key[1],
+                   "solver": task.key[2], "status": rec.status, "feasible": False, "traceback": rec.traceback,
+                   "executor": where}
+        rec["fingerprint"] = fps[task.key]
+        write_json(case_path(out, *task.key), rec)
+        records[task.key] = rec
+        bar.step(f"{site['site']} ({site['distance']:g}) {task.key[1]:12s} {task.key[2]:7s} {rec['status'][:40]:40s} "
+                 f"it={rec.get('iterations')} wall={_fmt(rec.get('wall_s'))} eps_ol={_fmt(rec.get('eps_ol'))}")
+
+    try:
+        executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    finally:
+        bar.close()
+    return [records[key] for key in cases]
 
 
 def _fmt(v):
@@ -240,12 +272,64 @@ def rows(records: list) -> list:
 
 
 # --- the feasibility limit ----------------------------------------------------------------------------
+# The bisection stays serial, in the driver: each probe's distance depends on the verdict before it. Probing
+# several distances of one step at once (a k-ary search) would make the probed distances, and so the answer
+# where the single-start verdict is not monotone near the limit (configs/divert.toml), depend on the worker
+# count, and the fingerprint could no longer stand for the result.
+LIMIT_KEYS = ("method", "solver", "last_feasible", "first_infeasible", "limit", "half_width", "steps")
+
+
+def limit_setup(problem, cfg: dict):
+    """(fingerprint, legacy comparison) a stored limit.json must match to be reused."""
+    lim = cfg["limit"]
+    opts = solvers.get(lim["solver"]).load_options()
+    guess = {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}
+    fp = provenance.fingerprint(problem=problem.to_dict(), options=opts, limit=lim, guess=guess,
+                                code={"transcription": TRANSCRIPTION_VERSION})
+
+    def legacy(rec: dict) -> dict:  # a limit.json written before fingerprints records neither problem nor options
+        steps = rec.get("steps") or [{}, {}]
+        recorded = {"method": rec.get("method"), "solver": rec.get("solver"),
+                    "lo": steps[0].get("distance"), "hi": steps[1].get("distance") if len(steps) > 1 else None}
+        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("options"), opts),
+                "limit": (recorded, {k: lim[k] for k in recorded}), "guess": (rec.get("guess"), guess)}
+    return fp, legacy
+
+
+def check_limit(path: Path) -> dict:
+    """A stored limit.json, checked: an object with the bracket's keys as finite numbers (or a failure)."""
+    rec = provenance._parse(path)
+    if is_failed(rec):
+        return rec
+    missing = [k for k in LIMIT_KEYS if k not in rec]
+    if missing:
+        raise provenance.BadFile(f"missing keys {', '.join(missing)}")
+    for k in ("last_feasible", "first_infeasible", "limit", "half_width"):
+        v = rec[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise provenance.BadFile(f"'{k}' = {v!r} is not a finite number")
+    if not rec["last_feasible"] < rec["first_infeasible"]:
+        raise provenance.BadFile("'last_feasible' is not below 'first_infeasible'")
+    return rec
+
+
+def stored_limit(problem, cfg: dict, out: Path, progress=print) -> tuple[dict | None, dict]:
+    """(the stored limit.json if it may be reused, else None; the current fingerprint)."""
+    fp, legacy = limit_setup(problem, cfg)
+    return reuse.stored(Path(out) / "limit.json", fp, legacy, progress, parse=check_limit), fp
+
+
 def feasibility_limit(problem, cfg: dict, progress=print) -> dict:
-    """Bisection on the cross-range distance: feasible = the limit solver converges from the default guess."""
+    """Bisection on the cross-range distance: feasible = the limit solver converges from the default guess.
+    A bracket that does not hold (lo infeasible, hi feasible) or a probe that raises ends in a record with
+    an error status (never reused), not an exception."""
     lim = cfg["limit"]
     solver = solvers.get(lim["solver"])
     opts = solver.load_options()
     lo, hi, steps = lim["lo"], lim["hi"], []
+    base = {"method": lim["method"], "solver": lim["solver"], "config": lim, "steps": steps,
+            "guess": {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]},
+            "problem": problem.to_dict(), "options": opts, "executor": "serial, in this process (bisection)"}
 
     def feasible(d):
         p = site_problem(problem, d)
@@ -260,19 +344,36 @@ def feasibility_limit(problem, cfg: dict, progress=print) -> dict:
         progress(f"  limit: d = {d:.4f}: {sol.status} ({sol.stats.get('iterations')} iterations)")
         return bool(sol.success)
 
-    if not feasible(lo):
-        raise RuntimeError(f"limit.lo = {lo} is not feasible; lower it")
-    if feasible(hi):
-        raise RuntimeError(f"limit.hi = {hi} is feasible; raise it")
-    while hi - lo > lim["tol"]:
-        mid = 0.5 * (lo + hi)
-        if feasible(mid):
-            lo = mid
-        else:
-            hi = mid
-    return {"method": lim["method"], "solver": lim["solver"], "last_feasible": lo, "first_infeasible": hi,
-            "limit": 0.5 * (lo + hi), "half_width": 0.5 * (hi - lo), "steps": steps,
-            "guess": {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}, "versions": versions()}
+    try:
+        if not feasible(lo):
+            return _clean({**base, "status": f"error: limit.lo = {lo} is not feasible; lower it",
+                           "versions": versions()})
+        if feasible(hi):
+            return _clean({**base, "status": f"error: limit.hi = {hi} is feasible; raise it", "versions": versions()})
+        while hi - lo > lim["tol"]:
+            mid = 0.5 * (lo + hi)
+            if feasible(mid):
+                lo = mid
+            else:
+                hi = mid
+    except Exception as exc:  # a bug or a solver crash is recorded, never lost (nor reused)
+        return _clean({**base, "status": f"exception: {exc}", "traceback": traceback.format_exc(),
+                       "versions": versions()})
+    return _clean({**base, "status": "bracketed", "last_feasible": lo, "first_infeasible": hi,
+                   "limit": 0.5 * (lo + hi), "half_width": 0.5 * (hi - lo), "versions": versions()})
+
+
+def find_limit(problem, cfg: dict, out: Path, force: bool = False, progress=print) -> dict:
+    """limit.json: reused when its fingerprint matches (unless `force`), else bisected again and written."""
+    path = Path(out) / "limit.json"
+    rec, fp = stored_limit(problem, cfg, out, progress)
+    if rec is not None and not force:
+        progress(f"feasibility limit: reused {path}")
+        return rec
+    rec = feasibility_limit(problem, cfg, progress)
+    rec["fingerprint"] = fp
+    write_json(path, rec)
+    return rec
 
 
 # --- CLI ------------------------------------------------------------------------------------------------
@@ -286,11 +387,13 @@ def add_arguments(p, csv) -> None:
     p.add_argument("--force", action="store_true", help="solve every selected case again")
     p.add_argument("--find-limit", action="store_true",
                    help="bisect the feasibility limit on the distance ([limit] of configs/divert.toml) "
-                        "into <out>/limit.json, then stop")
+                        "into <out>/limit.json (reused while its fingerprint matches, unless --force), then "
+                        "stop; serial: each probe depends on the one before")
     p.add_argument("--no-report", action="store_true", help="run the cases only (no divert.md, figures)")
     p.add_argument("--option", action="append", default=[], metavar="SOLVER:KEY=VALUE",
                    help="override one solver option (TOML value), e.g. ipopt:phase1.enabled=false; repeatable; "
                         "use a separate --out, cases record their overrides")
+    executor.add_arguments(p)  # the cases; --find-limit bisects serially whatever --workers says
 
 
 def parse_overrides(items) -> dict:
@@ -313,9 +416,13 @@ def parse_overrides(items) -> dict:
 def run(args, problem) -> int:
     cfg = load_divert()
     out = Path(args.out)
+    ex = executor.from_args(args)
+    say = (lambda *_: None) if ex["quiet"] else print
     if args.find_limit:
-        res = feasibility_limit(problem, cfg)
-        write_json(out / "limit.json", res)
+        res = find_limit(problem, cfg, out, force=args.force, progress=say)
+        if is_failed(res):
+            print(f"feasibility limit: {res['status']} (written to {out / 'limit.json'})")
+            return 1
         print(f"feasibility limit ({res['method']}, {res['solver']}): {res['limit']:.4f} +- {res['half_width']:.4f} "
               f"(last feasible {res['last_feasible']:.4f}, first infeasible {res['first_infeasible']:.4f})")
         return 0
@@ -335,7 +442,9 @@ def run(args, problem) -> int:
     overrides = parse_overrides(args.option)
     print(f"divert: {len(sites)} sites x {len(methods)} schemes x {', '.join(names)}, {repeats} warm repeats"
           + (f", overrides {overrides}" if overrides else ""))
-    sweep(problem, cfg, out, names, methods, sites, repeats, force=args.force, overrides=overrides)
+    say(f"cases run on: {executor.describe(ex['workers'], ex['scheduler'])}")
+    sweep(problem, cfg, out, names, methods, sites, repeats, force=args.force, overrides=overrides, progress=say,
+          workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
     if args.no_report:
         return 0
     from .divert_report import write_report

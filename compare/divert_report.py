@@ -12,10 +12,11 @@ from ocp import methods as M
 from ocp.transcription import Transcription
 
 from . import solvers
-from .divert import rows, site_problem, write_json
+from . import provenance
+from .divert import check_limit, rows, site_problem, write_json
 from .replay import open_loop
 from .validate import load_validation
-from .provenance import save_figure, write_text, read_json
+from .provenance import is_failed, save_figure, write_text, read_json
 
 # How the paper names the three schemes of its claims (RK5 is Dormand-Prince 5(4), our dopri5).
 PAPER_NAME = {"dopri5": "RK5", "rk6": "RK6", "gl2": "GL2"}
@@ -166,6 +167,23 @@ def inversion_finding(recs: list, solver_names) -> str:
             f"time over the sites divided by GL2's).")
 
 
+def sharing(recs: list) -> str | None:
+    """How many cases were solving at once when these were timed (cases record it since the sweeps run on
+    the executor; older cases were solved one after another, and record nothing)."""
+    runs = {}
+    for r in recs:
+        ex = r.get("executor")
+        if isinstance(ex, dict):
+            runs.setdefault((ex.get("where"), ex.get("at_once")), []).append(r)
+    if not runs:
+        return None
+    parts = [f"{len(rr)} case{'s' if len(rr) != 1 else ''} on {where}"
+             + (f", up to {n} solving at once" if n else "") for (where, n), rr in sorted(runs.items(), key=str)]
+    return ("Shared timings: " + "; ".join(parts) + f"; the other {len(recs) - sum(map(len, runs.values()))} "
+            "cases record no executor (solved one after another). A wall time measured beside other solves "
+            "on the same cores is longer than the solve alone; compare timings of one sharing level only.")
+
+
 # --- markdown ------------------------------------------------------------------------------------------
 def markdown(recs: list, problem, cfg: dict, limit: dict | None, command: str = "python -m compare divert") -> str:
     names = _solver_order(recs)
@@ -192,6 +210,9 @@ def markdown(recs: list, problem, cfg: dict, limit: dict | None, command: str = 
           "dynamics (DOP853, 1e-10). `feasible` = the solver converged on the discrete problem (Ipopt, Fatrop: a "
           "success status and max violation <= 1e-7; SCvx: `converged`, which includes dynamics residual <= 1e-8); "
           "Ipopt's iterations are its two phases (L-BFGS, then exact Hessian) summed.", ""]
+    shared = sharing(recs)
+    if shared:
+        L += [shared, ""]
     L += ["## The paper's claims and ours", "", "| claim | paper (KNITRO) | " + " | ".join(_label(n) for n in names) + " |",
           "|---|---|" + "---|" * len(names)]
     for claim, paper, ours in claims(recs, problem, names):
@@ -388,7 +409,14 @@ def write_report(problem, cfg: dict, out: Path, command: str = "python -m compar
     out = Path(out)
     recs = [r for r in load_records(out) if "status" in r]
     limit_path = out / "limit.json"
-    limit = read_json(limit_path) if limit_path.is_file() else None
+    limit = None
+    if limit_path.is_file():
+        try:  # a failed or unreadable bisection is left out of the report (--find-limit says why and redoes it)
+            limit = check_limit(limit_path)
+        except provenance.BadFile:
+            pass
+        if limit is not None and is_failed(limit):
+            limit = None
     write_json(out / "divert.json", rows(recs))
     write_text(out / "divert.md", markdown(recs, problem, cfg, limit, command))
     tm = cfg["trajectory_method"]
