@@ -15,6 +15,7 @@ GL3 maximizer; OL and Ref OL (the GL3 maximizer's controls through the scheme's 
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -27,11 +28,11 @@ from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
 from nlp.solver import warm_options
 
-from . import provenance, reuse, solvers, validate
+from . import executor, provenance, reuse, solvers, validate
 from .reference import load_reference, save_reference
 from .study import _write_json, case_path
 from .study import run_case as study_case
-from .provenance import is_failed, read_json, save_figure, write_text
+from .provenance import read_json, save_figure, write_text
 
 COMMAND = "adversarial"
 HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min-fuel by it (Fig. 1)"
@@ -55,6 +56,7 @@ def add_arguments(parser, csv) -> None:
     parser.add_argument("--methods", type=csv("method", _study_methods()), default=None,
                         help="schemes of the --study run (default: configs/study.toml)")
     parser.add_argument("--no-figure", action="store_true")
+    executor.add_arguments(parser)  # the maximizers (one case per p), then the --study schemes
 
 
 def _study_methods() -> tuple:
@@ -275,43 +277,110 @@ def markdown(summary: dict, cfg: dict, study_md: str | None) -> str:
     return "\n".join(out) + "\n"
 
 
-def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, force: bool, progress=print) -> list:
-    """Every scheme maximizes J_r from one warm start at the GL3 maximizer (no multi-start).
+JR_STUDY_START = "warm: GL3 J_r maximizer"
+
+
+def _quiet(*_):
+    return None
+
+
+def jr_study_case(problem, method: str, ref: dict, vcfg: dict, options: dict) -> dict:
+    """One scheme of the J_r study, as a worker runs it: J_r maximized from one warm start at the GL3
+    maximizer `ref` (nothing is written here).
 
     run_case's 'answer' and 'basin' solves start from the same point, so the answer is the basin solve
     (solved once) and Optim reduces to: is this scheme's own maximizer near the GL3 one."""
     S = solvers.get("ipopt")
-    opts = S.load_options()
     start = _guess_of(ref)
     solved = {}
 
     def solve(tr, guess=None, warm=False):
         same = guess is None or all(np.array_equal(np.asarray(a), np.asarray(b)) for a, b in zip(guess, start))
         if not same:
-            return S.solve(tr, guess, opts, warm=warm)
+            return S.solve(tr, guess, options, warm=warm)
         if id(tr) not in solved:
-            solved[id(tr)] = (tr, S.solve(tr, start, opts, warm=True))
+            solved[id(tr)] = (tr, S.solve(tr, start, options, warm=True))
         return solved[id(tr)][1]
 
+    name = ref["objective_name"]
+    rec = study_case(problem, "ipopt", solve, method, name, {name: ref}, vcfg)
+    rec["start"] = JR_STUDY_START
+    rec["start_objective"] = ref["objective"]
+    return rec
+
+
+def start_point(ref: dict) -> dict:
+    """What a J_r study case starts from (and is judged against): the GL3 maximizer's point and objective."""
+    return {k: ref.get(k) for k in ("objective_name", "objective", "X", "U", "s")}
+
+
+def jr_study_setup(problem, method: str, ref: dict, vcfg: dict, options: dict):
+    """(fingerprint, legacy comparison) a stored J_r study case must match to be reused: the problem, the
+    Ipopt options, the validation settings that change stored numbers, the scheme and objective, the GL3
+    maximizer it starts from, the transcription's code version."""
+    name = ref["objective_name"]
+    scheme = {"method": method, "objective": name, "solver": "ipopt"}
+    fp = provenance.fingerprint(problem=problem.to_dict(), options=options, validation=reuse.validation_part(vcfg),
+                                scheme={**scheme, "start": JR_STUDY_START}, reference=start_point(ref),
+                                code={"transcription": TRANSCRIPTION_VERSION})
+
+    def legacy(rec: dict) -> dict:
+        # every solve of a study case is warm (exact-Hessian phase only), so its solution records the
+        # warm form of today's options; a legacy case records its start by the maximizer's objective only
+        recorded = (rec.get("solution") or {}).get("options")
+        current = warm_options(options) if recorded is None or reuse.legacy_changes(
+            {"options": (recorded, warm_options(options))}) == [] else options
+        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (recorded, current),
+                "validation": (reuse.validation_part(rec.get("validation_config")) if "validation_config" in rec
+                               else None, reuse.validation_part(vcfg)),
+                "scheme": ({k: rec.get(k) for k in scheme}, scheme),
+                "reference": (rec.get("start_objective"), ref["objective"])}
+    return fp, legacy
+
+
+def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, force: bool, progress=print,
+                 workers: int | None = 0, scheduler: str | None = None, quiet: bool = False) -> list:
+    """Every scheme maximizes J_r from one warm start at the GL3 maximizer (no multi-start): stored cases
+    reused by the fingerprint rule, the rest run on the executor and written here as each finishes."""
+    opts = solvers.get("ipopt").load_options()
     name = f"{A.PREFIX}{p}"
-    records = []
-    for i, m in enumerate(methods, 1):
+    if ref.get("objective_name") != name:
+        raise ValueError(f"the J_r study of p = {p} needs the {name} maximizer, got {ref.get('objective_name')!r}")
+    records, fps, tasks = {}, {}, []
+    bar = executor.Progress(len(methods), f"J_r p={p} study", quiet=quiet, log=progress)
+    for m in methods:
         path = case_path(out, "ipopt", m, name)
-        stored = read_json(path) if path.is_file() and not force else None
-        if stored is not None and stored.get("start_objective") == ref["objective"] and not is_failed(stored):
-            rec = validate.rejudge(stored, vcfg)
-            progress(f"[{i}/{len(methods)}] {m} {name}: reused {path}")
+        fp, legacy = jr_study_setup(problem, m, ref, vcfg, opts)
+        rec = None if force else reuse.stored(path, fp, legacy, lambda msg, m=m: bar.note(f"{m} {name}: {msg}"),
+                                              parse=lambda f, m=m: provenance.check_case(f, m, name, "ipopt"))
+        if rec is not None:
+            judged = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve
+            if judged != rec:
+                rec = judged
+                _write_json(path, rec)
+            records[m] = rec
+            bar.step(f"{m} {name}: reused {path}")
         else:
-            t0 = time.perf_counter()
-            rec = study_case(problem, "ipopt", solve, m, name, {name: ref}, vcfg)
-            rec["start"] = "warm: GL3 J_r maximizer"
-            rec["start_objective"] = ref["objective"]  # a case started from another maximizer is solved again
-            solved.clear()
-            _write_json(path, rec)
-            progress(f"[{i}/{len(methods)}] {m} {name}: {rec['status']}, eps_OL = {rec.get('eps_ol')}, "
-                     f"eps_RefOL = {rec.get('eps_ref_ol')} ({time.perf_counter() - t0:.1f} s)")
-        records.append(rec)
-    return records
+            fps[m] = fp
+            tasks.append(executor.Task(m, jr_study_case, (problem, m, ref, vcfg, opts), label=f"J_r study {m}"))
+
+    def done(task, rec):
+        m = task.key
+        if isinstance(rec, executor.Failure):  # recorded, never reused as finished
+            rec = {"method": m, "objective": name, "solver": "ipopt", "status": rec.status, "success": False,
+                   "traceback": rec.traceback, "start": JR_STUDY_START, "start_objective": ref["objective"]}
+        rec["fingerprint"] = fps[m]
+        path = case_path(out, "ipopt", m, name)
+        _write_json(path, rec)
+        records[m] = rec
+        bar.step(f"{m} {name}: {rec['status']}, eps_OL = {rec.get('eps_ol')}, eps_RefOL = {rec.get('eps_ref_ol')}"
+                 + (f" ({rec['case_wall_s']:.1f} s)" if rec.get("case_wall_s") is not None else ""))
+
+    try:
+        executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    finally:
+        bar.close()
+    return [records[m] for m in methods]
 
 
 def _max_fuel_marks(out: Path, method: str):
@@ -404,6 +473,65 @@ def _trajectory(problem, X, U, s, vcfg):
     return rep.X, X
 
 
+def maximizer_path(out: Path, cfg: dict, p: int) -> Path:
+    return Path(out) / "adversarial" / "cases" / f"{cfg['maximize']['method']}_{A.PREFIX}{p}.json"
+
+
+def maximizer_case(problem, p: int, cfg: dict, refs: dict, vcfg: dict, rec: dict | None = None) -> dict:
+    """One p, as a worker runs it: the J_r maximizer from the configured starts (unless `rec`, a stored one,
+    is given), then its polishing restarts. Nothing is written here."""
+    if rec is None:
+        rec = run_case(problem, p, cfg, refs, vcfg, progress=_quiet)
+    if "restarts" not in rec and rec["success"]:
+        rec = polish(problem, rec, cfg, vcfg, progress=_quiet)
+    return rec
+
+
+def maximizers(problem, cfg: dict, refs: dict, vcfg: dict, out: Path, force: bool = False, progress=print,
+               workers: int | None = 0, scheduler: str | None = None, quiet: bool = False) -> dict:
+    """{p: maximizer record} for every p of the config: stored ones reused (fingerprint rule), the others
+    (and stored ones not yet polished) on the executor, each written here as it finishes; the p of [study]
+    also stored as a best-known record."""
+    cases, fps, tasks = {}, {}, []
+    bar = executor.Progress(len(cfg["p"]), "J_r maximizers", quiet=quiet, log=progress)
+    for p in cfg["p"]:
+        path = maximizer_path(out, cfg, p)
+        fp, legacy = case_setup(problem, p, cfg, refs, vcfg)
+        rec = None if force else reuse.stored(path, fp, legacy, lambda msg, p=p: bar.note(f"J_r p={p}: {msg}"))
+        if rec is not None and ("restarts" in rec or not rec["success"]):
+            cases[p] = rec
+            bar.step(f"J_r p={p}: reused {path}")
+            continue
+        fps[p] = fp
+        if rec is None:  # else reused, but its polishing restarts are still to run
+            bar.note(f"J_r p={p}: maximizing on {cfg['maximize']['method']} ...")
+        tasks.append(executor.Task(p, maximizer_case, (problem, p, cfg, refs, vcfg, rec), label=f"J_r p={p}"))
+
+    def done(task, rec):
+        p = task.key
+        if isinstance(rec, executor.Failure):  # recorded, never reused as finished
+            rec = {"p": p, "method": cfg["maximize"]["method"], "objective": f"{A.PREFIX}{p}",
+                   "status": rec.status, "success": False, "traceback": rec.traceback}
+        rec["fingerprint"] = fps[p]
+        path = maximizer_path(out, cfg, p)
+        _write_json(path, rec)
+        cases[p] = rec
+        starts = "; ".join(f"{k}: {v['status']}, J_r (NLP) = {v['J_r_nlp']:.6g} ({v['wall_s']:.1f} s)"
+                           for k, v in (rec.get("starts") or {}).items())
+        restarts = "; ".join(f"{h['status']}, J_r (NLP) = {h['J_r_nlp']:.6g}" for h in rec.get("restarts") or [])
+        bar.step(f"J_r p={p}: {rec['status']}, eps_OL = {rec.get('eps_ol')}; wrote {path}"
+                 + (f"\n  starts: {starts}" if starts else "") + (f"\n  restarts: {restarts}" if restarts else ""))
+
+    try:
+        executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    finally:
+        bar.close()
+    for p in cfg["p"]:
+        if p == cfg["study"]["p"] and cases[p]["success"]:
+            save_reference(out, reference_record(cases[p]))
+    return {p: cases[p] for p in cfg["p"]}
+
+
 def run(args, problem) -> int:
     cfg = A.load_config()
     vcfg = validate.load_validation()
@@ -412,24 +540,15 @@ def run(args, problem) -> int:
     missing = [n for n, r in refs.items() if r is None]
     if missing:
         raise SystemExit(f"best-known {', '.join(missing)} minimizer missing: run `python -m compare reference` first")
-    cases = {}
-    for p in cfg["p"]:
-        path = out / "adversarial" / "cases" / f"{cfg['maximize']['method']}_{A.PREFIX}{p}.json"
-        fp, legacy = case_setup(problem, p, cfg, refs, vcfg)
-        if not args.force and (rec := reuse.stored(path, fp, legacy)) is not None:
-            cases[p] = rec
-            print(f"J_r p={p}: reused {path}")
-        else:
-            print(f"J_r p={p}: maximizing on {cfg['maximize']['method']} ...")
-            cases[p] = run_case(problem, p, cfg, refs, vcfg)
-            cases[p]["fingerprint"] = fp
-            _write_json(path, cases[p])
-            print(f"J_r p={p}: {cases[p]['status']}, eps_OL = {cases[p].get('eps_ol')}; wrote {path}")
-        if "restarts" not in cases[p] and cases[p]["success"]:
-            cases[p] = polish(problem, cases[p], cfg, vcfg)
-            _write_json(path, cases[p])
-        if p == cfg["study"]["p"] and cases[p]["success"]:
-            save_reference(out, reference_record(cases[p]))
+    ex = executor.from_args(args)
+    say = _quiet if ex["quiet"] else print
+    cases = maximizers(problem, cfg, refs, vcfg, out, args.force, progress=say, workers=ex["workers"],
+                       scheduler=ex["scheduler"], quiet=ex["quiet"])
+    failed = {p: rec["status"] for p, rec in cases.items() if provenance.is_failed(rec)}
+    if failed:  # stored as such (never reused); the others are stored and reused by the next run
+        for p, status in failed.items():
+            print(f"J_r p={p}: {status[:200]}", file=sys.stderr)
+        return 1
     summary = summarize(cases, refs, problem, cfg, vcfg)
     summary["build_s"] = {f"p{p}": cases[p]["lie_derivatives_s"] + cases[p]["transcription_build_s"]
                           + cases[p]["nlpsol_build_s"] for p in cases}
@@ -440,7 +559,8 @@ def run(args, problem) -> int:
         if ref is None:
             raise SystemExit(f"no converged J_r p={ps} maximizer to start the study from")
         records = run_jr_study(problem, ps, out / "adversarial", ref, vcfg, args.methods or _study_methods(),
-                               args.force)
+                               args.force, progress=say, workers=ex["workers"], scheduler=ex["scheduler"],
+                               quiet=ex["quiet"])
         study_md = study_markdown(records, ps, out)
         summary["study"] = {"p": ps, "start": "warm, GL3 J_r maximizer", "rows": [
             {k: r.get(k) for k in ("method", "status", "success", "objective_value", "eps_ol", "ol", "eps_ref_ol",
