@@ -20,8 +20,9 @@ from ocp.solution import versions
 from ocp.transcription import Transcription
 
 from . import analysis_figures as figs
+from . import executor
 from . import mechanisms as mech
-from .projection import STARTS, compare_case, projected_path, run_projection
+from .projection import STARTS, compare_case, projected_path, projection_cases
 from .reference import load_reference, reference_arrays
 from .study import _write_json, case_path
 from .validate import load_validation, same_point, state_distance
@@ -46,6 +47,7 @@ def add_arguments(ap, csv) -> None:
     ap.add_argument("--start", choices=STARTS, default="multistart",
                     help="projected solves from the multi-start set (default) or one warm start from the best-known minimizer")
     ap.add_argument("--force", action="store_true", help="recompute finished parts and projected cases")
+    executor.add_arguments(ap)  # the per-scheme measurements and the projected solves
 
 
 def load_config(path: str = "analysis.toml") -> dict:
@@ -88,8 +90,34 @@ def _stored_case(results: Path, solver: str, method: str, objective: str) -> dic
     return read_json(p)
 
 
-def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, progress=print) -> dict:
-    """The four solver-independent parts, each reused from parts_dir unless force."""
+# the estimate as h -> 0 on the rocket field itself, from the true states of these intervals (1-based)
+CONVERGENCE_SCHEMES = ("rk4", "gl2", "dopri5")
+CONVERGENCE_INTERVALS = (1, 6)
+
+
+def measure_scheme(problem, mid: str, U, s: float, X_true, measured_eps) -> dict:
+    """One scheme's share of the parts, as a worker runs it: the quaternion drift of its map along the
+    max-fuel controls and, for a one-step scheme, its per-step local errors with their principal B-series
+    terms, the linearized global error (`measured_eps`: the study's Ref OL of that scheme) and, for
+    CONVERGENCE_SCHEMES, the estimate's convergence as h is halved."""
+    U, X_true = np.asarray(U), np.asarray(X_true)
+    tr = Transcription(problem, mid, objective="max-fuel")
+    out = {"qnorm": mech.qnorm_drift(problem, U, s, [mid], X_true, {mid: tr})[mid]}
+    if mid in mech.one_step_schemes():
+        field, h = mech.Field(problem), problem.h
+        le = mech.local_errors(field, M.get(mid), U, s, h, X_true)
+        out["lte"] = mech.lte_record(le)
+        out["gte"] = mech.gte_record(mech.global_error(le), mech.through_map(tr, U, s).X_nodes, X_true, measured_eps)
+        if mid in CONVERGENCE_SCHEMES:
+            out["convergence"] = {str(k): mech.estimate_convergence(field, M.get(mid), X_true[k - 1], U[k - 1], s, h)
+                                  for k in CONVERGENCE_INTERVALS}
+    return _clean(out)
+
+
+def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, progress=print,
+            workers: int | None = 0, scheduler: str | None = None, quiet: bool = False) -> dict:
+    """The four solver-independent parts, each reused from parts_dir unless force; the per-scheme work
+    (`measure_scheme`) on the executor."""
     have = {p: parts_dir / f"{p}.json" for p in PARTS}
     if not force and all(f.is_file() for f in have.values()):
         out = {p: _load(f) for p, f in have.items()}
@@ -104,21 +132,32 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
     r = reference_arrays(refs["max-fuel"])
     U, s, h = r["U"], r["s"], problem.h
     X_true = mech.true_trajectory(problem, U, s, cfg["replay_rtol"], cfg["replay_atol"])
-    trs = {m: Transcription(problem, m, objective="max-fuel") for m in M.TABLE_ORDER}
-    out = {"qnorm_drift": mech.qnorm_drift(problem, U, s, M.TABLE_ORDER, X_true, trs)}
+    # per scheme (the costly part: its map along the controls, and for a one-step scheme the B-series
+    # terms at every step), on the executor; the adaptive replay, speeds and stiffness stay here (cheap)
+    per = {}
+    tasks = [executor.Task(mid, measure_scheme,
+                           (problem, mid, U, s, X_true, (_stored_case(results, "ipopt", mid, "max-fuel") or {})
+                            .get("eps_ref_ol")), label=f"measure {mid}") for mid in M.TABLE_ORDER]
+    bar = executor.Progress(len(tasks), "analysis parts", quiet=quiet, log=progress)
+
+    def done(task, res):
+        if isinstance(res, executor.Failure):  # a measurement is no solver case: a bug, stop here
+            raise RuntimeError(f"measuring {task.key} failed: {res.message}\n{res.traceback}")
+        per[task.key] = res
+        bar.step(f"  {M.get(task.key).name}: drift {res['qnorm']['max_abs']:.2e}"
+                 + (f", max local error {max(res['lte']['per_step']):.2e}" if "lte" in res else ""))
+
+    try:
+        executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    finally:
+        bar.close()
+    out = {"qnorm_drift": {**{mid: per[mid]["qnorm"] for mid in M.TABLE_ORDER},
+                           **mech.qnorm_drift(problem, U, s, [], X_true)}}
     progress(f"  quaternion drift: {len(M.TABLE_ORDER)} maps ({time.perf_counter() - t0:.1f} s)")
-    field = mech.Field(problem)
-    lte, gte = {}, {}
-    for mid in mech.one_step_schemes():
-        le = mech.local_errors(field, M.get(mid), U, s, h, X_true)
-        lte[mid] = mech.lte_record(le)
-        stored = _stored_case(results, "ipopt", mid, "max-fuel")
-        X_map = mech.through_map(trs[mid], U, s).X_nodes
-        gte[mid] = mech.gte_record(mech.global_error(le), X_map, X_true,
-                                   None if stored is None else stored.get("eps_ref_ol"))
-    # the estimate as h -> 0 on the rocket field itself, from the true states of intervals 1 and 6
-    conv = {mid: {str(k + 1): mech.estimate_convergence(field, M.get(mid), X_true[k], U[k], s, h) for k in (0, 5)}
-            for mid in ("rk4", "gl2", "dopri5")}
+    one_step = mech.one_step_schemes()
+    lte = {mid: per[mid]["lte"] for mid in one_step}
+    gte = {mid: per[mid]["gte"] for mid in one_step}
+    conv = {mid: per[mid]["convergence"] for mid in CONVERGENCE_SCHEMES}
     speeds = mech.interval_min_speed(problem, U, s, cfg["replay_rtol"], cfg["replay_atol"])
     out["lte"] = {**lte, "interval_min_speed": speeds, "estimate_convergence": conv,
                   "norm": "Euclidean 2-norm over the full 14-state, nondimensional units, no weighting",
@@ -163,15 +202,15 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
 
 # --- projection --------------------------------------------------------------------------------------
 def projection(problem, results: Path, out: Path, solve_for: tuple, methods, start: str, force: bool,
-               progress=print) -> dict:
+               progress=print, workers: int | None = 0, scheduler: str | None = None, quiet: bool = False) -> dict:
     ref = load_reference(results, "max-fuel")
     vcfg = load_validation()
     m_init = float(problem.x_init[0])
     res = {}
+    solved = projection_cases(problem, [n for n in ("ipopt", "scvx") if n in solve_for], methods, ref, vcfg,
+                              out / "projection", start, force, progress, workers, scheduler, quiet)
     for solver in ("ipopt", "scvx"):
-        recs = {}
-        if solver in solve_for:
-            recs = run_projection(problem, solver, methods, ref, vcfg, out / "projection", start, force, progress)
+        recs = dict(solved.get(solver, {}))
         for m in methods:  # stored cases of either start, the multi-start ones first
             for st in STARTS:
                 p = projected_path(out / "projection", solver, m, st)
@@ -403,9 +442,13 @@ def run(args, problem) -> int:
     t0 = time.perf_counter()
     cfg = load_config()
     out: Path = args.out
-    parts = measure(problem, args.results, cfg, out / "parts", args.force)
+    ex = executor.from_args(args)
+    say = (lambda *_: None) if ex["quiet"] else print
+    run_on = {"workers": ex["workers"], "scheduler": ex["scheduler"], "quiet": ex["quiet"]}
+    parts = measure(problem, args.results, cfg, out / "parts", args.force, progress=say, **run_on)
     solve_for = ("ipopt", "scvx") if args.solver == "both" else (args.solver,)
-    proj = projection(problem, args.results, out, solve_for, args.projection_methods, args.start, args.force)
+    proj = projection(problem, args.results, out, solve_for, args.projection_methods, args.start, args.force,
+                      progress=say, **run_on)
     a = {**parts, "projection": proj}
     a["claims"] = claims(a)
     a["meta"] = {"config": cfg, "problem": problem.to_dict(), "versions": versions(),

@@ -16,7 +16,7 @@ from pathlib import Path
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import provenance, reuse, solvers, validate
+from . import executor, provenance, reuse, solvers, validate
 from .reference import reference_arrays
 from .study import _write_json, case_path
 from .provenance import read_json
@@ -85,25 +85,50 @@ def case_setup(problem, solver_name: str, method: str, ref: dict, vcfg: dict, st
     return fp, legacy
 
 
-def run_projection(problem, solver_name: str, methods, ref: dict, vcfg: dict, out: Path, start: str = "multistart",
-                   force: bool = False, progress=print) -> dict:
-    """{method: record} for the projected cases, solving only those without a finished file."""
-    recs = {}
-    for m in methods:
-        path = projected_path(out, solver_name, m, start)
-        fp, legacy = case_setup(problem, solver_name, m, ref, vcfg, start)
-        if not force and (rec := reuse.stored(path, fp, legacy, progress)) is not None:
-            recs[m] = validate.rejudge(rec, vcfg)
-            progress(f"projection {solver_name} {m} ({start}): reused {path}")
+def projection_cases(problem, solver_names, methods, ref: dict, vcfg: dict, out: Path, start: str = "multistart",
+                     force: bool = False, progress=print, workers: int | None = 0, scheduler: str | None = None,
+                     quiet: bool = False) -> dict:
+    """{solver: {method: record}} for the projected cases of every solver named: stored ones reused
+    (fingerprint rule), the rest run together on the executor and written here as each finishes."""
+    cases = [(n, m) for n in solver_names for m in methods]
+    recs, fps, tasks = {n: {} for n in solver_names}, {}, []
+    bar = executor.Progress(len(cases), "projection", quiet=quiet, log=progress)
+    for n, m in cases:
+        path = projected_path(out, n, m, start)
+        fp, legacy = case_setup(problem, n, m, ref, vcfg, start)
+        if not force and (rec := reuse.stored(path, fp, legacy, bar.note)) is not None:
+            recs[n][m] = validate.rejudge(rec, vcfg)
+            bar.step(f"projection {n} {m} ({start}): reused {path}")
             continue
-        t0 = time.perf_counter()
-        rec = solve_projected(problem, solver_name, m, ref, vcfg, start)
-        rec["fingerprint"] = fp
-        _write_json(path, rec)
-        progress(f"projection {solver_name} {m} ({start}): {rec['status']}, m_N = {rec.get('m_final', float('nan')):.6f}, "
-                 f"optim = {rec.get('optim')}, eps_OL = {rec.get('eps_ol')} ({time.perf_counter() - t0:.1f} s)")
-        recs[m] = rec
-    return recs
+        fps[(n, m)] = fp
+        tasks.append(executor.Task((n, m), solve_projected, (problem, n, m, ref, vcfg, start),
+                                   label=f"projection {n} {m} {start}"))
+
+    def done(task, rec):
+        n, m = task.key
+        if isinstance(rec, executor.Failure):  # recorded, never reused as finished
+            rec = {"method": m, "objective": "max-fuel", "solver": n, "project_quaternion": True, "start": start,
+                   "status": rec.status, "success": False, "traceback": rec.traceback}
+        rec["fingerprint"] = fps[task.key]
+        _write_json(projected_path(out, n, m, start), rec)
+        recs[n][m] = rec
+        bar.step(f"projection {n} {m} ({start}): {rec['status']}, m_N = {rec.get('m_final', float('nan')):.6f}, "
+                 f"optim = {rec.get('optim')}, eps_OL = {rec.get('eps_ol')}"
+                 + (f" ({rec['wall_s']:.1f} s solve)" if rec.get("wall_s") is not None else ""))
+
+    try:
+        executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    finally:
+        bar.close()
+    return {n: {m: recs[n][m] for m in methods} for n in solver_names}
+
+
+def run_projection(problem, solver_name: str, methods, ref: dict, vcfg: dict, out: Path, start: str = "multistart",
+                   force: bool = False, progress=print, workers: int | None = 0, scheduler: str | None = None,
+                   quiet: bool = False) -> dict:
+    """{method: record} for the projected cases of one solver, solving only those without a finished file."""
+    return projection_cases(problem, [solver_name], methods, ref, vcfg, out, start, force, progress, workers,
+                            scheduler, quiet)[solver_name]
 
 
 def summary(rec: dict | None, m_init: float) -> dict | None:
