@@ -349,6 +349,7 @@ def _divert_configs(args) -> set:
 
     cfg = _named("divert.toml", load_divert)
     load_validation()
+    executor.load_settings()
     args._overrides = parse_overrides(getattr(args, "option", []) or [])
     return set(args.solver or cfg["solvers"]) | {cfg["limit"]["solver"]}
 
@@ -358,6 +359,7 @@ def _adversarial_configs(args) -> set:
 
     _named("adversarial.toml", adversary.load_config)
     load_validation()
+    executor.load_settings()
     return {"ipopt"}
 
 
@@ -366,6 +368,7 @@ def _analyze_configs(args) -> set:
 
     _named("analysis.toml", load_config)
     load_validation()
+    executor.load_settings()
     return {"ipopt", "scvx"} if args.solver == "both" else {args.solver}
 
 
