@@ -354,11 +354,7 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
         rec = None if force else reuse.stored(path, fp, legacy, lambda msg, m=m: bar.note(f"{m} {name}: {msg}"),
                                               parse=lambda f, m=m: provenance.check_case(f, m, name, "ipopt"))
         if rec is not None:
-            judged = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve
-            if judged != rec:
-                rec = judged
-                _write_json(path, rec)
-            records[m] = rec
+            records[m] = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve (not written)
             bar.step(f"{m} {name}: reused {path}")
         else:
             fps[m] = fp

@@ -20,7 +20,7 @@ from ocp.solution import versions
 from ocp.transcription import Transcription
 
 from . import analysis_figures as figs
-from . import executor
+from . import executor, provenance
 from . import mechanisms as mech
 from .projection import STARTS, compare_case, projected_path, projection_cases
 from .reference import load_reference, reference_arrays
@@ -95,6 +95,18 @@ CONVERGENCE_SCHEMES = ("rk4", "gl2", "dopri5")
 CONVERGENCE_INTERVALS = (1, 6)
 
 
+_fields: dict = {}
+
+
+def _field(problem) -> "mech.Field":
+    """The compiled field of a problem, one per process: its derivative functions (built on first use, up to
+    the highest order asked) then serve every scheme this process measures."""
+    key = provenance.canonical(problem.to_dict())
+    if key not in _fields:
+        _fields[key] = mech.Field(problem)
+    return _fields[key]
+
+
 def measure_scheme(problem, mid: str, U, s: float, X_true, measured_eps) -> dict:
     """One scheme's share of the parts, as a worker runs it: the quaternion drift of its map along the
     max-fuel controls and, for a one-step scheme, its per-step local errors with their principal B-series
@@ -104,7 +116,7 @@ def measure_scheme(problem, mid: str, U, s: float, X_true, measured_eps) -> dict
     tr = Transcription(problem, mid, objective="max-fuel")
     out = {"qnorm": mech.qnorm_drift(problem, U, s, [mid], X_true, {mid: tr})[mid]}
     if mid in mech.one_step_schemes():
-        field, h = mech.Field(problem), problem.h
+        field, h = _field(problem), problem.h
         le = mech.local_errors(field, M.get(mid), U, s, h, X_true)
         out["lte"] = mech.lte_record(le)
         out["gte"] = mech.gte_record(mech.global_error(le), mech.through_map(tr, U, s).X_nodes, X_true, measured_eps)

@@ -413,6 +413,19 @@ def parse_overrides(items) -> dict:
     return out
 
 
+def without_executor_args(argv) -> list:
+    """argv without --workers, --scheduler and --quiet: they decide where the cases run, not what they are."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a in ("--workers", "--scheduler"):
+            skip = True
+        elif a != "--quiet" and not a.startswith(("--workers=", "--scheduler=")):
+            out.append(a)
+    return out
+
+
 def run(args, problem) -> int:
     cfg = load_divert()
     out = Path(args.out)
@@ -451,7 +464,7 @@ def run(args, problem) -> int:
 
     import sys
 
-    # the command as typed: the report says how it was made
-    write_report(problem, cfg, out, command="python -m compare " + " ".join(sys.argv[1:]))
+    # the command as typed: the report says how it was made (where the cases ran is in each case file)
+    write_report(problem, cfg, out, command="python -m compare " + " ".join(without_executor_args(sys.argv[1:])))
     print(f"wrote {out / 'divert.md'}, {out / 'divert.json'} and the figures")
     return 0
