@@ -177,11 +177,13 @@ def sharing(recs: list) -> str | None:
             runs.setdefault((ex.get("where"), ex.get("at_once")), []).append(r)
     if not runs:
         return None
-    parts = [f"{len(rr)} case{'s' if len(rr) != 1 else ''} on {where}"
+    parts = [f"{len(rr)} case{'s' if len(rr) != 1 else ''}: {where}"
              + (f", up to {n} solving at once" if n else "") for (where, n), rr in sorted(runs.items(), key=str)]
-    return ("Shared timings: " + "; ".join(parts) + f"; the other {len(recs) - sum(map(len, runs.values()))} "
-            "cases record no executor (solved one after another). A wall time measured beside other solves "
-            "on the same cores is longer than the solve alone; compare timings of one sharing level only.")
+    rest = len(recs) - sum(map(len, runs.values()))
+    return ("Shared timings: " + "; ".join(parts)
+            + (f"; the other {rest} cases record no executor (solved one after another)" if rest else "")
+            + ". A wall time measured beside other solves on the same cores is longer than the solve alone; "
+            "compare timings of one sharing level only.")
 
 
 # --- markdown ------------------------------------------------------------------------------------------
