@@ -39,7 +39,7 @@ from . import executor, provenance, solvers
 
 # Subcommands defined in their own modules (see the module docstring).
 PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp",
-           "compare.adversarial")
+           "compare.adversarial", "compare.dispersion")
 SUBCOMMANDS = ("methods", "reference", "study")
 
 
@@ -378,8 +378,19 @@ def _bench_configs(args) -> set:
     return set(args.solver)
 
 
+def _dispersion_configs(args) -> set:
+    from .dispersion import settings
+
+    problem = load_problem(args.problem)
+    cfg = _named("dispersion.toml", lambda: settings(args, problem))
+    load_validation()
+    executor.load_settings()
+    return set(cfg["solvers"])
+
+
 COMMAND_CONFIGS = {"divert": _divert_configs, "adversarial": _adversarial_configs, "analyze": _analyze_configs,
-                   "scp": _scp_configs, "bench": _bench_configs}
+                   "scp": _scp_configs, "bench": _bench_configs,
+                   "dispersion": _dispersion_configs}
 
 
 def main(argv=None) -> int:

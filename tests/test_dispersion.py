@@ -1,0 +1,134 @@
+"""Initial-state dispersions: reproducible samples from the seed, the Wilson interval, the config's ranges
+refused with one line, and a reduced campaign end to end (real Ipopt solves of rk4 min-fuel, serial):
+files written, reuse on a rerun, a larger run reusing the smaller one's samples."""
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import compare.cli as cli
+import ocp
+from compare import dispersion
+from compare.dispersion_report import wilson
+from ocp.config import CONFIG_DIR, ConfigError
+
+ROOT = Path(__file__).resolve().parent.parent
+RANGES = {"m": [-0.1, 0.0], "r_x": [-0.5, 0.5], "r_y": [-0.5, 0.5], "r_z": [-0.5, 0.5],
+          "v_x": [-0.25, 0.25], "v_y": [-0.25, 0.25], "v_z": [-0.25, 0.25]}
+
+
+def _run(argv, capsys):
+    try:
+        rc = cli.main([str(a) for a in argv])
+    except SystemExit as exc:
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def _configs(folder: Path, replace: dict | None = None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in CONFIG_DIR.glob("*.toml"):
+        shutil.copy(f, folder / f.name)
+    text = (folder / "dispersion.toml").read_text()
+    for old, new in (replace or {}).items():
+        assert old in text, old
+        text = text.replace(old, new)
+    (folder / "dispersion.toml").write_text(text)
+    return folder
+
+
+def test_samples_are_reproducible_from_the_seed():
+    a = dispersion.draw_samples(RANGES, 20, 0)
+    b = dispersion.draw_samples(RANGES, 20, 0)
+    c = dispersion.draw_samples(RANGES, 20, 1)
+    assert a == b
+    assert all(x["offsets"] != y["offsets"] for x, y in zip(a, c))
+    assert dispersion.draw_samples(RANGES, 5, 0) == a[:5]  # a prefix of a larger draw
+    for s in a:
+        for k, (lo, hi) in RANGES.items():
+            assert lo <= s["offsets"][k] <= hi
+
+
+def test_sample_problem_moves_only_the_initial_state():
+    p = ocp.load_problem()
+    s = dispersion.draw_samples(RANGES, 1, 3)[0]
+    q = dispersion.sample_problem(p, s)
+    dx = np.array(q.x_init) - np.array(p.x_init)
+    assert dx[0] == pytest.approx(s["offsets"]["m"]) and dx[1] == pytest.approx(s["offsets"]["r_x"])
+    assert dx[6] == pytest.approx(s["offsets"]["v_z"]) and np.all(dx[7:] == 0.0)
+    assert q.r_final == p.r_final and q.m_wet == p.m_wet
+
+
+def test_wilson_interval_on_known_values():
+    lo, hi = wilson(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.277533, abs=1e-6)        # z^2 / (n + z^2)
+    assert wilson(10, 10) == pytest.approx([0.722467, 1.0], abs=1e-6)
+    assert wilson(5, 10) == pytest.approx([0.2366, 0.7634], abs=5e-5)      # the tabulated 5/10 interval
+    # each bound p0 is where the score test is on its edge: |p_hat - p0| = z sqrt(p0 (1 - p0) / n)
+    for k, n in ((81, 100), (3, 200), (197, 200)):
+        for p0 in wilson(k, n):
+            assert abs(k / n - p0) == pytest.approx(1.959964 * np.sqrt(p0 * (1 - p0) / n), rel=1e-6)
+
+
+@pytest.mark.parametrize("old, new, must", [
+    ("r_x = [-0.5, 0.5]", "r_x = [0.5, -0.5]", "ranges.r_x"),                  # lo > hi
+    ("v_z = [-0.25, 0.25]", "v_z = [-0.25, 5.0]", "ranges.v_z[1]"),           # beyond its stated bound
+    ("m = [-0.1, 0.0]", "m = [-0.1, 0.1]", "ranges.m"),                        # m_init above m_wet
+    ("v_y = [-0.25, 0.25]", "v_y = [-0.8, 0.25]", "V_max"),                    # a corner faster than V_max
+    ("r_x = [-0.5, 0.5]", "r_x = [-0.5, true]", "ranges.r_x[1]"),             # a boolean is not a number
+    ("seed = 0", "seed = -1", "sampling.seed"),
+    ("samples = 200", "samples = 100000", "sampling.samples"),
+    ('distribution = "uniform"', 'distribution = "normal"', "sampling.distribution"),
+    ('mode = "nominal"', 'mode = "nominal"\nwram = 1', "start.wram"),           # unknown key
+])
+def test_bad_dispersion_config_is_one_line(tmp_path, capsys, old, new, must):
+    d = _configs(tmp_path / "cfg", {old: new})
+    rc, _, err = _run(["--configs", d, "dispersion", "--workers", "0", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err and "dispersion.toml" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_samples_argument_is_one_line(tmp_path, capsys):
+    rc, _, err = _run(["dispersion", "--samples", "0", "--workers", "0", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "--samples" in err
+
+
+def test_missing_nominal_case_names_the_command(tmp_path, capsys):
+    rc, _, err = _run(["dispersion", "--samples", "1", "--methods", "rk4", "--objectives", "min-fuel",
+                       "--workers", "0", "--results", tmp_path / "none", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert "python -m compare --solver ipopt --methods rk4 --objectives min-fuel" in err
+
+
+def test_reduced_campaign_end_to_end(tmp_path, capsys):
+    out = tmp_path / "disp"
+    base = ["dispersion", "--methods", "rk4", "--objectives", "min-fuel", "--seed", "0", "--workers", "0",
+            "--results", ROOT / "results", "--out", out]
+    rc, text, _ = _run(base + ["--samples", "3"], capsys)
+    assert rc == 0, text
+    files = sorted((out / "cases" / "seed0" / "ipopt").glob("*.json"))
+    assert [f.name for f in files] == [f"rk4_min-fuel_{i:04d}.json" for i in range(3)]
+    summary = json.loads((out / "dispersion.json").read_text())
+    for key in ("seed", "samples", "ranges", "start", "versions", "problem"):
+        assert key in summary["meta"]
+    (row,) = summary["rows"]
+    for key in ("method", "name", "solver", "objective", "samples", "converged", "passed_ol", "converged_rate",
+                "pass_rate", "pass_ci95", "converged_ci95", "median_eps_ol", "median_wall_s"):
+        assert key in row
+    assert row["samples"] == 3 and row["converged"] == 3  # rk4 min-fuel converges warm from its nominal answer
+    assert row["pass_ci95"] == pytest.approx(wilson(row["passed_ol"], 3))
+    assert summary["meta"]["sample_offsets"] == [s["offsets"] for s in dispersion.draw_samples(
+        summary["meta"]["ranges"], 3, 0)]
+    rec = json.loads(files[0].read_text())
+    assert rec["offsets"] == summary["meta"]["sample_offsets"][0] and rec["fingerprint"]
+    assert rec["x_init"][1] == pytest.approx(5.5 + rec["offsets"]["r_x"])
+    for png in ("pass_rate.png", "eps_ol.png"):
+        assert (out / png).stat().st_size > 0
+    stamps = [f.stat().st_mtime_ns for f in files]
+    rc, text, _ = _run(base + ["--samples", "4"], capsys)  # the first 3 are the same samples: reused
+    assert rc == 0 and "(1 solved, 3 reused)" in text
+    assert [f.stat().st_mtime_ns for f in files] == stamps
+    assert json.loads((out / "dispersion.json").read_text())["rows"][0]["samples"] == 4
