@@ -39,7 +39,7 @@ from . import executor, provenance, solvers
 
 # Subcommands defined in their own modules (see the module docstring).
 PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp",
-           "compare.adversarial", "compare.dispersion")
+           "compare.adversarial", "compare.dispersion", "compare.recommend")
 SUBCOMMANDS = ("methods", "reference", "study")
 
 
@@ -388,9 +388,17 @@ def _dispersion_configs(args) -> set:
     return set(cfg["solvers"])
 
 
+def _recommend_configs(args) -> set:
+    from .recommend import check_arguments, load_config
+
+    _named("recommend.toml", load_config)
+    check_arguments(args)
+    return set()
+
+
 COMMAND_CONFIGS = {"divert": _divert_configs, "adversarial": _adversarial_configs, "analyze": _analyze_configs,
                    "scp": _scp_configs, "bench": _bench_configs,
-                   "dispersion": _dispersion_configs}
+                   "dispersion": _dispersion_configs, "recommend": _recommend_configs}
 
 
 def main(argv=None) -> int:

@@ -60,7 +60,9 @@ def rows(records: list, cfg: dict) -> list:
                     "max_eps_ol": max((e for e in eps_conv if e is not None), default=None),
                     # the solver's wall time per sample (its one-time build of this sample's NLP included)
                     "median_wall_s": _median([r.get("wall_s") for r in rs]),
-                    "median_solve_s": _median([r.get("solve_s") for r in rs]),
+                    "median_solve_s": _median([r.get("solve_s") for r in rs]),  # the solver's calls alone
+                    "min_solve_s": min((r["solve_s"] for r in rs if r.get("solve_s") is not None), default=None),
+                    "max_solve_s": max((r["solve_s"] for r in rs if r.get("solve_s") is not None), default=None),
                     "median_iterations": _median([r.get("iterations") for r in rs]),
                     "median_m_final": _median([r.get("m_final") for r in rs if r.get("success")]),
                     "median_t_final": _median([r.get("t_final") for r in rs if r.get("success")]),

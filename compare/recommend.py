@@ -1,0 +1,304 @@
+"""`python -m compare recommend`: the cheapest scheme that passes the stress test at N nodes, from the
+stored sweeps only (no solving), with the evidence and the runner-up.
+
+Sources, each number shown with the file it comes from:
+- marks and eps at N: `results/mesh/mesh.json` (the mesh sweep) when it has N, else the Table I study
+  `results/<solver>/table1.json` when N is its node count;
+- the dispersion pass rate: `results/dispersion/dispersion.json` when its problem has N nodes;
+- the warm-solve time: mesh.json's `warm_solve_s` (re-solves warm from each case's own answer) when it has
+  N, else the dispersion's warm solves from the nominal answer (the solver's calls alone, per sample).
+What "passes" means is in `configs/recommend.toml` (validated before anything is read).
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from ocp import methods as M
+from ocp.config import ConfigError, check_keys, config_path, load_toml, number
+
+from .provenance import read_json, write_text
+
+COMMAND = "recommend"
+HELP = "the cheapest scheme that passes the stress test at N nodes, from the stored sweeps (no solving)"
+OBJECTIVES = ("min-fuel", "max-fuel")
+KEYS = ("stress.min_pass_ci_low",)
+
+
+class MissingSweep(ValueError):
+    """A sweep the recommendation needs is not stored: one line naming the command that makes it."""
+
+
+def load_config(path: str = "recommend.toml") -> dict:
+    file = config_path(path)
+    d = load_toml(file)
+    try:
+        check_keys(d, KEYS, "recommend.toml")
+        return {"min_pass_ci_low": number(d, "stress.min_pass_ci_low", 0.0, 1.0)}
+    except ConfigError as exc:
+        raise ConfigError(f"{file}: {exc}") from None
+
+
+# --- reading the stored sweeps -------------------------------------------------------------------------
+def _load(path: Path):
+    return read_json(path) if Path(path).is_file() else None
+
+
+def mesh_rows(mesh: dict | None, nodes: int, solver: str) -> list:
+    if not mesh:
+        return []
+    return [r for r in mesh.get("rows", []) if r.get("nodes") == nodes and r.get("solver", solver) == solver]
+
+
+def table1_nodes(table1: dict | None):
+    return ((table1 or {}).get("meta", {}).get("problem") or {}).get("nodes")
+
+
+def dispersion_rows(disp: dict | None, nodes: int, solver: str, objective: str) -> dict:
+    """method -> dispersion row, when the campaign's problem has `nodes` nodes."""
+    if not disp or (disp.get("meta", {}).get("problem") or {}).get("nodes") != nodes:
+        return {}
+    return {r["method"]: r for r in disp.get("rows", []) if r["solver"] == solver and r["objective"] == objective}
+
+
+def _cell_from_table1(row: dict, objective: str) -> dict | None:
+    c = row.get(objective.replace("-", "_"))
+    if not c:
+        return None
+    return {"status": c.get("status"), "converged": bool(c.get("success")), "ol": c.get("ol"),
+            "eps_ol": c.get("eps_ol"), "ref_ol": c.get("ref_ol"), "eps_ref_ol": c.get("eps_ref_ol"),
+            "optim": c.get("optim")}
+
+
+def _cell_from_mesh(row: dict, objective: str) -> dict | None:
+    c = row.get(objective.replace("-", "_"))
+    if not c:
+        return None
+    status = c.get("status")
+    converged = c.get("success") if "success" in c else status in ("Solve_Succeeded", "Solved_To_Acceptable_Level",
+                                                                  "converged")
+    return {"status": status, "converged": bool(converged), "ol": c.get("ol"), "eps_ol": c.get("eps_ol"),
+            "ref_ol": c.get("ref_ol"), "eps_ref_ol": c.get("eps_ref_ol"), "optim": c.get("optim")}
+
+
+# --- the stress test -----------------------------------------------------------------------------------
+def evidence(nodes: int, objective: str, solver: str, results: Path, cfg: dict) -> dict:
+    """Every scheme's evidence at N: marks, dispersion, timing, the criteria it fails, and the sources.
+    Raises MissingSweep when no stored sweep covers N (or its timing)."""
+    results = Path(results)
+    paths = {"mesh": results / "mesh" / "mesh.json", "table1": results / solver / "table1.json",
+             "dispersion": results / "dispersion" / "dispersion.json"}
+    mesh, table1, disp = (_load(paths[k]) for k in ("mesh", "table1", "dispersion"))
+    notes = []
+    m_rows = {r["method"]: r for r in mesh_rows(mesh, nodes, solver)}
+    if m_rows:
+        marks_src, timing_src = "mesh", "mesh"
+        marks = {m: _cell_from_mesh(r, objective) for m, r in m_rows.items()}
+    elif table1 is not None and table1_nodes(table1) == nodes:
+        marks_src = "table1"
+        marks = {r["id"]: _cell_from_table1(r, objective) for r in table1["rows"]}
+        timing_src = "dispersion"
+        notes.append(f"{paths['mesh']} has no N = {nodes} rows" if mesh else f"{paths['mesh']} not found")
+    else:
+        make = f"python -m compare mesh --nodes {nodes}"
+        if table1 is None and nodes == 15:
+            make = f"python -m compare --solver {solver}` (Table I) or `{make}"
+        raise MissingSweep(f"no stored sweep at N = {nodes} for {solver}: run `{make}`")
+    d_rows = dispersion_rows(disp, nodes, solver, objective)
+    if timing_src == "dispersion":
+        if not d_rows:
+            raise MissingSweep(f"no warm-solve times at N = {nodes}: run `python -m compare dispersion` "
+                               f"(or `python -m compare mesh --nodes {nodes}`)")
+        notes.append(f"warm-solve times from the dispersion's warm solves ({paths['dispersion']}); "
+                     f"`python -m compare mesh --nodes {nodes}` would add the mesh sweep's warm re-solves of "
+                     "every scheme, and with them schemes the dispersion campaign did not run")
+    disp_applies = bool(d_rows) or (disp is not None and (disp.get("meta", {}).get("problem") or {}).get("nodes") == nodes)
+    if not disp_applies:
+        notes.append(f"no dispersion campaign at N = {nodes}: the stress test is the nominal marks alone"
+                     + ("" if disp else f" (`python -m compare dispersion` makes {paths['dispersion']})"))
+    out = []
+    for m, cell in marks.items():
+        if cell is None:
+            continue
+        d = d_rows.get(m)
+        timing = _timing(m_rows.get(m), objective) if timing_src == "mesh" else _dispersion_timing(d)
+        fails = []
+        if not cell["converged"]:
+            fails.append("not converged")
+        if not cell["ol"]:
+            fails.append("OL ×")
+        if objective == "max-fuel" and not cell["ref_ol"]:
+            fails.append("Ref OL ×")
+        if disp_applies:
+            if d is None:
+                fails.append("not in the dispersion campaign")
+            elif d["pass_ci95"][0] < cfg["min_pass_ci_low"]:
+                fails.append(f"dispersion pass CI low {d['pass_ci95'][0]:.3f} < {cfg['min_pass_ci_low']:g}")
+        if timing is None:
+            fails.append("no warm-solve time")
+        out.append({"method": m, "name": M.get(m).name if m in M.ALL_IDS else m, **cell,
+                    "dispersion": None if d is None else {k: d[k] for k in ("samples", "passed_ol", "converged",
+                                                                              "pass_rate", "pass_ci95")},
+                    "warm_solve_s": timing, "passes": not fails, "fails": fails,
+                    "sources": {"marks": str(paths[marks_src]),
+                                "dispersion": str(paths["dispersion"]) if d is not None else None,
+                                "warm_solve_s": str(paths[timing_src]) if timing is not None else None}})
+    return {"nodes": nodes, "objective": objective, "solver": solver, "rows": out, "notes": notes,
+            "criteria": criteria_text(objective, cfg, disp_applies), "sources": {k: str(v) for k, v in paths.items()}}
+
+
+def _timing(row: dict | None, objective: str) -> dict | None:
+    t = ((row or {}).get("warm_solve_s") or {}).get(objective)
+    if not t or t.get("median") is None:
+        return None
+    return {k: t.get(k) for k in ("median", "min", "max", "repeats", "iterations")} | {"kind": "mesh warm re-solve"}
+
+
+def _dispersion_timing(d: dict | None) -> dict | None:
+    if not d or d.get("median_solve_s") is None:
+        return None
+    return {"median": d["median_solve_s"], "min": d.get("min_solve_s"), "max": d.get("max_solve_s"),
+            "repeats": d["samples"], "iterations": d.get("median_iterations"),
+            "kind": "dispersion warm solve from the nominal answer"}
+
+
+def criteria_text(objective: str, cfg: dict, dispersion: bool) -> str:
+    parts = ["converged", "OL ✓"] + (["Ref OL ✓"] if objective == "max-fuel" else [])
+    if dispersion:
+        parts.append(f"dispersion pass rate 95 % Wilson interval low end >= {cfg['min_pass_ci_low']:g}")
+    return ", ".join(parts)
+
+
+def recommend(ev: dict, budget_ms: float | None = None) -> dict:
+    """The cheapest passing scheme (median warm-solve time), the runner-up, or the closest when none passes."""
+    rows = ev["rows"]
+    for r in rows:
+        if budget_ms is not None and r["warm_solve_s"] is not None and r["passes"] \
+                and 1000 * r["warm_solve_s"]["median"] > budget_ms:
+            r["over_budget"] = True
+    ok = sorted((r for r in rows if r["passes"] and not r.get("over_budget")),
+                key=lambda r: r["warm_solve_s"]["median"])
+    res = {"recommended": ok[0] if ok else None, "runner_up": ok[1] if len(ok) > 1 else None,
+           "budget_ms": budget_ms, "closest": None}
+    if not ok:
+        res["closest"] = min(rows, key=_distance) if rows else None
+    return res
+
+
+def _distance(r: dict):
+    """How far a failing scheme is from passing: criteria failed, then eps_OL / ol scale, then cost."""
+    eps = r.get("eps_ol")
+    disp = (r.get("dispersion") or {}).get("pass_ci95", [0.0])[0]
+    t = (r.get("warm_solve_s") or {}).get("median")
+    return (len(r["fails"]) + (1 if r.get("over_budget") else 0), -disp, math.inf if eps is None else eps,
+            math.inf if t is None else t)
+
+
+# --- output --------------------------------------------------------------------------------------------
+def _mark(v):
+    return "-" if v is None else ("✓" if v else "×")
+
+
+def _e(v):
+    return "-" if v is None else f"{v:.2e}"
+
+
+def _ms(v):
+    return "-" if v is None else f"{1000 * v:.1f}"
+
+
+def _short_source(path: str | None, sources: dict) -> str:
+    if path is None:
+        return "-"
+    return next((k for k, v in sources.items() if v == path), path)
+
+
+def table(ev: dict, res: dict) -> str:
+    ordered = sorted(ev["rows"], key=lambda r: (not r["passes"] or bool(r.get("over_budget")),
+                                               (r["warm_solve_s"] or {}).get("median", math.inf)))
+    head = ("| scheme | verdict | converged | OL (eps_OL) | Ref OL (eps_RefOL) | dispersion pass (95 % CI) "
+            "| warm solve median / min / max [ms] | sources (marks, dispersion, time) |")
+    lines = [head, "|---|---|---|---|---|---|---|---|"]
+    for r in ordered:
+        d = r["dispersion"]
+        dtext = "-" if d is None else (f"{d['passed_ol']}/{d['samples']} = {100 * d['pass_rate']:.1f} % "
+                                       f"[{100 * d['pass_ci95'][0]:.1f}, {100 * d['pass_ci95'][1]:.1f}]")
+        t = r["warm_solve_s"] or {}
+        verdict = ("recommended" if r is res["recommended"] else "runner-up" if r is res["runner_up"]
+                   else "passes, over budget" if r.get("over_budget") else "passes" if r["passes"]
+                   else "fails: " + "; ".join(r["fails"]))
+        src = ", ".join(_short_source(r["sources"][k], ev["sources"]) for k in ("marks", "dispersion", "warm_solve_s"))
+        maxfuel = ev["objective"] == "max-fuel"
+        ref = f"{_mark(r['ref_ol'])} ({_e(r['eps_ref_ol'])})" if maxfuel else "-"
+        lines.append(f"| {r['name']} | {verdict} | {_mark(r['converged'])} | {_mark(r['ol'])} ({_e(r['eps_ol'])}) "
+                     f"| {ref} | {dtext} | {_ms(t.get('median'))} / {_ms(t.get('min'))} / {_ms(t.get('max'))} "
+                     f"| {src} |")
+    return "\n".join(lines)
+
+
+def report(ev: dict, res: dict, command: str) -> str:
+    rec, run = res["recommended"], res["runner_up"]
+    lines = [f"# Recommendation: {ev['objective']} at N = {ev['nodes']} ({ev['solver']})", "",
+             f"Made by `{command}` from the stored sweeps (no solving).", "",
+             f"Passes the stress test: {ev['criteria']}; then the cheapest by median warm-solve time"
+             + (f", within a budget of {res['budget_ms']:g} ms" if res["budget_ms"] is not None else "") + ".", ""]
+    if rec:
+        lines.append(f"**Recommended: {rec['name']}** — median warm solve {_ms(rec['warm_solve_s']['median'])} ms "
+                     f"({rec['warm_solve_s']['kind']}).")
+        lines.append(f"Runner-up: {run['name']} — {_ms(run['warm_solve_s']['median'])} ms." if run
+                     else "Runner-up: none (no other scheme passes).")
+    else:
+        c = res["closest"]
+        lines.append("**No scheme passes the stress test" + (" within the budget" if res["budget_ms"] is not None else "")
+                     + ".**" + (f" Closest: {c['name']} (" + ("over budget; " if c.get("over_budget") else "")
+                                + "; ".join(c["fails"]) + ")." if c else ""))
+    lines += ["", table(ev, res), "", "Sources: " + ", ".join(f"{k} = `{v}`" for k, v in ev["sources"].items())]
+    lines += [f"- {n}" for n in ev["notes"]]
+    return "\n".join(lines) + "\n"
+
+
+def add_arguments(p, csv) -> None:
+    p.add_argument("--nodes", type=int, default=15, help="the node count N (default 15, Table I's)")
+    p.add_argument("--objective", choices=OBJECTIVES, default="max-fuel")
+    p.add_argument("--budget-ms", type=float, default=None, help="only schemes whose median warm solve takes "
+                                                                 "at most this many milliseconds")
+    p.add_argument("--solver", default="ipopt", help="the solver whose sweeps are read (default ipopt)")
+    p.add_argument("--results", type=Path, default=Path("results"), help="where the sweeps are stored")
+    p.add_argument("--json", action="store_true", help="print the recommendation and evidence as JSON")
+    p.add_argument("--md", type=Path, default=None, help="also write the report to this Markdown file")
+
+
+def check_arguments(args) -> None:
+    from ocp.problem import NODES_RANGE
+
+    lo, hi = NODES_RANGE
+    if not lo <= args.nodes <= hi:
+        raise ValueError(f"--nodes must be an integer in [{lo}, {hi}], got {args.nodes}")
+    if args.budget_ms is not None and not (math.isfinite(args.budget_ms) and args.budget_ms > 0):
+        raise ValueError(f"--budget-ms must be a finite number > 0, got {args.budget_ms}")
+
+
+def run(args, problem) -> int:
+    import sys
+
+    check_arguments(args)
+    cfg = load_config()
+    ev = evidence(args.nodes, args.objective, args.solver, args.results, cfg)  # MissingSweep: one line, exit 2
+    res = recommend(ev, args.budget_ms)
+    command = "python -m compare " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["recommend"] else \
+        f"python -m compare recommend --nodes {args.nodes} --objective {args.objective}" + (
+            f" --budget-ms {args.budget_ms:g}" if args.budget_ms is not None else "")
+    text = report(ev, res, command)
+    if args.md is not None:
+        write_text(args.md, text)
+    if args.json:
+        print(json.dumps({"recommended": _name(res["recommended"]), "runner_up": _name(res["runner_up"]),
+                          "closest": _name(res["closest"]), "budget_ms": res["budget_ms"], **ev}, indent=1))
+    else:
+        print(text)
+    return 0 if res["recommended"] else 1
+
+
+def _name(r):
+    return None if r is None else r["method"]
