@@ -182,6 +182,34 @@ def _guess_digest(nominal: dict | None):
 
 
 # --- one case ------------------------------------------------------------------------------------------
+# Solvers whose built objects take the variable bounds at every call (Ipopt: lbx/ubx are arguments of the
+# nlpsol call), so one build serves every sample. SCvx and Fatrop bake the bounds into what they build.
+SHARED_BUILD = ("ipopt",)
+_BUILT: dict = {}  # per process: (nominal problem, method, objective) -> its Transcription
+
+
+def sample_transcription(problem, p, method: str, objective: str, solver: str):
+    """(the transcription of the sample problem `p`, whether its build is shared).
+
+    The initial state enters a Transcription only as the fixed bounds of node 0: every path constraint
+    at node 0 is omitted (all its variables are fixed; check_box has checked the box against them), so
+    the functions of z (dynamics, path rows, objective) are the same for every sample. For a solver in
+    SHARED_BUILD this process keeps one Transcription per scheme and objective and sets the sample's
+    initial state into its bounds, so the solver's build (about 1 s for rk4, most of a case) is paid
+    once per worker instead of once per sample. `tests/test_dispersion.py` holds it equal to a fresh
+    build (bounds, rows and the solve)."""
+    if solver not in SHARED_BUILD:
+        return Transcription(p, method, objective=objective), False
+    key = (provenance.canonical(problem.to_dict()), method, objective)
+    tr = _BUILT.get(key)
+    if tr is None:
+        tr = _BUILT[key] = Transcription(problem, method, objective=objective)
+    nx = len(p.x_init)
+    lbz, ubz = tr.lbz.copy(), tr.ubz.copy()
+    lbz[:nx] = ubz[:nx] = p.x_init
+    tr.problem, tr.lbz, tr.ubz = p, lbz, ubz
+    return tr, True
+
 def run_case(problem, sample: dict, method: str, objective: str, solver_name: str, options: dict, start: dict,
              nominal: dict | None, vcfg: dict) -> dict:
     """One sample x scheme x solver x objective, as a worker runs it (nothing is written here)."""
@@ -189,7 +217,7 @@ def run_case(problem, sample: dict, method: str, objective: str, solver_name: st
     p = sample_problem(problem, sample)
     rec = {"index": sample["index"], "offsets": sample["offsets"], "x_init": list(p.x_init), "method": method,
            "name": M.get(method).name, "objective": objective, "solver": solver_name, "start": start["mode"]}
-    tr = Transcription(p, method, objective=objective)
+    tr, rec["shared_build"] = sample_transcription(problem, p, method, objective, solver_name)
     rec["transcription_build_s"] = time.perf_counter() - t0
     solver = solvers.get(solver_name)
     runs = []

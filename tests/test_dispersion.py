@@ -132,3 +132,31 @@ def test_reduced_campaign_end_to_end(tmp_path, capsys):
     assert rc == 0 and "(1 solved, 3 reused)" in text
     assert [f.stat().st_mtime_ns for f in files] == stamps
     assert json.loads((out / "dispersion.json").read_text())["rows"][0]["samples"] == 4
+
+
+def test_shared_build_is_the_fresh_transcription_of_the_sample():
+    """The per-process shared Ipopt build (bounds of node 0 set to the sample's initial state) is the
+    sample's own Transcription: same bounds and rows, and the same warm solve."""
+    from compare import solvers
+    from ocp.transcription import Transcription
+
+    p = ocp.load_problem()
+    smp = dispersion.draw_samples(RANGES, 2, 7)[1]
+    q = dispersion.sample_problem(p, smp)
+    dispersion.sample_transcription(p, dispersion.sample_problem(p, dispersion.draw_samples(RANGES, 1, 7)[0]),
+                                    "rk4", "min-fuel", "ipopt")  # another sample first: the build is reused
+    shared, is_shared = dispersion.sample_transcription(p, q, "rk4", "min-fuel", "ipopt")
+    fresh = Transcription(q, "rk4", objective="min-fuel")
+    assert is_shared and shared.problem == q
+    for key in ("lbz", "ubz", "lbg", "ubg"):
+        assert np.array_equal(getattr(shared, key), getattr(fresh, key)), key
+    z = np.random.default_rng(0).uniform(0.5, 1.5, fresh.n_z)
+    assert np.array_equal(shared.function("g")(z).full(), fresh.function("g")(z).full())
+    nominal = dispersion.nominal_guess(ROOT / "results", "ipopt", "rk4", "min-fuel")
+    guess = dispersion.shifted_guess(nominal, q.x_init)
+    ipopt = solvers.get("ipopt")
+    a = ipopt.solve(shared, guess, ipopt.load_options(), warm=True)
+    b = ipopt.solve(fresh, guess, ipopt.load_options(), warm=True)
+    assert a.success and b.success and a.stats["iterations"] == b.stats["iterations"]
+    assert a.m_final == pytest.approx(b.m_final, abs=1e-12)
+    assert np.allclose(a.X, b.X, atol=1e-10)
