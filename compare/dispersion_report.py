@@ -4,6 +4,7 @@ and the share that converge AND pass OL, each with a 95 % Wilson score interval;
 from __future__ import annotations
 
 import math
+import os
 import platform
 import statistics
 from pathlib import Path
@@ -95,6 +96,10 @@ def _e(v):
     return "-" if v is None else f"{v:.2e}"
 
 
+def _i(v):
+    return "-" if v is None else f"{v:.0f}"
+
+
 def _s(v):
     return "-" if v is None else f"{v:.3f}"
 
@@ -124,7 +129,11 @@ def markdown(rows_: list, meta: dict) -> str:
         f"Judged: **converged** = the solver's success; **pass** = converged and OL ✓ (the controls replayed "
         f"through the continuous dynamics from the sample's initial state land within eps_OL <= "
         f"{meta['ol_tol']:g} of the site). Rates with 95 % Wilson score intervals; eps_OL over the converged "
-        "samples; wall = the solver's time per sample (its build of that sample's NLP included).", "",
+        "samples; wall = the solver's time per sample (Ipopt's build is paid once per scheme, objective and "
+        "worker, in that worker's first sample). "
+        f"The cases took {meta['cases_wall_s']:.0f} s of worker time in all (build, solve and replay, summed over "
+        f"the case files; the machine's load average was {meta['load_average'][2]:.1f} over the last 15 min at "
+        "the end of this run on its 2 cores, so read the times as upper bounds).", "",
         "| objective | scheme | solver | converged | pass (conv. & OL) | pass 95 % CI | median eps_OL | p90 eps_OL "
         "| median iterations | median wall [s] |",
         "|---|---|---|---|---|---|---|---|---|---|"]
@@ -132,7 +141,7 @@ def markdown(rows_: list, meta: dict) -> str:
         lines.append(f"| {x['objective']} | {x['name']} | {solvers.get(x['solver']).label} "
                      f"| {x['converged']}/{x['samples']} ({_pct(x['converged_rate'])}) "
                      f"| {x['passed_ol']}/{x['samples']} ({_pct(x['pass_rate'])}) | {_ci(x['pass_ci95'])} "
-                     f"| {_e(x['median_eps_ol'])} | {_e(x['p90_eps_ol'])} | {x['median_iterations']:.0f} "
+                     f"| {_e(x['median_eps_ol'])} | {_e(x['p90_eps_ol'])} | {_i(x['median_iterations'])} "
                      f"| {_s(x['median_wall_s'])} |" if x["samples"] else
                      f"| {x['objective']} | {x['name']} | {x['solver']} | no samples | | | | | | |")
     fails = [x for x in rows_ if x["samples"] and x["converged"] < x["samples"]]
@@ -225,8 +234,11 @@ def write_report(problem, cfg: dict, vcfg: dict, res: dict, out: Path, command=N
             "methods": cfg["methods"], "solvers": cfg["solvers"], "objectives": cfg["objectives"],
             "ol_tol": vcfg["ol_tol"], "validation": vcfg, "options": res.get("options"),
             "versions": versions(), "problem": problem.to_dict(), "machine": platform.platform(),
-            "executor": executor, "wall_s": wall_s, "solved": res.get("solved"), "reused": res.get("reused"),
-            "case_folder": f"cases/seed{cfg['seed']}", "interval": "Wilson score, 95 %",
+            "executor": executor, "wall_s": wall_s,
+            # the machine may be shared: read the wall times with this (1, 5, 15 min, at the end of the run)
+            "load_average": list(os.getloadavg()), "solved": res.get("solved"), "reused": res.get("reused"),
+            "case_folder": f"cases/seed{cfg['seed']}",
+            "cases_wall_s": float(sum(r.get("case_wall_s") or 0.0 for r in res["records"])), "interval": "Wilson score, 95 %",
             "sample_offsets": [s["offsets"] for s in res["samples"]]}
     write_json(out / "dispersion.json", {"meta": meta, "rows": rs})
     write_text(out / "dispersion.md", markdown(rs, meta))
