@@ -127,11 +127,16 @@ def test_reduced_campaign_end_to_end(tmp_path, capsys):
     assert rec["x_init"][1] == pytest.approx(5.5 + rec["offsets"]["r_x"])
     for png in ("pass_rate.png", "eps_ol.png"):
         assert (out / png).stat().st_size > 0
-    stamps = [f.stat().st_mtime_ns for f in files]
+    stamps = [f.stat().st_mtime_ns for f in files[1:]]
+    files[0].write_text('{"index": 0, "method": "rk4"')  # a corrupt case: set aside and solved again
     rc, text, _ = _run(base + ["--samples", "4"], capsys)  # the first 3 are the same samples: reused
-    assert rc == 0 and "(1 solved, 3 reused)" in text
-    assert [f.stat().st_mtime_ns for f in files] == stamps
+    assert rc == 0 and "(2 solved, 2 reused)" in text and "set aside" in text
+    assert [f.stat().st_mtime_ns for f in files[1:]] == stamps
+    assert (files[0].parent / f"{files[0].name}.bad-1").is_file()
+    assert json.loads(files[0].read_text())["offsets"] == rec["offsets"]
     assert json.loads((out / "dispersion.json").read_text())["rows"][0]["samples"] == 4
+    rc, text, _ = _run(base + ["--samples", "1", "--force"], capsys)
+    assert rc == 0 and "(1 solved, 0 reused)" in text
 
 
 def test_shared_build_is_the_fresh_transcription_of_the_sample():
