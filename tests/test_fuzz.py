@@ -225,12 +225,13 @@ def test_out_pointing_at_a_file_fails_before_any_work(tmp_path, capsys, no_solve
     _assert_refused(rc, err, str(f))
 
 
-def test_a_file_where_the_study_writes_its_cases_is_one_line(reduced, tmp_path, capsys):
-    d, out = _copy(reduced, tmp_path)
-    shutil.rmtree(out / "ipopt")
-    (out / "ipopt").write_text("not a folder")
-    rc, _, err = _run(["--configs", d, *ARGS, "--out", out], capsys)
-    _assert_refused(rc, err, str(out / "ipopt"))
+@pytest.mark.parametrize("where", ["ipopt", "ipopt/cases", "reference"])
+def test_a_file_where_the_study_writes_is_refused_before_any_work(tmp_path, capsys, no_solve, where):
+    out = tmp_path / "out"
+    (out / where).parent.mkdir(parents=True, exist_ok=True)
+    (out / where).write_text("not a folder")
+    rc, _, err = _run(["--solver", "ipopt", "--out", out], capsys)
+    _assert_refused(rc, err, str(out / where))
 
 
 def test_debug_shows_the_traceback(tmp_path, no_solve):
@@ -359,75 +360,11 @@ def test_load_problem_refuses_nodes_outside_the_range(tmp_path):
         load_problem(d / "rocket.toml")
 
 
-# ---- scenarios on a reduced case (8 nodes, one start, rk4 min-fuel) --------------------------------------
+# ---- the reduced case of the subprocess scenarios (tests/test_scenarios.py) and of the SIGINT one ------
 
 REDUCED = [("rocket.toml", "grid", "nodes", "8"), ("study.toml", "multistart", "s", "[5.0]"),
            ("study.toml", "multistart", "lateral_thrust", "[0.1]")]
 ARGS = ["--solver", "ipopt", "--methods", "rk4", "--objectives", "min-fuel"]
-
-
-@pytest.fixture(scope="module")
-def reduced(tmp_path_factory):
-    """A finished reduced study: (configs folder, results folder)."""
-    base = tmp_path_factory.mktemp("reduced")
-    d = _configs(base / "cfg", REDUCED)
-    out = base / "out"
-    assert cli.main(["--configs", str(d), *ARGS, "--out", str(out)]) == 0
-    return d, out
-
-
-def _copy(reduced, tmp_path):
-    d, out = reduced
-    shutil.copytree(out, tmp_path / "out")
-    return d, tmp_path / "out"
-
-
-def test_rerun_reuses_everything(reduced, tmp_path, capsys):
-    d, out = _copy(reduced, tmp_path)
-    rc, text, _ = _run(["--configs", d, *ARGS, "--out", out], capsys)
-    assert rc == 0 and "reused" in text and "recomputing" not in text and "solving with" not in text
-    rec = json.loads((out / "ipopt" / "cases" / "rk4_min-fuel.json").read_text())
-    assert set(rec["fingerprint"]["parts"]) == {"problem", "options", "validation", "scheme", "code", "reference"}
-
-
-def test_stale_case_is_recomputed_naming_what_changed(reduced, tmp_path, capsys):
-    d, out = _copy(reduced, tmp_path)
-    d2 = _configs(tmp_path / "cfg2", REDUCED + [("study.toml", "validation", "replay_rtol", "1e-9")])
-    rc, text, _ = _run(["--configs", d2, *ARGS, "--out", out], capsys)
-    assert rc == 0 and "is stale (validation changed); recomputing" in text
-    assert "solving with" not in text  # the references do not depend on the validation settings
-
-
-def test_case_and_reference_for_another_problem_are_not_reused(reduced):
-    import dataclasses
-
-    from compare.study import _reusable, case_path, solver_function
-    from compare.validate import load_validation
-    from ocp import load_problem
-    from ocp.config import set_config_dir
-
-    d, out = reduced
-    set_config_dir(d)
-    try:
-        p = dataclasses.replace(load_problem(), T_max=4.0)
-        _, opts = solver_function("ipopt")
-        vcfg = load_validation()
-        said = []
-        ref = json.loads((out / "reference" / "min-fuel.json").read_text())
-        fp = provenance.fingerprint(**provenance.case_parts(p, opts, vcfg, "rk4", "min-fuel", "ipopt", ref))
-        path = case_path(out, "ipopt", "rk4", "min-fuel")
-        assert _reusable(path, fp, p, opts, vcfg, "rk4", "min-fuel", "ipopt", ref, said.append) is None
-        assert "problem changed" in said[0]
-        from compare.reference import reference_config
-        rfp = provenance.fingerprint(**provenance.reference_parts(p, opts, reference_config(), "min-fuel"))
-        assert cli._stored_reference(p, out, "min-fuel", rfp, opts, said.append) is None
-        assert "problem changed" in said[1]
-        # legacy files (no fingerprint) are judged by what they record
-        legacy = {k: v for k, v in json.loads(path.read_text()).items() if k != "fingerprint"}
-        assert provenance.legacy_case_changes(legacy, p, opts, vcfg) == ["problem"]
-        assert provenance.legacy_case_changes(legacy, load_problem(), opts, vcfg) == []
-    finally:
-        set_config_dir(None)
 
 
 def test_committed_legacy_results_are_reused():
@@ -444,44 +381,6 @@ def test_committed_legacy_results_are_reused():
     assert provenance.legacy_reference_changes(ref, p, opts) == []
     import dataclasses
     assert provenance.legacy_reference_changes(ref, dataclasses.replace(p, T_max=4.0), opts) == ["problem"]
-
-
-def test_failed_case_is_recomputed(reduced, tmp_path, capsys):
-    d, out = _copy(reduced, tmp_path)
-    path = out / "ipopt" / "cases" / "rk4_min-fuel.json"
-    rec = json.loads(path.read_text())
-    path.write_text(json.dumps({**rec, "status": "exception: Invalid options", "success": False,
-                                "traceback": "..."}))
-    rc, text, _ = _run(["--configs", d, *ARGS, "--out", out], capsys)
-    assert rc == 0 and "ended in an error" in text
-    assert json.loads(path.read_text())["status"] == rec["status"]
-
-
-def test_corrupt_files_are_set_aside_and_recomputed(reduced, tmp_path, capsys):
-    d, out = _copy(reduced, tmp_path)
-    case = out / "ipopt" / "cases" / "rk4_min-fuel.json"
-    ref = out / "reference" / "min-fuel.json"
-    case.write_text("{ truncated")
-    r = json.loads(ref.read_text())
-    r["X"][3][2] = float("nan")
-    ref.write_text(json.dumps(r))
-    rc, text, _ = _run(["--configs", d, *ARGS, "--out", out], capsys)
-    assert rc == 0
-    assert f"bad stored file {case}" in text and f"bad stored reference {ref}" in text
-    assert (case.parent / "rk4_min-fuel.json.bad-1").read_text() == "{ truncated"
-    assert (ref.parent / "min-fuel.json.bad-1").is_file()
-    provenance.check_case(case, "rk4", "min-fuel", "ipopt")
-    provenance.check_reference(ref, "min-fuel")
-
-
-def test_split_study_gives_one_table(reduced, tmp_path, capsys):
-    d, out = _copy(reduced, tmp_path)
-    rc, _, _ = _run(["--configs", d, "--solver", "ipopt", "--methods", "trapezoidal", "--objectives", "min-fuel",
-                     "--out", out], capsys)
-    assert rc == 0
-    rows = json.loads((out / "ipopt" / "table1.json").read_text())["rows"]
-    assert {r["id"] for r in rows} >= {"rk4", "trapezoidal"}
-    assert not list(out.rglob("*.tmp"))
 
 
 def test_sigint_stops_the_study_without_storing_the_case(tmp_path):
