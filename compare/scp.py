@@ -10,6 +10,7 @@ every case present.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import statistics
 import time
@@ -25,7 +26,7 @@ from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 from . import provenance, reuse, solvers
 from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
-from .provenance import is_failed, read_json, write_text
+from .provenance import is_failed, write_text
 
 COMMAND = "scp"
 HELP = "the SCP variants (scvx, ptr, second-order) side by side: converged starts, iterations, time, same point as Ipopt"
@@ -38,7 +39,9 @@ def case_file(out: Path, variant: str, method: str, objective: str) -> Path:
 
 def case_setup(problem, variant, method, objective, max_iter):
     """(fingerprint, legacy comparison) a stored variants case must match to be reused. The Ipopt comparison
-    columns are not part of it: they are read from the stored Ipopt case."""
+    columns are not part of it: the SCP starts do not depend on Ipopt's answer, so a reused case keeps its
+    starts and only its comparison columns are judged again, against the Ipopt case stored now
+    (`rejudge_against_ipopt`)."""
     o = solvers.get("scvx").load_options(algorithm=variant, max_iter=max_iter)
     scheme = {"variant": variant, "method": method, "objective": objective, "max_iter": max_iter}
     fp = provenance.fingerprint(problem=problem.to_dict(), options=o, scheme=scheme,
@@ -75,18 +78,48 @@ def run_case(problem, variant, method, objective, max_iter, out, vcfg) -> dict:
     return rec
 
 
+IPOPT_COLUMNS = ("same_as_ipopt", "ipopt_objective", "objective_gap_to_ipopt", "node_distance_to_ipopt",
+                 "ipopt_case")
+
+
 def _against_ipopt(out, rec, vcfg) -> dict:
+    """The comparison columns of a variants record against Ipopt's stored case of the same scheme and
+    objective, with `ipopt_case` = the sha256 of that file's content (None: no usable Ipopt case). An Ipopt
+    case that is unreadable, failed, for another problem or of another scheme is not compared against."""
     path = Path(out) / "ipopt" / "cases" / f"{rec['method']}_{rec['objective']}.json"
-    if rec["best_X"] is None or not path.is_file():
-        return {"same_as_ipopt": None, "ipopt_objective": None, "node_distance_to_ipopt": None}
-    ip = read_json(path)
-    if not ip.get("success"):
-        return {"same_as_ipopt": None, "ipopt_objective": ip.get("objective_value"), "node_distance_to_ipopt": None}
+    none = {"same_as_ipopt": None, "ipopt_objective": None, "objective_gap_to_ipopt": None,
+            "node_distance_to_ipopt": None, "ipopt_case": None}
+    if not path.is_file():
+        return none
+    try:
+        ip = provenance.check_case(path, rec["method"], rec["objective"], "ipopt")
+    except (OSError, provenance.BadFile):
+        return none
+    if rec.get("problem") is not None and provenance.canonical(ip.get("problem")) != provenance.canonical(rec["problem"]):
+        return none  # solved for another problem: not the same question
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    if is_failed(ip) or not ip.get("success"):
+        return {**none, "ipopt_objective": ip.get("objective_value"), "ipopt_case": digest}
+    if rec["best_X"] is None:  # no converged start: nothing to compare
+        return {**none, "ipopt_case": digest}
     sol = ip["solution"]
-    dist = state_distance(np.array(rec["best_X"]), np.array(rec["best_U"]), np.array(sol["X"]), np.array(sol["U"]))
+    X, U = np.array(sol["X"], float), np.array(sol["U"], float)
+    bX, bU = np.array(rec["best_X"], float), np.array(rec["best_U"], float)
+    if X.shape != bX.shape or U.shape != bU.shape:
+        return {**none, "ipopt_objective": ip.get("objective_value"), "ipopt_case": digest}
+    dist = state_distance(bX, bU, X, U)
     gap = relative_gap(rec["best_objective"], ip["objective_value"])
     return {"same_as_ipopt": same_point(gap, dist, vcfg), "ipopt_objective": ip["objective_value"],
-            "objective_gap_to_ipopt": gap, "node_distance_to_ipopt": dist}
+            "objective_gap_to_ipopt": gap, "node_distance_to_ipopt": dist, "ipopt_case": digest}
+
+
+def rejudge_against_ipopt(out, rec: dict, vcfg: dict) -> tuple[dict, bool]:
+    """A stored variants record with its Ipopt columns judged again against the Ipopt case stored now and
+    the current same-point tolerances; (record, whether anything changed)."""
+    cols = _against_ipopt(out, rec, vcfg)
+    if all(rec.get(k) == cols[k] for k in IPOPT_COLUMNS):
+        return rec, False
+    return {**rec, **cols}, True
 
 
 def markdown(records: list, max_iter: int) -> str:
@@ -120,6 +153,30 @@ def markdown(records: list, max_iter: int) -> str:
     return "\n".join(out)
 
 
+def _table_records(out, problem, max_iter: int, vcfg: dict) -> list:
+    """Every sound variants case in the folder for this problem and cap (whichever run made it), its Ipopt
+    columns judged against the Ipopt case stored now; unreadable or failed files are left out, named."""
+    records, current = [], provenance.canonical(problem.to_dict())
+    for path in sorted((Path(out) / "scvx" / "variants" / "cases").glob("*.json")):
+        try:
+            rec = provenance._parse(path)
+        except (OSError, provenance.BadFile) as exc:
+            print(f"left out of the table: {path} ({exc})")
+            continue
+        if is_failed(rec) or rec.get("max_iter") != max_iter or provenance.canonical(rec.get("problem")) != current:
+            continue
+        missing = [k for k in ("variant", "method", "objective", "converged", "starts", "median_iterations",
+                               "median_wall_s", "best_objective", "runs", "best_X", "best_U") if k not in rec]
+        if missing:
+            print(f"left out of the table: {path} (missing keys {', '.join(missing)})")
+            continue
+        rec, changed = rejudge_against_ipopt(out, rec, vcfg)
+        if changed:
+            _write_json(path, rec)
+        records.append(rec)
+    return records
+
+
 def add_arguments(p, csv) -> None:
     p.add_argument("--variants", type=csv("variant", VARIANTS), default=list(VARIANTS))
     p.add_argument("--methods", type=csv("method", M.ALL_IDS), default=["rk4", "rk6", "gl2", "gl3"])
@@ -138,8 +195,15 @@ def run(args, problem) -> int:
     for i, (v, m, o) in enumerate(cases, 1):
         path = case_file(args.out, v, m, o)
         fp, legacy = case_setup(problem, v, m, o, args.max_iter)
-        if not args.force and reuse.stored(path, fp, legacy) is not None:
-            print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}", flush=True)
+        stored = None if args.force else reuse.stored(path, fp, legacy)
+        if stored is not None:
+            rec, changed = rejudge_against_ipopt(args.out, stored, vcfg)
+            if changed:  # Ipopt's case (or the same-point tolerances) changed since: only the columns move
+                _write_json(path, rec)
+                print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}; 'same as Ipopt' judged again against "
+                      f"the current Ipopt case: {stored.get('same_as_ipopt')} -> {rec['same_as_ipopt']}", flush=True)
+            else:
+                print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}", flush=True)
             continue
         t1 = time.perf_counter()
         rec = run_case(problem, v, m, o, args.max_iter, args.out, vcfg)
@@ -150,8 +214,7 @@ def run(args, problem) -> int:
               f"{rec['median_iterations']:g} iterations, same as Ipopt {rec['same_as_ipopt']} "
               f"({time.perf_counter() - t1:.0f} s; elapsed {done:.0f} s, about {done / i * (len(cases) - i):.0f} s left)",
               flush=True)
-    records = [read_json(p) for p in sorted((Path(args.out) / "scvx" / "variants" / "cases").glob("*.json"))]
-    records = [r for r in records if r.get("max_iter") == args.max_iter]
+    records = _table_records(args.out, problem, args.max_iter, vcfg)
     md = markdown(records, args.max_iter)
     base = Path(args.out) / "scvx" / "variants"
     _write_json(base.parent / "variants.json", {"max_iter": args.max_iter, "versions": versions(),

@@ -156,3 +156,51 @@ def test_clarabel_duals_are_the_nlp_multipliers(rk4_8):
     res = sub.solve(o["clarabel"])
     assert res.ok and np.max(np.abs(lam)) > 0.1
     assert np.max(np.abs(res.duals[: t.n_dyn] - lam)) < 1e-4 * max(1.0, np.max(np.abs(lam)))
+
+
+# --- the 'same as Ipopt' column follows the Ipopt case stored now ---------------------------------------
+def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, capsys):
+    """A reused variants case keeps its SCP starts, but its Ipopt columns are judged against the Ipopt case
+    in the folder now: a changed Ipopt answer flips the column without a solve (the committed case is
+    reused), a removed one clears it."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    import compare.cli as cli
+    from compare import scp
+
+    root = Path(__file__).resolve().parent.parent / "results"
+    out = tmp_path / "out"
+    ip = out / "ipopt" / "cases" / "rk4_min-fuel.json"
+    var = scp.case_file(out, "scvx", "rk4", "min-fuel")
+    for src, dst in ((root / "ipopt" / "cases" / "rk4_min-fuel.json", ip),
+                     (scp.case_file(root, "scvx", "rk4", "min-fuel"), var)):
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src, dst)
+    argv = ["scp", "--variants", "scvx", "--methods", "rk4", "--objectives", "min-fuel", "--out", str(out)]
+
+    def run():
+        assert cli.main(argv) == 0
+        text = capsys.readouterr().out
+        assert "converged, median" not in text  # reused: no SCP start was solved
+        return text, json.loads(var.read_text())
+
+    text, rec = run()
+    assert rec["same_as_ipopt"] is True and rec["ipopt_case"] is not None
+    row = next(l for l in (out / "scvx" / "variants.md").read_text().splitlines() if l.startswith("| scvx | rk4 |"))
+    assert row.endswith("| ✓ |")
+
+    moved = json.loads(ip.read_text())
+    moved["solution"]["X"] = [[x + (0.5 if j in (1, 2) else 0.0) for j, x in enumerate(node)]
+                              for node in moved["solution"]["X"]]
+    ip.write_text(json.dumps(moved))
+    text, rec = run()
+    assert "'same as Ipopt' judged again against the current Ipopt case: True -> False" in text
+    assert rec["same_as_ipopt"] is False and rec["node_distance_to_ipopt"] >= 0.5
+    row = next(l for l in (out / "scvx" / "variants.md").read_text().splitlines() if l.startswith("| scvx | rk4 |"))
+    assert row.endswith("| × |")
+
+    ip.unlink()
+    text, rec = run()
+    assert rec["same_as_ipopt"] is None and rec["ipopt_case"] is None
