@@ -403,6 +403,9 @@ def run(args, problem) -> int:
     t0 = time.perf_counter()
     cfg = load_config()
     out: Path = args.out
+    if any(load_reference(args.results, o) is None for o in ("min-fuel", "max-fuel")):  # before any work
+        raise SystemExit(f"best-known minimizers missing under {args.results}/reference; run "
+                         "`python -m compare reference`")
     parts = measure(problem, args.results, cfg, out / "parts", args.force)
     solve_for = ("ipopt", "scvx") if args.solver == "both" else (args.solver,)
     proj = projection(problem, args.results, out, solve_for, args.projection_methods, args.start, args.force)

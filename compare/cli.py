@@ -53,6 +53,9 @@ def _csv(kind, allowed):
         bad = [t for t in items if t not in allowed]
         if bad or not items:
             raise argparse.ArgumentTypeError(f"unknown {kind} {', '.join(bad) or '(none)'}; allowed: {', '.join(allowed)}")
+        twice = sorted({t for t in items if items.count(t) > 1})
+        if twice:  # the same case twice is two solves of one question (and one file written twice)
+            raise argparse.ArgumentTypeError(f"{kind} {', '.join(twice)} given twice")
         return items
     return parse
 
@@ -186,7 +189,7 @@ def _write(path: Path, text: str) -> None:
     provenance.write_text(path, text)
 
 
-def _all_cases(out: Path, solver: str, fresh: list, problem=None) -> list:
+def _all_cases(out: Path, solver: str, fresh: list, problem=None, say=print) -> list:
     """Every case present for a solver (this run's fresh records first), so a table made by a
     `--methods` run covers the cases other runs left in the folder too. Files that are unreadable, hold
     another scheme than their name says, or were solved for another problem are left out (the study names
@@ -196,9 +199,13 @@ def _all_cases(out: Path, solver: str, fresh: list, problem=None) -> list:
     current = provenance.canonical(problem.to_dict()) if problem is not None else None
     for path in sorted((Path(out) / solver / "cases").glob("*.json")):
         method, _, objective = path.stem.rpartition("_")
+        if (method, objective) in seen:
+            continue  # this run's own record of the case
         try:
             rec = provenance.check_case(path, method, objective, solver)
-        except (OSError, provenance.BadFile):
+        except (OSError, provenance.BadFile) as exc:
+            say(f"left out of the {solver} table: {path} ({exc}); a run with --methods {method} sets it "
+                f"aside and solves it again")
             continue
         if current is not None and provenance.canonical(rec.get("problem")) != current:
             continue
@@ -226,7 +233,7 @@ def cmd_study(args, problem) -> int:
     for solver in names:
         fresh = run_study(problem, solver, methods, objectives, args.out, refs, vcfg, force=args.force,
                           progress=say, workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
-        records = _all_cases(args.out, solver, fresh, problem)
+        records = _all_cases(args.out, solver, fresh, problem, say)
         rows = report.table1(records, problem)
         md = report.table1_markdown(rows, solver, refs)
         cmp_md, summary = report.paper_comparison(rows)
@@ -261,6 +268,10 @@ def _split_globals(argv: list) -> tuple[list, dict]:
     """Pull --debug, --configs DIR and --problem FILE out of argv wherever they are (they are global, and
     `python -m compare --solver ipopt --debug` has no subcommand word before them)."""
     rest, glob = [], {"debug": False, "configs": None, "problem": None}
+    for prev, a in zip([None, *argv], argv):
+        # an empty value is never meant: --out "" would write into the working folder, --configs "" read it
+        if a.startswith("--") and a.endswith("=") or (a == "" and prev is not None and prev.startswith("--")):
+            raise ValueError(f"{(a or prev).rstrip('=')} needs a value, got an empty one")
     it = iter(argv)
     for a in it:
         name, eq, val = a.partition("=")
@@ -286,10 +297,71 @@ def _error_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+def _study_outputs(args) -> tuple[list, list]:
+    """(folders, files) the study or reference command writes under --out."""
+    out = args.out
+    objectives = ("min-fuel", "max-fuel")
+    folders, files = [out / "reference"], [out / "reference" / f"{o}.json" for o in objectives]
+    if args.command == "study":
+        study = load_study()
+        methods, objs = args.methods or study["methods"], args.objectives or study["objectives"]
+        for solver in args.solver:
+            folders.append(out / solver / "cases")
+            files += [out / solver / name for name in ("table1.md", "table1.json")]
+            files += [out / solver / "cases" / f"{m}_{o}.json" for m in methods for o in objs]
+        if len(args.solver) >= 2:
+            both = list(args.solver) == list(study["both"])
+            files.append(out / ("table1.md" if both else f"table1_{'_'.join(args.solver)}.md"))
+    return folders, files
+
+
 def _check_outputs(args) -> None:
+    """--out (and, for the study, every folder and file it writes there) can take results, and a Dask
+    scheduler, if one is named, answers: all before any work."""
     out = getattr(args, "out", None)
     if isinstance(out, Path):
         provenance.check_writable_folder(out)
+        if args.command in ("study", "reference"):
+            folders, files = _study_outputs(args)
+            for folder in folders:
+                provenance.check_writable_folder(folder, "--out")
+            for f in files:
+                if f.is_dir():
+                    raise IsADirectoryError(f"--out {out}: {f} is a folder where a result file goes")
+    if hasattr(args, "scheduler"):
+        _check_scheduler(args)
+
+
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
+SCHEDULER_TIMEOUT_S = 3.0
+
+
+def _check_scheduler(args) -> None:
+    """A named Dask scheduler must be an address (SCHEME://HOST:PORT or HOST:PORT) where something answers
+    within SCHEDULER_TIMEOUT_S: Dask itself would wait 30 s per connection attempt, after the references'
+    set-up, before failing with a message that does not say which setting named the address."""
+    import socket
+    from urllib.parse import urlsplit
+
+    scheduler = executor.from_args(args)["scheduler"]
+    if not scheduler:
+        return
+    where = ("--scheduler" if getattr(args, "scheduler", None) is not None
+             else f"{config_path('study.toml')}: config key 'executor.scheduler' =")
+    u = urlsplit(scheduler if "://" in scheduler else f"tcp://{scheduler}")
+    try:
+        host, port = u.hostname, u.port
+    except ValueError:  # a port that is not a number in [0, 65535]
+        host, port = None, None
+    if u.scheme not in SCHEDULER_SCHEMES or not host or port is None or u.path not in ("", "/"):
+        raise ConfigError(f"{where} {scheduler!r} is not a Dask scheduler address: expected "
+                          f"{'|'.join(SCHEDULER_SCHEMES)}://HOST:PORT (e.g. tcp://127.0.0.1:8786)")
+    try:
+        socket.create_connection((host, port), timeout=SCHEDULER_TIMEOUT_S).close()
+    except OSError as exc:
+        why = exc.strerror or str(exc) or type(exc).__name__
+        raise ConfigError(f"{where} {scheduler}: no Dask scheduler answers there ({why}); start one "
+                          f"(`dask scheduler`) or leave the scheduler out for a local cluster") from None
 
 
 # the options file of each solver module (for naming it in an error; the modules' own messages name the key)
@@ -401,6 +473,13 @@ def main(argv=None) -> int:
         if debug:
             raise
         print(f"error: {_error_line(exc)}", file=sys.stderr)
+        return 2
+    except SystemExit as exc:
+        if not isinstance(exc.code, str):  # argparse's usage errors (2) and plain exits keep their status
+            raise
+        if debug:
+            raise
+        print(f"error: {' '.join(exc.code.split())}", file=sys.stderr)  # e.g. plot's "case: no such file"
         return 2
     finally:
         set_config_dir(None)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp import methods as M
-from ocp.config import ConfigError, check_keys, config_path, load_toml, number
+from ocp.config import ConfigError, check_keys, config_path, load_toml, number, number_list
 from ocp.problem import IR, straight_line_guess
 from ocp.solution import versions
 from ocp.transcription import Transcription
@@ -46,6 +46,8 @@ ROW_KEYS = ("site", "distance", "method", "solver", "status", "feasible", "itera
 
 
 # --- configuration ------------------------------------------------------------------------------
+MAX_SITES = 50
+MAX_REPEATS = 1000  # the range of timing.repeats, for --repeats too
 DIVERT_KEYS = ("sites.distances", "guess.s", "guess.lateral_thrust", "timing.repeats", "study.methods",
                "study.solvers", "study.trajectory_method", "study.scaling_methods", "limit.method",
                "limit.solver", "limit.lo", "limit.hi", "limit.tol")
@@ -54,11 +56,8 @@ DIVERT_KEYS = ("sites.distances", "guess.s", "guess.lateral_thrust", "timing.rep
 def load_divert(path: str = "divert.toml") -> dict:
     d = load_toml(config_path(path))
     check_keys(d, DIVERT_KEYS, str(config_path(path)))
-    dist = d.get("sites", {}).get("distances")
-    if not isinstance(dist, list) or not dist:
-        raise ConfigError(f"config key 'sites.distances' in {path} must be a non-empty list of numbers")
-    for i, _ in enumerate(dist):
-        number({"v": dist[i]}, "v", 0.0)  # finite, >= 0
+    # finite, >= 0, and a bounded count: every site is one case per scheme and solver
+    dist = number_list(d, "sites.distances", 0.0, max_len=MAX_SITES)
     if sorted(dist) != dist or len(set(dist)) != len(dist):
         raise ConfigError(f"config key 'sites.distances' in {path} must be strictly increasing, got {dist}")
     out = {
@@ -320,17 +319,19 @@ def run(args, problem) -> int:
               f"(last feasible {res['last_feasible']:.4f}, first infeasible {res['first_infeasible']:.4f})")
         return 0
     repeats = cfg["repeats"] if args.repeats is None else args.repeats
-    if repeats < 1:
-        raise ValueError(f"--repeats must be >= 1, got {repeats}")
+    if not 1 <= repeats <= MAX_REPEATS:
+        raise ValueError(f"--repeats must be an integer in [1, {MAX_REPEATS}], got {repeats}")
     names = args.solver or cfg["solvers"]
     methods = args.methods or cfg["methods"]
     sites = cfg["sites"]
-    if args.sites:
-        want = args.sites.split(",")
+    if args.sites is not None:
+        want = [w.strip() for w in args.sites.split(",") if w.strip()]
         known = [s["site"] for s in sites]
         bad = [w for w in want if w not in known]
-        if bad:
-            raise ValueError(f"--sites: unknown site {bad[0]!r}; known: {', '.join(known)}")
+        if bad or not want:
+            raise ValueError(f"--sites: unknown site {(bad or ['(none)'])[0]!r}; known: {', '.join(known)}")
+        if len(set(want)) != len(want):
+            raise ValueError(f"--sites names a site twice: {args.sites!r}")
         sites = [s for s in sites if s["site"] in want]
     overrides = parse_overrides(args.option)
     print(f"divert: {len(sites)} sites x {len(methods)} schemes x {', '.join(names)}, {repeats} warm repeats"

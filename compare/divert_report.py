@@ -22,7 +22,21 @@ PAPER_NAME = {"dopri5": "RK5", "rk6": "RK6", "gl2": "GL2"}
 
 
 def load_records(out: Path) -> list:
-    recs = [read_json(p) for p in sorted((Path(out) / "cases").glob("*.json"))]
+    """Every readable case file, each with every row key (None where a case that ended in an exception
+    has no number), so the report covers failed cases instead of stopping at them."""
+    from .divert import ROW_KEYS
+
+    recs = []
+    for p in sorted((Path(out) / "cases").glob("*.json")):
+        try:
+            rec = read_json(p)
+        except (OSError, ValueError) as exc:
+            print(f"left out of the report: {exc}")
+            continue
+        if isinstance(rec, dict) and all(k in rec for k in ("site", "distance", "method", "solver")):
+            recs.append({**{k: None for k in ROW_KEYS}, **rec})
+        else:
+            print(f"left out of the report: {p} (not a divert case record)")
     order = {m: i for i, m in enumerate(M.TABLE_ORDER)}
     sorder = {n: i for i, n in enumerate(solvers.names())}
     return sorted(recs, key=lambda r: (r["distance"], order.get(r["method"], 99), sorder.get(r["solver"], 99)))
@@ -106,6 +120,8 @@ def claims(recs: list, problem, solver_names) -> list:
         if not g or not r6:
             return "not measured"
         gi, ri = _mean([r["iterations"] for r in g]), _mean([r["iterations"] for r in r6])
+        if gi is None or ri is None:
+            return "not measured"
         ge, re_ = _mean([r.get("eval_s") for r in g]), _mean([r.get("eval_s") for r in r6])
         fewer = "fewer" if gi < ri else "more"
         less = "less" if (ge is not None and re_ is not None and ge < re_) else "more"
@@ -322,7 +338,8 @@ def fig_cost(recs, path: Path) -> None:
             taken.append(bool(ok))
             ev.append(_mean([r.get("eval_s") for r in rr]) or 0.0 if ok else 0.0)
             rest.append(_mean([r.get("other_s") for r in rr]) or 0.0 if ok else 0.0)
-            it.append(_mean([r.get("iterations") for r in rr]) if ok else np.nan)
+            mean_it = _mean([r.get("iterations") for r in rr]) if ok else None
+            it.append(np.nan if mean_it is None else mean_it)  # no finished case: no bar
             nf.append(sum(1 for r in rr if r.get("feasible")) if ok else None)
         w = 0.38
         ax.bar(x - w / 2, ev, w, color="tab:blue", label="function/derivative evaluation")

@@ -15,7 +15,7 @@ import numpy as np
 from ocp.config import ConfigError, config_path, load_toml
 from ocp.solution import Solution, best_of
 from ocp.problem import starting_set
-from ocp.solver import STAT_KEYS
+from ocp.solver import STAT_KEYS, check_call
 
 from . import solvers
 
@@ -33,16 +33,22 @@ class PipelineSolver:
         unknown = set(d) - {"scvx"}
         if unknown:
             raise ConfigError(f"unknown config key '{sorted(unknown)[0]}' in {path} (allowed: scvx)")
+        if not isinstance(d.get("scvx", {}), dict):
+            raise ConfigError(f"config key 'scvx' in {path} must be a table of scvx.toml overrides")
         scvx_over = dict(d.get("scvx", {}))
         scvx_over.update({k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("scvx.")})
         ipopt_over = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("ipopt.")}
         bad = [k for k in overrides if not k.startswith(("scvx.", "ipopt."))]
         if bad:
             raise ConfigError(f"unknown pipeline option '{bad[0]}' (use 'scvx.<name>' or 'ipopt.<dotted key>')")
-        return {"scvx": solvers.get("scvx").load_options(**scvx_over),
-                "ipopt": solvers.get("ipopt").load_options(**ipopt_over)}
+        try:
+            scvx_options = solvers.get("scvx").load_options(**scvx_over)
+        except ConfigError as exc:  # SCvx names its own key (convergence.max_iter for [scvx] max_iter)
+            raise ConfigError(f"{config_path(path)}: [scvx] holds overrides of scvx.toml: {exc}") from None
+        return {"scvx": scvx_options, "ipopt": solvers.get("ipopt").load_options(**ipopt_over)}
 
     def solve(self, transcription, guess=None, options=None, warm: bool = False) -> Solution:
+        check_call(options, warm)
         o = options if options is not None else self.load_options()
         if guess is not None:
             return self._solve_from(transcription, guess, o, "warm" if warm else "given")

@@ -71,6 +71,8 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
 
 def check_writable_folder(folder: str | Path, what: str = "--out") -> None:
     """Fail at once (before any work) if `folder` cannot hold results: it is a file, or not writable."""
+    import tempfile
+
     folder = Path(folder)
     for p in (folder, *folder.parents):
         if p.exists():
@@ -78,6 +80,11 @@ def check_writable_folder(folder: str | Path, what: str = "--out") -> None:
                 raise NotADirectoryError(f"{what} {folder}: {p} is a file, not a folder")
             if not os.access(p, os.W_OK | os.X_OK):
                 raise PermissionError(f"{what} {folder}: {p} is not writable")
+            try:  # the access bits do not tell everything (read-only mounts, /proc, a full disk)
+                with tempfile.TemporaryFile(dir=p):
+                    pass
+            except OSError as exc:
+                raise PermissionError(f"{what} {folder}: cannot write in {p} ({exc.strerror or exc})") from None
             return
 
 
@@ -191,7 +198,8 @@ class BadFile(ValueError):
 
 
 CASE_KEYS = ("method", "objective", "solver", "status", "success")
-REFERENCE_KEYS = ("objective_name", "objective", "X", "U", "s", "agreed")
+REFERENCE_KEYS = ("objective_name", "objective", "X", "U", "s", "agreed", "agreement", "m_final", "t_final",
+                  "method", "solver")
 
 
 def _finite_array(value, name: str) -> None:
@@ -217,6 +225,70 @@ def _parse(path: Path) -> dict:
     return rec
 
 
+# What the tables, the re-judging and the reuse rule read from a stored record, with the type each must have
+# (None allowed for the numbers and marks: a check that did not run). A file off this schema is bad, whatever
+# else it holds: a string, NaN or inf where a number is read would flip a mark or end the run in a traceback.
+CASE_NUMBERS = ("objective_value", "m_final", "t_final", "wall_s", "transcription_build_s", "case_wall_s",
+                "objective_gap", "state_distance", "basin_objective_gap", "basin_state_distance",
+                "answer_vs_basin_gap", "answer_vs_basin_distance", "signed_objective_gap", "eps_ol", "eps_ref_ol",
+                "ol_qnorm_drift_max", "solution_qnorm_drift_max", "ref_map_qnorm_drift_max")
+CASE_INTEGERS = ("iterations", "vars")
+CASE_MARKS = ("optim", "ol", "ref_ol", "reference_agreed", "better_than_basin")
+CASE_TABLES = ("problem", "validation_config", "versions", "basin_solution", "ol_path_violation")
+REFERENCE_NUMBERS = ("m_final", "t_final")
+
+
+def _finite_number(value, name: str, optional: bool = True) -> None:
+    if value is None and optional:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise BadFile(f"'{name}' = {value!r} is not a finite number")
+
+
+def _check_fields(rec: dict, numbers=(), integers=(), marks=(), tables=()) -> None:
+    for key in numbers:
+        _finite_number(rec.get(key), key)
+    for key in integers:
+        v = rec.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
+            raise BadFile(f"'{key}' = {v!r} is not an integer")
+    for key in marks:
+        v = rec.get(key)
+        if v is not None and not isinstance(v, bool):
+            raise BadFile(f"'{key}' = {v!r} is not true, false or null")
+    for key in tables:
+        if key in rec and rec[key] is not None and not isinstance(rec[key], dict):
+            raise BadFile(f"'{key}' is not a JSON object")
+
+
+def _check_fingerprint(rec: dict) -> None:
+    fp = rec.get("fingerprint")
+    if fp is None:
+        return
+    if not (isinstance(fp, dict) and isinstance(fp.get("sha256"), str) and isinstance(fp.get("parts"), dict)
+            and all(isinstance(v, str) for v in fp["parts"].values())):
+        raise BadFile("'fingerprint' is not {sha256: string, parts: {name: string}}")
+
+
+def _check_trajectory(X, U, name: str, nodes=None) -> None:
+    """X (N, 14) and U (N - 1 or N, 3), finite, N the recorded node count when there is one."""
+    import numpy as np
+
+    _finite_array(X, f"{name}X")
+    _finite_array(U, f"{name}U")
+    X, U = np.asarray(X, float), np.asarray(U, float)
+    n = X.shape[0] if X.ndim == 2 else None
+    if X.ndim != 2 or X.shape[1] != 14 or (isinstance(nodes, int) and n != nodes):
+        raise BadFile(f"'{name}X' has shape {X.shape}, not ({nodes if isinstance(nodes, int) else 'N'}, 14)")
+    if U.ndim != 2 or U.shape[1] != 3 or U.shape[0] not in (n - 1, n):
+        raise BadFile(f"'{name}U' has shape {U.shape}, not ({n - 1} or {n}, 3)")
+
+
+def _nodes(rec: dict):
+    prob = rec.get("problem")
+    return prob.get("nodes") if isinstance(prob, dict) else None
+
+
 def check_case(path: Path, method: str, objective: str, solver: str) -> dict:
     rec = _parse(path)
     missing = [k for k in CASE_KEYS if k not in rec]
@@ -225,12 +297,20 @@ def check_case(path: Path, method: str, objective: str, solver: str) -> dict:
     claimed = (rec["method"], rec["objective"], rec["solver"])
     if claimed != (method, objective, solver):
         raise BadFile(f"holds {'/'.join(map(str, claimed))}, but its name says {method}/{objective}/{solver}")
+    if not isinstance(rec["status"], str) or not isinstance(rec["success"], bool):
+        raise BadFile(f"'status' must be a string and 'success' true or false, got {rec['status']!r}, "
+                      f"{rec['success']!r}")
+    _check_fields(rec, CASE_NUMBERS, CASE_INTEGERS, CASE_MARKS, CASE_TABLES)
+    _check_fingerprint(rec)
     sol = rec.get("solution")
-    if rec.get("success") and isinstance(sol, dict):
-        for key in ("X", "U"):
-            _finite_array(sol.get(key), f"solution.{key}")
-        if not isinstance(sol.get("s"), (int, float)) or not math.isfinite(sol["s"]):
-            raise BadFile(f"'solution.s' = {sol.get('s')!r} is not a finite number")
+    if rec["success"]:
+        if not isinstance(sol, dict):
+            raise BadFile("a successful case without a 'solution' object")
+        _check_trajectory(sol.get("X"), sol.get("U"), "solution.", _nodes(rec))
+        _finite_number(sol.get("s"), "solution.s", optional=False)
+    basin = rec.get("basin_solution")
+    if isinstance(basin, dict) and basin.get("X") is not None:
+        _check_trajectory(basin.get("X"), basin.get("U"), "basin_solution.", _nodes(rec))
     return rec
 
 
@@ -241,11 +321,21 @@ def check_reference(path: Path, objective: str) -> dict:
         raise BadFile(f"missing keys {', '.join(missing)}")
     if rec["objective_name"] != objective:
         raise BadFile(f"holds objective {rec['objective_name']!r}, but its name says {objective!r}")
-    for key in ("X", "U"):
-        _finite_array(rec[key], key)
+    _check_trajectory(rec["X"], rec["U"], "", _nodes(rec))
     for key in ("s", "objective"):
-        if isinstance(rec[key], bool) or not isinstance(rec[key], (int, float)) or not math.isfinite(rec[key]):
-            raise BadFile(f"'{key}' = {rec[key]!r} is not a finite number")
+        _finite_number(rec[key], key, optional=False)
+    for key in REFERENCE_NUMBERS:
+        _finite_number(rec[key], key, optional=False)
+    _check_fields(rec, marks=("agreed",), tables=("problem", "solutions", "found_by"))
+    if not isinstance(rec["agreement"], dict):
+        raise BadFile("'agreement' is not a JSON object")
+    for key in ("objective_rgap", "state_distance"):
+        # a reference judged by two methods (agreed true or false) records how far apart they were
+        _finite_number(rec["agreement"].get(key), f"agreement.{key}", optional=rec["agreed"] is None)
+    for key in ("method", "solver"):
+        if not isinstance(rec[key], str):
+            raise BadFile(f"'{key}' = {rec[key]!r} is not a string")
+    _check_fingerprint(rec)
     return rec
 
 

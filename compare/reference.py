@@ -68,10 +68,19 @@ def reference_path(out: Path, objective: str) -> Path:
 
 
 def load_reference(out: Path, objective: str) -> dict | None:
+    """The stored reference of `objective` under `out`, checked (finite arrays of the right shapes, the
+    objective its name says); None when there is none. A bad file is named (ValueError), not used: the
+    commands that only read references leave it in place for `python -m compare reference` to replace."""
+    from .provenance import BadFile, check_reference
+
     p = reference_path(out, objective)
     if not p.is_file():
         return None
-    return read_json(p)
+    try:
+        return check_reference(p, objective)
+    except BadFile as exc:
+        raise ValueError(f"stored reference {p} is not usable ({exc}); run `python -m compare reference` "
+                         f"to compute it again") from None
 
 
 def save_reference(out: Path, record: dict) -> Path:

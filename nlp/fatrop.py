@@ -19,7 +19,7 @@ import numpy as np
 from ocp.config import ConfigError, config_path, load_toml, number
 from ocp.problem import starting_set
 from ocp.solution import Solution, best_of
-from ocp.solver import as_z, multistart_set
+from ocp.solver import as_z, check_call, multistart_set
 
 from .fatrop_nlp import FatropNLP, FatropStructureError
 
@@ -37,11 +37,13 @@ def load_options(path: str = "fatrop.toml", **overrides) -> dict:
     if unknown:
         raise ConfigError(f"config key '{sorted(unknown)[0]}' is not a table of {path} (allowed: fatrop)")
     for dotted, value in overrides.items():
-        node = d
+        # 'tol' and 'fatrop.tol' name the same setting; anything else is checked below like a file key
         *head, last = dotted.split(".")
-        for part in head:
-            node = node.setdefault(part, {})
-        node[last] = value
+        head = head or ["fatrop"]
+        if head != ["fatrop"]:
+            raise ConfigError(f"unknown Fatrop option override '{dotted}' (use a [fatrop] key: "
+                              f"{', '.join(_OPTION_RANGES)})")
+        d.setdefault("fatrop", {})[last] = value
     fat = d.get("fatrop")
     if not isinstance(fat, dict):
         raise ConfigError(f"missing config key 'fatrop' in {path}")
@@ -129,6 +131,7 @@ def _failed(tr, status, options, label) -> Solution:
 def solve(transcription, guess=None, options=None, warm: bool = False) -> Solution:
     """One start from `guess` (any form `ocp.solver.as_z` takes), or the shared multi-start set when None.
     `warm` changes nothing: Fatrop has a single exact-Hessian phase either way."""
+    check_call(options, warm)
     options = options if options is not None else load_options()
     if guess is not None:
         return solve_from(transcription, as_z(transcription, guess), options, label="warm" if warm else "given")

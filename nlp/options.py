@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import copy
 import difflib
-import math
 
 from ocp.config import ConfigError, choice, config_path, load_toml, number
-from ocp.solver import multistart_set
+from ocp.solver import check_multistart, multistart_set
 
 _YES_NO = ("yes", "no")
 
@@ -80,16 +79,12 @@ def _check(d: dict) -> None:
     for section in ("ipopt", "phase1", "phase2", "warm", "acceptance"):
         if section not in d:
             raise ConfigError(f"missing config section '{section}' in ipopt.toml")
+        # a missing key is refused like an unknown one: it would silently fall back to Ipopt's own default
+        missing = [k for k in SCHEMA[section] if k not in d[section]]
+        if missing:
+            raise ConfigError(f"missing config key '{section}.{missing[0]}' in ipopt.toml")
     number(d, "acceptance.max_violation", 0.0, 1e-2, lo_open=True)
-    ms = d.get("multistart", {})
-    for key in ("s", "lateral_thrust"):
-        vals = ms.get(key)
-        if not isinstance(vals, list) or not vals or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in vals):
-            raise ConfigError(f"config key 'multistart.{key}' must be a non-empty list of finite numbers, got {vals!r}")
-    for i, s in enumerate(ms["s"]):
-        if not 0 < s:
-            raise ConfigError(f"config key 'multistart.s[{i}]' must be a positive number, got {s!r}")
+    check_multistart(d.get("multistart", {}), "multistart overrides")
 
 
 def load_options(path: str = "ipopt.toml", **overrides) -> dict:

@@ -6,6 +6,7 @@ raises: it is a Solution with Ipopt's status.
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 import weakref
@@ -16,7 +17,7 @@ import numpy as np
 from ocp import interrupt
 from ocp.problem import starting_set
 from ocp.solution import Solution, best_of
-from ocp.solver import as_z
+from ocp.solver import as_z, check_call
 
 from .options import load_options
 
@@ -135,7 +136,12 @@ def warm_options(options: dict) -> dict:
 def solve(transcription, guess=None, options=None, warm: bool = False) -> Solution:
     """Solve with Ipopt. guess: None (the configured multi-start set), a Solution, a flat z, or (X, U, s).
     `warm`: the guess is a near-minimizer; skip the L-BFGS phase (see configs/ipopt.toml [warm])."""
-    options = options if options is not None else load_options()
+    check_call(options, warm)
+    if options is None:
+        options = load_options()
+    else:  # a hand-made or partial dict fails here naming the key, not as a KeyError inside a solve
+        from .options import _check
+        _check(copy.deepcopy(options))
     if guess is not None:
         opts = warm_options(options) if warm else options
         return solve_from(transcription, as_z(transcription, guess), opts, label="warm" if warm else "given")

@@ -126,20 +126,31 @@ def choice(data: dict, key: str, allowed: tuple[str, ...]) -> str:
 
 
 def number_list(data: dict, key: str, lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False,
-                min_len: int = 1) -> list:
-    """A list (a TOML array, never a string) of finite numbers in [lo, hi] (or (lo, ...) with lo_open)."""
+                min_len: int = 1, max_len: int | None = None, integer: bool = False) -> list:
+    """A list (a TOML array, never a string) of finite numbers in [lo, hi] (or (lo, ...) with lo_open), with
+    at least min_len and at most max_len entries."""
     val = _lookup(data, key)
     if not isinstance(val, list) or len(val) < min_len:
-        raise ConfigError(f"config key '{key}' must be a list of at least {min_len} numbers, got {val!r}")
+        raise ConfigError(f"config key '{key}' must be a list of at least {min_len} numbers, got {_short(val)}")
+    if max_len is not None and len(val) > max_len:
+        raise ConfigError(f"config key '{key}' holds {len(val)} values, at most {max_len} allowed")
     out = []
     for i, v in enumerate(val):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise ConfigError(f"config key '{key}[{i}]' must be a finite number, got {v!r}")
         if (v <= lo if lo_open else v < lo) or v > hi:
             raise ConfigError(f"config key '{key}[{i}]' = {v!r} is outside the allowed range "
-                              f"{'(' if lo_open else '['}{lo}, {hi}]")
-        out.append(float(v))
+                              f"{'(' if lo_open or lo == -math.inf else '['}{lo}, {hi}{')' if hi == math.inf else ']'}")
+        if integer and int(v) != v:
+            raise ConfigError(f"config key '{key}[{i}]' must be an integer, got {v!r}")
+        out.append(int(v) if integer else float(v))
     return out
+
+
+def _short(val) -> str:
+    """repr of a value, cut to one readable line (a 2,000-entry list is not echoed whole)."""
+    text = repr(val)
+    return text if len(text) <= 120 else text[:117] + "..."
 
 
 def choice_list(data: dict, key: str, allowed, min_len: int = 1) -> list:

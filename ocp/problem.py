@@ -163,11 +163,46 @@ def _problem(d: dict) -> Problem:
     return p
 
 
+def as_config(p: Problem) -> dict:
+    """The rocket.toml tables of a Problem (the inverse of `_problem`), so a Problem built or changed in
+    Python (dataclasses.replace) is checked by the same rules as the file."""
+    d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items()}
+    x = list(d.pop("x_init")) if isinstance(d.get("x_init"), (list, tuple)) and len(d["x_init"]) == 14 else None
+    tables: dict = {}
+    for key in KEYS:
+        section, name = key.split(".")
+        if name in d:
+            tables.setdefault(section, {})[name] = d[name]
+    if x is not None:
+        tables["boundary"].update(m_init=x[0], r_init=x[1:4], v_init=x[4:7], q_init=x[7:11], omega_init=x[11:14])
+    return tables
+
+
+def check_problem(p) -> Problem:
+    """`p` if it is a Problem whose every value the rocket.toml rules accept; else ValueError (a
+    ConfigError naming the dotted key)."""
+    if not isinstance(p, Problem):
+        raise ValueError(f"problem must be an ocp.problem.Problem (e.g. ocp.load_problem()), got {type(p).__name__}")
+    if not (isinstance(p.x_init, (list, tuple)) and len(p.x_init) == 14):
+        raise ConfigError(f"Problem.x_init must hold the 14 initial state values, got {p.x_init!r}")
+    try:
+        _problem(as_config(p))
+    except ConfigError as exc:
+        raise ConfigError(f"Problem: {exc}") from None
+    return p
+
+
 def straight_line_guess(p: Problem, s: float, thrust_scale: float = 1.0, lateral_thrust: float = 0.0):
     """X (N x 14), U (N-1 x 3): linear r, v, m between the boundary values, upright attitude,
     thrust along the body x-axis balancing gravity (never zero, so no norm derivative is NaN), plus a
     constant body-z component `lateral_thrust`. Zero keeps every solver in the plane of the initial
     state, where this problem's stationary points are saddles (z-mirror symmetry)."""
+    for name, v, positive in (("s", s, True), ("thrust_scale", thrust_scale, True),
+                              ("lateral_thrust", lateral_thrust, False)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v) \
+                or (positive and v <= 0):
+            raise ValueError(f"straight_line_guess: {name} must be a finite{' positive' if positive else ''} "
+                             f"number, got {v!r}")
     N = p.nodes
     t = np.linspace(0.0, 1.0, N)[:, None]
     x0 = np.array(p.x_init)

@@ -37,6 +37,15 @@ class Solver(Protocol):
     def solve(self, transcription, guess=None, options=None, warm: bool = False) -> Solution: ...
 
 
+def check_call(options, warm) -> None:
+    """The arguments every Solver.solve takes, checked the same way: options a dict (or None for the
+    config's), warm a bool ("no" would read as true)."""
+    if options is not None and not isinstance(options, dict):
+        raise ValueError(f"options must be a dict (the solver's load_options()) or None, got {type(options).__name__}")
+    if not isinstance(warm, bool):
+        raise ValueError(f"warm must be True or False, got {warm!r}")
+
+
 def as_z(transcription, guess) -> np.ndarray:
     """Any accepted guess as a flat decision vector of the transcription (a copy).
 
@@ -50,25 +59,43 @@ def as_z(transcription, guess) -> np.ndarray:
         if len(guess) not in (3, 4):
             raise ValueError("a guess tuple is (X, U, s) or (X, U, s, Y)")
         return t.pack(*guess)
-    z = np.array(guess, dtype=float).ravel()
+    try:
+        z = np.array(guess, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise ValueError(f"a guess is a Solution, a flat vector of {t.n_z} numbers or a tuple (X, U, s[, Y]), "
+                         f"got {type(guess).__name__}") from None
     if z.size != t.n_z:
         raise ValueError(f"guess vector has {z.size} entries, the transcription has {t.n_z} variables")
     return z
 
 
+# The multi-start set's ranges: the same as `bench --s-guess` / `--lateral-thrust`. Every start is a full
+# solve of every case, so the number of starts is capped (the paper's set has 5 x 3 = 15).
+MULTISTART_S = (1e-3, 1e3)
+MULTISTART_LATERAL = (-1e3, 1e3)
+MULTISTART_MAX = 50
+
+
+def check_multistart(ms: dict, where: str) -> tuple[list, list]:
+    """(s values, lateral thrusts) of a [multistart] table, each a list (never a bare number or string) of
+    finite numbers in its range, at most MULTISTART_MAX values and MULTISTART_MAX starts in all."""
+    from .config import ConfigError, number_list
+
+    if not isinstance(ms, dict):
+        raise ConfigError(f"{where}: config key 'multistart' must be a table")
+    try:
+        s = number_list({"multistart": ms}, "multistart.s", *MULTISTART_S, lo_open=True, max_len=MULTISTART_MAX)
+        lat = number_list({"multistart": ms}, "multistart.lateral_thrust", *MULTISTART_LATERAL,
+                          max_len=MULTISTART_MAX)
+        if len(s) * len(lat) > MULTISTART_MAX:
+            raise ConfigError(f"config keys 'multistart.s' x 'multistart.lateral_thrust' make {len(s) * len(lat)} "
+                              f"starts, at most {MULTISTART_MAX} allowed (each start is a full solve of every case)")
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    return s, lat
+
+
 def multistart_set(path: str = "study.toml") -> tuple[list, list]:
     """The (s values, lateral thrusts) of the one multi-start set, from `configs/study.toml` [multistart]."""
-    from .config import ConfigError
-
-    d = load_toml(config_path(path)).get("multistart", {})
-    out = []
-    for key in ("s", "lateral_thrust"):
-        vals = d.get(key)
-        if not isinstance(vals, list) or not vals or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in vals):
-            raise ConfigError(f"config key 'multistart.{key}' in {path} must be a non-empty list of finite numbers, "
-                              f"got {vals!r}")
-        out.append([float(v) for v in vals])
-    if any(v <= 0 for v in out[0]):
-        raise ConfigError(f"config key 'multistart.s' in {path} must hold positive final times (0, inf)")
-    return out[0], out[1]
+    file = config_path(path)
+    return check_multistart(load_toml(file).get("multistart", {}), str(file))

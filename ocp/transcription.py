@@ -107,11 +107,17 @@ class Transcription:
             raise ValueError(f"objective must be one of {OBJECTIVES}, 'j_r-p<p>' or a callable, got {objective!r}")
         if not isinstance(project_quaternion, bool):  # "no" would read as true
             raise ValueError(f"project_quaternion must be True or False, got {project_quaternion!r}")
-        from .problem import NODES_RANGE
+        from .problem import NODES_RANGE, check_problem
 
+        if not isinstance(method, (str, M.RungeKutta, M.BDF)):
+            raise ValueError(f"method must be a scheme name ({', '.join(M.ALL_IDS)}) or an ocp.methods scheme, "
+                             f"got {method!r}")
+        if not isinstance(problem, Problem):
+            check_problem(problem)  # names what it got
         lo, hi = NODES_RANGE
         if isinstance(problem.nodes, bool) or not isinstance(problem.nodes, int) or not lo <= problem.nodes <= hi:
             raise ValueError(f"grid.nodes = {problem.nodes!r} must be an integer in [{lo}, {hi}]")
+        check_problem(problem)  # a Problem changed in Python (NaN, inf, a string) gets the file's rules
         self.problem = problem
         try:  # an unknown id is a bad argument value: ValueError, naming it and the known ids
             self.method = M.get(method) if isinstance(method, str) else method

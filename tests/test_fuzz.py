@@ -157,6 +157,27 @@ CONFIG_CASES = [
     ("scvx.toml", "penalty", "lambda", "-5.0", "penalty.lambda"),
     ("scvx.toml", "algorithm", "variant", '"newton"', "algorithm.variant"),
     ("scvx.toml", "guess", "s", "nan", "guess.s"),
+    # further classes: unbounded start sets, missing solver keys, scheduler addresses, nested wrong types
+    ("study.toml", "multistart", "s", "[1e9]", "multistart.s[0]"),
+    ("study.toml", "multistart", "lateral_thrust", "[1e300]", "multistart.lateral_thrust[0]"),
+    ("study.toml", "multistart", "s", "[" + ", ".join(["5.0"] * 60) + "]", "at most 50"),
+    ("study.toml", "multistart", "s", "[" + ", ".join(str(4.0 + i) for i in range(20)) + "]", "make 60 starts"),
+    ("study.toml", "multistart", "s", "[[4.0]]", "multistart.s[0]"),
+    ("study.toml", "executor", "scheduler", '"nonsense"', "executor.scheduler"),
+    ("study.toml", "executor", "scheduler", '"tcp://127.0.0.1:1"', "no Dask scheduler answers"),
+    ("study.toml", "executor", "workers", '"4"', "executor.workers"),
+    ("study.toml", "executor", "worker", "2", "executor.workers"),
+    ("study.toml", "reference", "methods", '["gl3", "gl3"]', "reference.methods"),
+    ("study.toml", "reference", "agree_objective_rtol", None, "reference.agree_objective_rtol"),
+    ("ipopt.toml", "ipopt", "tol", None, "ipopt.tol"),
+    ("ipopt.toml", "phase1", "enabled", None, "phase1.enabled"),
+    ("ipopt.toml", "warm", "mu_init", None, "warm.mu_init"),
+    ("ipopt.toml", "phase2", "warm_start_init_point", "true", "phase2.warm_start_init_point"),
+    ("rocket.toml", "vehicle", "J_B", "[[0.1], 0.1, 0.1]", "vehicle.J_B[0]"),
+    ("rocket.toml", "boundary", "terminal_attitude", '["vector"]', "boundary.terminal_attitude"),
+    ("rocket.toml", "boundary", "r_init", "[1e400, 0.0, 0.0]", "boundary.r_init[0]"),
+    ("scvx.toml", "trust_region", "norm", "2", "trust_region.norm"),
+    ("scvx.toml", "penalty", "max_increases", "2.5", "penalty.max_increases"),
 ]
 
 
@@ -178,6 +199,22 @@ def test_bad_config_value_is_one_line_naming_the_key(tmp_path, capsys, no_solve,
     if name != "study.toml" or section in ("validation", "multistart", "reference", "study"):
         assert name in err  # the file is named
     assert not (tmp_path / "out").exists()  # nothing was written before the refusal
+
+
+RAW_CASES = [(name, kind) for name in ("rocket.toml", "study.toml", "ipopt.toml", "scvx.toml")
+             for kind in ("empty", "non-utf8", "duplicate", "top-scalar")]
+
+
+@pytest.mark.parametrize("name,kind", RAW_CASES, ids=[f"{n}:{k}" for n, k in RAW_CASES])
+def test_whole_file_fault_names_the_file(tmp_path, capsys, no_solve, name, kind):
+    d = _configs(tmp_path / "cfg")
+    text = (d / name).read_text()
+    content = {"empty": "", "non-utf8": b"\xff\xfe[grid]\n", "duplicate": text + "\n" + text,
+               "top-scalar": "x = 1\n" + text}[kind]
+    ((d / name).write_bytes if isinstance(content, bytes) else (d / name).write_text)(content)
+    rc, _, err = _run(["--configs", d, "--solver", "ipopt,scvx", "--out", tmp_path / "out"], capsys)
+    _assert_refused(rc, err, name)
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("name", ["rocket.toml", "study.toml", "ipopt.toml", "scvx.toml"])
@@ -207,6 +244,35 @@ CLI_CASES = [
     (["bench", "--repeats", "0"], "--repeats"),
     (["bench", "--lateral-thrust", "inf"], "--lateral-thrust"),
     (["bench", "--methods", "rk4,,rk9"], "rk9"),
+    # the same name twice, empty values, executor options, a plugin's own refusal
+    (["--methods", "rk4,rk4"], "rk4 given twice"),
+    (["--solver", "ipopt,ipopt"], "ipopt given twice"),
+    (["--objectives", "min-fuel,min-fuel"], "given twice"),
+    (["reference", "--objectives", "max-fuel,max-fuel"], "given twice"),
+    (["bench", "--solver", "ipopt,ipopt"], "given twice"),
+    (["scp", "--variants", "ptr,ptr"], "given twice"),
+    (["--out", ""], "--out needs a value"),
+    (["--out="], "--out needs a value"),
+    (["--configs", ""], "--configs needs a value"),
+    (["--problem", ""], "--problem needs a value"),
+    (["--workers", "-1"], "--workers"),
+    (["--workers", "1e3"], "--workers"),
+    (["reference", "--workers", "abc"], "--workers"),
+    (["--scheduler", ""], "--scheduler needs a value"),
+    (["--scheduler", "nonsense"], "'nonsense' is not a Dask scheduler address"),
+    (["--scheduler", "http://x:1"], "http://x:1"),
+    (["--scheduler", "tcp://localhost:notaport"], "tcp://localhost:notaport"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "tcp://127.0.0.1:1: no Dask scheduler answers"),
+    (["--scheduler", "tcp://no-such-host.invalid:8786"], "no-such-host.invalid"),
+    (["reference", "--scheduler", "bogus://x"], "bogus://x"),
+    (["--quiet=yes"], "--quiet"),
+    (["plot", "no/such/case.json"], "no such file"),
+    (["scp", "--max-iter", "0"], "--max-iter"),
+    (["divert", "--repeats", "1000000000"], "[1, 1000]"),
+    (["divert", "--sites", "D1,D1"], "twice"),
+    (["divert", "--sites", ""], "--sites needs a value"),
+    (["divert", "--sites", " , "], "--sites"),
+    (["analyze", "--results", "no/such/folder"], "best-known minimizers missing"),
 ]
 
 
@@ -225,13 +291,27 @@ def test_out_pointing_at_a_file_fails_before_any_work(tmp_path, capsys, no_solve
     _assert_refused(rc, err, str(f))
 
 
-@pytest.mark.parametrize("where", ["ipopt", "ipopt/cases", "reference"])
-def test_a_file_where_the_study_writes_is_refused_before_any_work(tmp_path, capsys, no_solve, where):
+@pytest.mark.parametrize("where", ["ipopt", "ipopt/cases", "reference", "ipopt/cases/rk4_min-fuel.json/",
+                                   "reference/min-fuel.json/", "ipopt/table1.json/", "table1.md/"])
+def test_a_file_or_folder_in_the_way_is_refused_before_any_work(tmp_path, capsys, no_solve, where):
+    """A file where the study makes a folder, or a folder (trailing /) where it writes a file."""
     out = tmp_path / "out"
-    (out / where).parent.mkdir(parents=True, exist_ok=True)
-    (out / where).write_text("not a folder")
-    rc, _, err = _run(["--solver", "ipopt", "--out", out], capsys)
-    _assert_refused(rc, err, str(out / where))
+    target = out / where.rstrip("/")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.mkdir() if where.endswith("/") else target.write_text("not a folder")
+    rc, _, err = _run(["--solver", "ipopt,scvx", "--out", out], capsys)
+    _assert_refused(rc, err, str(target))
+
+
+def test_a_bad_file_left_out_of_the_table_is_named(tmp_path):
+    from compare.cli import _all_cases
+
+    cases = tmp_path / "ipopt" / "cases"
+    cases.mkdir(parents=True)
+    (cases / "gl2_min-fuel.json").write_text("{")
+    said = []
+    assert _all_cases(tmp_path, "ipopt", [], None, said.append) == []
+    assert len(said) == 1 and str(cases / "gl2_min-fuel.json") in said[0] and "not valid JSON" in said[0]
 
 
 def test_debug_shows_the_traceback(tmp_path, no_solve):
@@ -249,11 +329,14 @@ def test_help_alone_prints_the_top_level_help(capsys):
 
 def _case_record():
     return {"method": "rk4", "objective": "min-fuel", "solver": "ipopt", "status": "Solve_Succeeded",
-            "success": True, "solution": {"X": [[1.0, 2.0]], "U": [[0.0]], "s": 5.0}}
+            "success": True, "problem": {"nodes": 3}, "m_final": 1.6, "eps_ol": 1e-3, "optim": True,
+            "iterations": 30, "solution": {"X": [[1.0] * 14] * 3, "U": [[0.0, 0.0, 1.0]] * 2, "s": 5.0}}
 
 
 def _ref_record():
-    return {"objective_name": "min-fuel", "objective": -1.6, "X": [[1.0]], "U": [[1.0]], "s": 4.9, "agreed": True}
+    return {"objective_name": "min-fuel", "objective": -1.6, "X": [[1.0] * 14] * 3, "U": [[1.0, 0.0, 0.0]] * 2,
+            "s": 4.9, "agreed": True, "agreement": {"objective_rgap": 1e-6, "state_distance": 1e-4},
+            "m_final": 1.6, "t_final": 4.9, "method": "dop853", "solver": "ipopt"}
 
 
 def _mutated(base, **changes):
@@ -287,6 +370,31 @@ STORED_CASES = [
     ("reference", _mutated(_ref_record, s="x"), "'s'"),
     ("reference", _mutated(_ref_record, objective=None), "'objective'"),
     ("reference", _mutated(_ref_record, agreed=KeyError), "missing keys agreed"),
+    # wrong types, non-finite numbers and wrong shapes inside an otherwise sound record
+    ("case", _mutated(_case_record, m_final="abc"), "'m_final' = 'abc'"),
+    ("case", _mutated(_case_record, eps_ol="x"), "'eps_ol'"),
+    ("case", _mutated(_case_record, eps_ol=math.nan), "'eps_ol' = nan"),
+    ("case", _mutated(_case_record, basin_objective_gap=math.inf), "'basin_objective_gap' = inf"),
+    ("case", _mutated(_case_record, success="yes"), "'success'"),
+    ("case", _mutated(_case_record, status=3), "'status'"),
+    ("case", _mutated(_case_record, optim="yes"), "'optim'"),
+    ("case", _mutated(_case_record, iterations="many"), "'iterations'"),
+    ("case", _mutated(_case_record, problem="x"), "'problem'"),
+    ("case", _mutated(_case_record, solution=KeyError), "without a 'solution'"),
+    ("case", _mutated(_case_record, solution__X=[[1.0] * 14] * 5), "shape (5, 14), not (3, 14)"),
+    ("case", _mutated(_case_record, solution__X=[1.0] * 14), "'solution.X' has shape (14,)"),
+    ("case", _mutated(_case_record, solution__U=[[1.0, 2.0]] * 2), "'solution.U' has shape (2, 2)"),
+    ("case", _mutated(_case_record, fingerprint="abc"), "'fingerprint'"),
+    ("case", _mutated(_case_record, fingerprint={"sha256": "x", "parts": [1]}), "'fingerprint'"),
+    ("reference", _mutated(_ref_record, X=[[1.0] * 14] * 3 + [[1.0] * 13]), "'X'"),
+    ("reference", _mutated(_ref_record, U=[1.0, 0.0, 0.0]), "'U' has shape (3,)"),
+    ("reference", _mutated(_ref_record, agreed="no"), "'agreed' = 'no'"),
+    ("reference", _mutated(_ref_record, m_final="abc"), "'m_final'"),
+    ("reference", _mutated(_ref_record, t_final=math.nan), "'t_final' = nan"),
+    ("reference", _mutated(_ref_record, agreement=KeyError), "missing keys agreement"),
+    ("reference", _mutated(_ref_record, agreement={"objective_rgap": None, "state_distance": 0.0}),
+     "agreement.objective_rgap"),
+    ("reference", _mutated(_ref_record, solutions="x"), "'solutions'"),
 ]
 
 
@@ -326,6 +434,7 @@ def _api_cases():
     import nlp
     from compare import solvers
     from ocp import load_problem
+    from ocp.problem import straight_line_guess
     from ocp.transcription import Transcription
 
     p = load_problem()
@@ -342,10 +451,51 @@ def _api_cases():
         (lambda: nlp.load_options(**{"phase1.enabled": "no"}), "phase1.enabled"),
         (lambda: nlp.load_options(**{"warm.mu_init": -1.0}), "warm.mu_init"),
         (lambda: nlp.load_options(**{"multistart.s": [True]}), "multistart.s"),
+        # wrong argument types and Problems changed in Python get the rules of the file
+        (lambda: Transcription(p, None), "method must be"),
+        (lambda: Transcription(p, 4), "method must be"),
+        (lambda: Transcription(None, "rk4"), "problem must be"),
+        (lambda: Transcription(p.to_dict(), "rk4"), "problem must be"),
+        (lambda: Transcription(dataclasses.replace(p, T_max=math.nan), "rk4"), "constraints.T_max"),
+        (lambda: Transcription(dataclasses.replace(p, s_max=math.inf), "rk4"), "constraints.s_max"),
+        (lambda: Transcription(dataclasses.replace(p, J_B="abc"), "rk4"), "vehicle.J_B"),
+        (lambda: Transcription(dataclasses.replace(p, m_dry=True), "rk4"), "vehicle.m_dry"),
+        (lambda: Transcription(dataclasses.replace(p, terminal_attitude="Vector"), "rk4"), "terminal_attitude"),
+        (lambda: Transcription(dataclasses.replace(p, nodes=500), "rk4"), "[3, 200]"),
+        (lambda: solvers.get("ipopt").solve(tr8(), guess={"X": 1}), "a guess is"),
+        (lambda: solvers.get("ipopt").solve(tr8(), guess=guess8(), options="fast"), "options must be a dict"),
+        (lambda: solvers.get("ipopt").solve(tr8(), guess=guess8(), options={"ipopt": {}}), "missing config"),
+        (lambda: solvers.get("ipopt").solve(tr8(), guess=guess8(), warm="no"), "warm must be True or False"),
+        (lambda: solvers.get("fatrop").solve(tr8(), guess=guess8(), warm=1), "warm must be True or False"),
+        (lambda: solvers.get("fatrop").load_options(tol=-1), "fatrop.tol"),
+        (lambda: solvers.get("pipeline").solve(tr8(), guess=guess8(), options=[]), "options must be a dict"),
+        (lambda: straight_line_guess(p, math.nan), "s must be"),
+        (lambda: straight_line_guess(p, 5.0, lateral_thrust=math.inf), "lateral_thrust"),
+        (lambda: nlp.load_options(**{"multistart.s": "4.0"}), "multistart.s"),
+        (lambda: nlp.load_options(**{"multistart.s": [1e9]}), "multistart.s[0]"),
+        (lambda: solvers.get(None), "unknown solver"),
     ]
 
 
-@pytest.mark.parametrize("i", range(12))
+def tr8():
+    import dataclasses
+
+    from ocp import load_problem
+    from ocp.transcription import Transcription
+
+    return Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4")
+
+
+def guess8():
+    import dataclasses
+
+    from ocp import load_problem
+    from ocp.problem import straight_line_guess
+
+    return straight_line_guess(dataclasses.replace(load_problem(), nodes=8), 5.0, lateral_thrust=0.1)[:3]
+
+
+@pytest.mark.parametrize("i", range(34))
 def test_bad_api_call_raises_naming_the_argument(i):
     call, must = _api_cases()[i]
     with pytest.raises(ValueError, match=re.escape(must)):
@@ -467,6 +617,8 @@ def test_plugin_command_validates_its_configs_first(tmp_path, capsys, no_plugin_
     (["divert", "--option", "ipopt:phase1.enabled=maybe"], "--option"),
     (["divert", "--option", "ipopt:phase1.enabled=\"no\""], "phase1.enabled"),
     (["divert", "--option", "nosolver:tol=1"], "--option"),
+    (["divert", "--option", "fatrop:tol=-1"], "fatrop.tol"),  # was silently dropped
+    (["divert", "--option", "fatrop:other.tol=1"], "other.tol"),
 ])
 def test_divert_overrides_are_checked_first(tmp_path, capsys, no_plugin_run, argv, must):
     rc, _, err = _run([*argv, "--out", tmp_path / "out"], capsys)
