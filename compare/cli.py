@@ -340,7 +340,6 @@ def _check_scheduler(args) -> None:
     """A named Dask scheduler must be an address (SCHEME://HOST:PORT or HOST:PORT) where something answers
     within SCHEDULER_TIMEOUT_S: Dask itself would wait 30 s per connection attempt, after the references'
     set-up, before failing with a message that does not say which setting named the address."""
-    import socket
     from urllib.parse import urlsplit
 
     scheduler = executor.from_args(args)["scheduler"]
@@ -356,12 +355,39 @@ def _check_scheduler(args) -> None:
     if u.scheme not in SCHEDULER_SCHEMES or not host or port is None or u.path not in ("", "/"):
         raise ConfigError(f"{where} {scheduler!r} is not a Dask scheduler address: expected "
                           f"{'|'.join(SCHEDULER_SCHEMES)}://HOST:PORT (e.g. tcp://127.0.0.1:8786)")
-    try:
-        socket.create_connection((host, port), timeout=SCHEDULER_TIMEOUT_S).close()
-    except OSError as exc:
-        why = exc.strerror or str(exc) or type(exc).__name__
+    why = _scheduler_answer(u.geturl() if "://" in scheduler else f"tcp://{scheduler}", SCHEDULER_TIMEOUT_S)
+    if why:
         raise ConfigError(f"{where} {scheduler}: no Dask scheduler answers there ({why}); start one "
-                          f"(`dask scheduler`) or leave the scheduler out for a local cluster") from None
+                          f"(`dask scheduler`) or leave the scheduler out for a local cluster")
+
+
+def _scheduler_answer(address: str, timeout: float) -> str | None:
+    """None if a Dask scheduler at `address` answers its identity call within `timeout` seconds, else
+    why not. A TCP connection alone proves nothing: some networks accept any connection."""
+    import asyncio
+
+    async def identity():
+        from distributed.comm import connect
+
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:  # Dask's connect gives up after `timeout` with the reason; the outer bound covers a silent server
+        reply = asyncio.run(asyncio.wait_for(identity(), 2 * timeout))
+    except (asyncio.TimeoutError, TimeoutError):
+        return f"no answer within {2 * timeout:g} s"
+    except OSError as exc:
+        text = " ".join((exc.strerror or str(exc) or type(exc).__name__).split())
+        return text.split(": ", 1)[-1][:160] if text.startswith("Timed out trying to connect") else text[:160]
+    except Exception:  # something answers, but not in the Dask protocol (garbage decodes to anything)
+        return "the server there does not speak the Dask protocol"
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        return f"the server there is not a Dask scheduler (identity: {str(reply)[:80]})"
+    return None
 
 
 # the options file of each solver module (for naming it in an error; the modules' own messages name the key)
