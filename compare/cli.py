@@ -227,7 +227,8 @@ def cmd_study(args, problem) -> int:
     ex = executor.from_args(args)
     say = _say(ex)
     say(f"cases run on: {executor.describe(ex['workers'], ex['scheduler'])}")
-    refs = _ensure_references(problem, reference_config()["solver"], args.out, ("min-fuel", "max-fuel"),
+    # only the objectives this run solves need their best-known minimizer
+    refs = _ensure_references(problem, reference_config()["solver"], args.out, objectives,
                               progress=say, workers=ex["workers"], scheduler=ex["scheduler"])
     all_records, all_rows = {}, {}
     for solver in names:
@@ -328,66 +329,34 @@ def _check_outputs(args) -> None:
             for f in files:
                 if f.is_dir():
                     raise IsADirectoryError(f"--out {out}: {f} is a folder where a result file goes")
-    if hasattr(args, "scheduler"):
-        _check_scheduler(args)
+    if hasattr(args, "workers"):  # a sweep command: its cluster is reachable before any work
+        ex = executor.from_args(args)
+        if ex["scheduler"]:
+            try:
+                _check_scheme(ex["scheduler"])
+                executor.check_scheduler(ex["scheduler"])
+            except ConfigError as exc:
+                if getattr(args, "scheduler", None) is not None:
+                    raise
+                # the address came from the config, not from a --scheduler the user typed: name the key
+                why = str(exc).removeprefix("--scheduler ")
+                raise ConfigError(f"{config_path('study.toml')}: config key 'executor.scheduler' = {why}") from None
 
 
-SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
-SCHEDULER_TIMEOUT_S = 3.0
+def _check_scheme(address: str) -> None:
+    """An address of a protocol Dask does not have (http://, a typo) is refused naming the address (the
+    reachability check leaves protocols other than tcp and tls to Dask, which fails only when the first
+    sweep starts, naming the scheme alone)."""
+    from distributed.comm.addressing import parse_address
+    from distributed.comm.registry import backends
 
-
-def _check_scheduler(args) -> None:
-    """A named Dask scheduler must be an address (SCHEME://HOST:PORT or HOST:PORT) where something answers
-    within SCHEDULER_TIMEOUT_S: Dask itself would wait 30 s per connection attempt, after the references'
-    set-up, before failing with a message that does not say which setting named the address."""
-    from urllib.parse import urlsplit
-
-    scheduler = executor.from_args(args)["scheduler"]
-    if not scheduler:
-        return
-    where = ("--scheduler" if getattr(args, "scheduler", None) is not None
-             else f"{config_path('study.toml')}: config key 'executor.scheduler' =")
-    u = urlsplit(scheduler if "://" in scheduler else f"tcp://{scheduler}")
     try:
-        host, port = u.hostname, u.port
-    except ValueError:  # a port that is not a number in [0, 65535]
-        host, port = None, None
-    if u.scheme not in SCHEDULER_SCHEMES or not host or port is None or u.path not in ("", "/"):
-        raise ConfigError(f"{where} {scheduler!r} is not a Dask scheduler address: expected "
-                          f"{'|'.join(SCHEDULER_SCHEMES)}://HOST:PORT (e.g. tcp://127.0.0.1:8786)")
-    why = _scheduler_answer(u.geturl() if "://" in scheduler else f"tcp://{scheduler}", SCHEDULER_TIMEOUT_S)
-    if why:
-        raise ConfigError(f"{where} {scheduler}: no Dask scheduler answers there ({why}); start one "
-                          f"(`dask scheduler`) or leave the scheduler out for a local cluster")
-
-
-def _scheduler_answer(address: str, timeout: float) -> str | None:
-    """None if a Dask scheduler at `address` answers its identity call within `timeout` seconds, else
-    why not. A TCP connection alone proves nothing: some networks accept any connection."""
-    import asyncio
-
-    async def identity():
-        from distributed.comm import connect
-
-        comm = await connect(address, timeout=timeout)
-        try:
-            await comm.write({"op": "identity", "reply": True})
-            return await comm.read()
-        finally:
-            comm.abort()
-
-    try:  # Dask's connect gives up after `timeout` with the reason; the outer bound covers a silent server
-        reply = asyncio.run(asyncio.wait_for(identity(), 2 * timeout))
-    except (asyncio.TimeoutError, TimeoutError):
-        return f"no answer within {2 * timeout:g} s"
-    except OSError as exc:
-        text = " ".join((exc.strerror or str(exc) or type(exc).__name__).split())
-        return text.split(": ", 1)[-1][:160] if text.startswith("Timed out trying to connect") else text[:160]
-    except Exception:  # something answers, but not in the Dask protocol (garbage decodes to anything)
-        return "the server there does not speak the Dask protocol"
-    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
-        return f"the server there is not a Dask scheduler (identity: {str(reply)[:80]})"
-    return None
+        proto, _ = parse_address(address)
+    except (ValueError, TypeError):
+        return  # malformed: check_scheduler says so
+    if proto not in backends:
+        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
+                          f"(no Dask protocol '{proto}'; known: {', '.join(sorted(backends))})")
 
 
 # the options file of each solver module (for naming it in an error; the modules' own messages name the key)
@@ -447,6 +416,7 @@ def _divert_configs(args) -> set:
 
     cfg = _named("divert.toml", load_divert)
     load_validation()
+    executor.load_settings()
     args._overrides = parse_overrides(getattr(args, "option", []) or [])
     return set(args.solver or cfg["solvers"]) | {cfg["limit"]["solver"]}
 
@@ -456,6 +426,7 @@ def _adversarial_configs(args) -> set:
 
     _named("adversarial.toml", adversary.load_config)
     load_validation()
+    executor.load_settings()
     return {"ipopt"}
 
 
@@ -464,6 +435,7 @@ def _analyze_configs(args) -> set:
 
     _named("analysis.toml", load_config)
     load_validation()
+    executor.load_settings()
     return {"ipopt", "scvx"} if args.solver == "both" else {args.solver}
 
 

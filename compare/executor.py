@@ -23,6 +23,7 @@ driver; a case whose worker died more often than Dask allows does too.
 """
 from __future__ import annotations
 
+import asyncio
 import os
 import sys
 import time
@@ -34,6 +35,7 @@ from typing import Any, Callable
 from ocp import interrupt
 from ocp.config import CONFIG_DIR, ConfigError, config_path, load_toml
 
+WORKERS_ENV = "TJUDGE_WORKERS"  # overrides [executor] workers; --workers overrides both
 THREAD_ENV = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                                 "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")}
 
@@ -82,6 +84,14 @@ def load_settings(path: str = "study.toml") -> dict:
         raise ConfigError(f"{file}: unknown config key 'executor.{sorted(unknown)[0]}'; known keys: "
                           "executor.scheduler, executor.workers")
     workers = d.get("workers", "auto")
+    env = os.environ.get(WORKERS_ENV)
+    if env is not None:  # a whole environment's default (a CI job, a test run), over the config's
+        try:
+            workers = "auto" if env.strip() == "auto" else int(env)
+        except ValueError:
+            raise ConfigError(f"environment variable {WORKERS_ENV} must be \"auto\" or an integer in [0, 1024], "
+                              f"got {env!r}") from None
+        file = f"{WORKERS_ENV} (environment)"
     if workers == "auto":
         workers = None
     elif isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= 1024:
@@ -274,7 +284,20 @@ def _cluster(workers: int | None):
 
     n = available_cores() if workers is None else workers
     return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                        silence_logs=logging.ERROR, env=dict(THREAD_ENV))
+                        silence_logs=logging.ERROR, env=dict(THREAD_ENV), preload=["compare.executor"],
+                        # the scheduler's HTTP endpoints (health, metrics) on a free port: no clash, no warning
+                        scheduler_kwargs={"dashboard_address": ":0"})
+
+
+def dask_setup(worker) -> None:
+    """Run by each local worker process as it starts (Dask preload): Ctrl-C at the terminal reaches the
+    whole process group, and it is the driver's to handle (cancel, shut the cluster down, one line);
+    a worker that took it too would die with a traceback of its own."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _run_dask(tasks, on_done, workers, scheduler) -> None:
@@ -282,7 +305,7 @@ def _run_dask(tasks, on_done, workers, scheduler) -> None:
 
     cluster = None if scheduler else _cluster(workers)
     try:
-        with Client(scheduler or cluster, set_as_default=False) as client:
+        with _client(scheduler or cluster) as client:
             bundle = client.scatter(config_bundle(), broadcast=True) if scheduler else config_bundle()
             by_future = {}
             for task in tasks:
@@ -307,6 +330,56 @@ def _run_dask(tasks, on_done, workers, scheduler) -> None:
     finally:
         if cluster is not None:
             cluster.close(timeout=10)
+
+
+CONNECT_TIMEOUT_S = 10
+
+
+def _client(target):
+    """A client of the local cluster, or of the scheduler at an address (checked first: a one-line error
+    when nothing answers there within CONNECT_TIMEOUT_S, instead of Dask's retries and tracebacks)."""
+    from distributed import Client
+
+    if not isinstance(target, str):
+        return Client(target, set_as_default=False)
+    check_scheduler(target)
+    return Client(target, set_as_default=False, timeout=CONNECT_TIMEOUT_S)
+
+
+def check_scheduler(address: str) -> None:
+    """Refuse an address that is malformed or where no TCP listener answers (tcp:// and tls:// addresses;
+    other protocols are left to Dask)."""
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        proto, loc = parse_address(address)
+        if proto not in ("tcp", "tls"):
+            return
+        host, port = parse_host_port(loc)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
+                          f"({_message(exc)})") from None
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise ConfigError(f"--scheduler {address}: no Dask scheduler answers there "
+                          f"({exc.strerror or _message(exc)})") from None
+    try:  # something listens: is it a Dask scheduler?
+        info = asyncio.run(asyncio.wait_for(_identity(address), CONNECT_TIMEOUT_S))
+    except Exception as exc:  # anything else that listens there fails in its own way
+        raise ConfigError(f"--scheduler {address}: what answers there is not a Dask scheduler "
+                          f"({type(exc).__name__}: {_message(exc)[:120]})") from None
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        raise ConfigError(f"--scheduler {address}: what answers there is not a Dask scheduler")
+
+
+async def _identity(address: str):
+    from distributed.core import rpc
+
+    async with rpc(address) as r:
+        return await r.identity()
 
 
 def _slug(text: str) -> str:

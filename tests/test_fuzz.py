@@ -191,7 +191,10 @@ def _assert_refused(rc, err, must):
 
 @pytest.mark.parametrize("name,section,key,value,must", CONFIG_CASES,
                          ids=[f"{c[0]}:{c[1]}.{c[2]}={c[3]}" for c in CONFIG_CASES])
-def test_bad_config_value_is_one_line_naming_the_key(tmp_path, capsys, no_solve, name, section, key, value, must):
+def test_bad_config_value_is_one_line_naming_the_key(tmp_path, capsys, monkeypatch, no_solve, name, section, key,
+                                                     value, must):
+    if section == "executor":  # the environment's worker count would stand in for the file's (see conftest)
+        monkeypatch.delenv("TJUDGE_WORKERS", raising=False)
     d = _configs(tmp_path / "cfg", [(name, section, key, value)])
     argv = ["--configs", d, "--out", tmp_path / "out"] + (["--solver", "scvx"] if name == "scvx.toml" else [])
     rc, _, err = _run(argv, capsys)
@@ -259,7 +262,7 @@ CLI_CASES = [
     (["--workers", "1e3"], "--workers"),
     (["reference", "--workers", "abc"], "--workers"),
     (["--scheduler", ""], "--scheduler needs a value"),
-    (["--scheduler", "nonsense"], "'nonsense' is not a Dask scheduler address"),
+    (["--scheduler", "nonsense"], "'nonsense': not a scheduler address"),
     (["--scheduler", "http://x:1"], "http://x:1"),
     (["--scheduler", "tcp://localhost:notaport"], "tcp://localhost:notaport"),
     (["--scheduler", "tcp://127.0.0.1:1"], "tcp://127.0.0.1:1: no Dask scheduler answers"),  # within 3 s

@@ -33,7 +33,7 @@ def _compare(*argv, workers="0", timeout=300):
 @pytest.fixture(scope="module")
 def reduced(tmp_path_factory):
     """(configs folder, results folder) of one finished reduced study with both rk4 and trapezoidal:
-    the references and two min-fuel cases."""
+    the min-fuel reference and two min-fuel cases."""
     base = tmp_path_factory.mktemp("reduced")
     cfg = _configs(base / "cfg", REDUCED)
     out = base / "out"
@@ -80,14 +80,14 @@ def test_split_study_gives_the_table_of_one_run(reduced, tmp_path):
 
 
 def test_stale_case_and_reference_are_recomputed_naming_what_changed(reduced, tmp_path):
-    """The problem changes (T_max): both references and the case say 'problem changed' and are solved
+    """The problem changes (T_max): the reference and the case say 'problem changed' and are solved
     again, and the new table and files record the new problem."""
     _, out = _copy(reduced, tmp_path)
     cfg = _configs(tmp_path / "cfg2", REDUCED + [("rocket.toml", "constraints", "T_max", "6.0")])
     rc, text, err = _compare("--configs", cfg, *ARGS, "--methods", "rk4", "--out", out)
     assert rc == 0, err
-    for obj in ("min-fuel", "max-fuel"):
-        assert f"stored reference {out / 'reference' / f'{obj}.json'} is stale (problem changed); recomputing" in text
+    ref = out / "reference" / "min-fuel.json"  # the study needs the references of its objectives only
+    assert f"stored reference {ref} is stale (problem changed); recomputing" in text
     assert f"stored case {out / CASE} is stale (problem, reference changed); recomputing" in text
     assert json.loads((out / "ipopt" / "table1.json").read_text())["meta"]["problem"]["T_max"] == 6.0
     assert json.loads((out / CASE).read_text())["problem"]["T_max"] == 6.0
