@@ -454,6 +454,9 @@ def run(args, problem) -> int:
     t0 = time.perf_counter()
     cfg = load_config()
     out: Path = args.out
+    if any(load_reference(args.results, o) is None for o in ("min-fuel", "max-fuel")):  # before any work
+        raise SystemExit(f"best-known minimizers missing under {args.results}/reference; run "
+                         "`python -m compare reference`")
     ex = executor.from_args(args)
     say = (lambda *_: None) if ex["quiet"] else print
     run_on = {"workers": ex["workers"], "scheduler": ex["scheduler"], "quiet": ex["quiet"]}
