@@ -333,7 +333,6 @@ def _check_outputs(args) -> None:
         ex = executor.from_args(args)
         if ex["scheduler"]:
             try:
-                _check_scheme(ex["scheduler"])
                 executor.check_scheduler(ex["scheduler"])
             except ConfigError as exc:
                 if getattr(args, "scheduler", None) is not None:
@@ -341,22 +340,6 @@ def _check_outputs(args) -> None:
                 # the address came from the config, not from a --scheduler the user typed: name the key
                 why = str(exc).removeprefix("--scheduler ")
                 raise ConfigError(f"{config_path('study.toml')}: config key 'executor.scheduler' = {why}") from None
-
-
-def _check_scheme(address: str) -> None:
-    """An address of a protocol Dask does not have (http://, a typo) is refused naming the address (the
-    reachability check leaves protocols other than tcp and tls to Dask, which fails only when the first
-    sweep starts, naming the scheme alone)."""
-    from distributed.comm.addressing import parse_address
-    from distributed.comm.registry import backends
-
-    try:
-        proto, _ = parse_address(address)
-    except (ValueError, TypeError):
-        return  # malformed: check_scheduler says so
-    if proto not in backends:
-        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
-                          f"(no Dask protocol '{proto}'; known: {', '.join(sorted(backends))})")
 
 
 # the options file of each solver module (for naming it in an error; the modules' own messages name the key)

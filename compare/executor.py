@@ -83,25 +83,28 @@ def load_settings(path: str = "study.toml") -> dict:
     if unknown:
         raise ConfigError(f"{file}: unknown config key 'executor.{sorted(unknown)[0]}'; known keys: "
                           "executor.scheduler, executor.workers")
-    workers = d.get("workers", "auto")
+    workers = _workers_value(d.get("workers", "auto"), f"{file}: config key 'executor.workers'")
     env = os.environ.get(WORKERS_ENV)
-    if env is not None:  # a whole environment's default (a CI job, a test run), over the config's
+    if env is not None:  # a whole environment's default (a CI job, a test run), over the config's (checked first)
         try:
-            workers = "auto" if env.strip() == "auto" else int(env)
+            env_value = "auto" if env.strip() == "auto" else int(env)
         except ValueError:
-            raise ConfigError(f"environment variable {WORKERS_ENV} must be \"auto\" or an integer in [0, 1024], "
-                              f"got {env!r}") from None
-        file = f"{WORKERS_ENV} (environment)"
-    if workers == "auto":
-        workers = None
-    elif isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= 1024:
-        raise ConfigError(f"{file}: config key 'executor.workers' must be \"auto\" or an integer in [0, 1024], "
-                          f"got {workers!r}")
+            env_value = env
+        workers = _workers_value(env_value, f"environment variable {WORKERS_ENV}")
     scheduler = d.get("scheduler", "")
     if not isinstance(scheduler, str):
         raise ConfigError(f"{file}: config key 'executor.scheduler' must be a string (an address such as "
                           f"\"tcp://host:8786\", or \"\" for a local cluster), got {scheduler!r}")
     return {"workers": workers, "scheduler": scheduler or None}
+
+
+def _workers_value(value, where: str):
+    """None for "auto", else the worker count; refused outside [0, 1024]."""
+    if value == "auto":
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1024:
+        raise ConfigError(f"{where} must be \"auto\" or an integer in [0, 1024], got {value!r}")
+    return value
 
 
 def _workers_arg(text: str) -> int:
@@ -353,10 +356,19 @@ def check_scheduler(address: str) -> None:
 
     from distributed.comm.addressing import parse_address, parse_host_port
 
+    from distributed.comm.registry import backends
+
     try:
         proto, loc = parse_address(address)
-        if proto not in ("tcp", "tls"):
-            return
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
+                          f"({_message(exc)})") from None
+    if proto not in backends:
+        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
+                          f"(no Dask protocol '{proto}'; known: {', '.join(sorted(backends))})")
+    if proto not in ("tcp", "tls"):
+        return
+    try:
         host, port = parse_host_port(loc)
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
@@ -368,9 +380,9 @@ def check_scheduler(address: str) -> None:
                           f"({exc.strerror or _message(exc)})") from None
     try:  # something listens: is it a Dask scheduler?
         info = asyncio.run(asyncio.wait_for(_identity(address), CONNECT_TIMEOUT_S))
-    except Exception as exc:  # anything else that listens there fails in its own way
-        raise ConfigError(f"--scheduler {address}: what answers there is not a Dask scheduler "
-                          f"({type(exc).__name__}: {_message(exc)[:120]})") from None
+    except Exception:  # anything else that listens there fails in its own way (garbage frame sizes, ...)
+        raise ConfigError(f"--scheduler {address}: something answers there but does not speak the Dask "
+                          f"protocol (not a Dask scheduler)") from None
     if not isinstance(info, dict) or info.get("type") != "Scheduler":
         raise ConfigError(f"--scheduler {address}: what answers there is not a Dask scheduler")
 
