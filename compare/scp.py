@@ -23,7 +23,7 @@ from ocp.problem import starting_set
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import provenance, reuse, solvers
+from . import executor, provenance, reuse, solvers
 from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
 from .provenance import is_failed, write_text
@@ -54,6 +54,14 @@ def case_setup(problem, variant, method, objective, max_iter):
 
 
 def run_case(problem, variant, method, objective, max_iter, out, vcfg) -> dict:
+    """One variants case judged against the Ipopt case stored under `out`."""
+    rec = solve_case(problem, variant, method, objective, max_iter)
+    rec.update(_against_ipopt(out, rec, vcfg))
+    return rec
+
+
+def solve_case(problem, variant, method, objective, max_iter) -> dict:
+    """Every start of the multi-start set under one variant (a sweep case: no file is read or written)."""
     S = solvers.get("scvx")
     o = S.load_options(algorithm=variant, max_iter=max_iter)
     tr = Transcription(problem, method, objective=objective)
@@ -74,7 +82,6 @@ def run_case(problem, variant, method, objective, max_iter, out, vcfg) -> dict:
            "runs": [{k: v for k, v in r.items() if k not in ("X", "U")} for r in runs],
            "best_X": best["X"] if best else None, "best_U": best["U"] if best else None,
            "options": o, "problem": problem.to_dict(), "versions": versions()}
-    rec.update(_against_ipopt(out, rec, vcfg))
     return rec
 
 
@@ -184,6 +191,7 @@ def add_arguments(p, csv) -> None:
     p.add_argument("--max-iter", type=int, default=300, help="iteration cap per start (default 300)")
     p.add_argument("--out", type=Path, default=Path("results"))
     p.add_argument("--force", action="store_true")
+    executor.add_arguments(p)
 
 
 def run(args, problem) -> int:
@@ -191,29 +199,44 @@ def run(args, problem) -> int:
         raise ValueError("--max-iter must be in [1, 100000]")
     vcfg = load_validation()
     t0 = time.perf_counter()
+    ex = executor.from_args(args)
     cases = [(v, m, o) for o in args.objectives for m in args.methods for v in args.variants]
-    for i, (v, m, o) in enumerate(cases, 1):
+    bar = executor.Progress(len(cases), "scp", quiet=ex["quiet"])
+    tasks, fps = [], {}
+    for v, m, o in cases:
         path = case_file(args.out, v, m, o)
         fp, legacy = case_setup(problem, v, m, o, args.max_iter)
-        stored = None if args.force else reuse.stored(path, fp, legacy)
+        stored = None if args.force else reuse.stored(path, fp, legacy, bar.note)
         if stored is not None:
             rec, changed = rejudge_against_ipopt(args.out, stored, vcfg)
             if changed:  # Ipopt's case (or the same-point tolerances) changed since: only the columns move
                 _write_json(path, rec)
-                print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}; 'same as Ipopt' judged again against "
-                      f"the current Ipopt case: {stored.get('same_as_ipopt')} -> {rec['same_as_ipopt']}", flush=True)
+                bar.step(f"{v} {m} {o}: reused {path}; 'same as Ipopt' judged again against the current "
+                         f"Ipopt case: {stored.get('same_as_ipopt')} -> {rec['same_as_ipopt']}")
             else:
-                print(f"[{i}/{len(cases)}] {v} {m} {o}: reused {path}", flush=True)
+                bar.step(f"{v} {m} {o}: reused {path}")
             continue
-        t1 = time.perf_counter()
-        rec = run_case(problem, v, m, o, args.max_iter, args.out, vcfg)
-        rec["fingerprint"] = fp
-        _write_json(path, rec)
-        done = time.perf_counter() - t0
-        print(f"[{i}/{len(cases)}] {v} {m} {o}: {rec['converged']}/{rec['starts']} converged, median "
-              f"{rec['median_iterations']:g} iterations, same as Ipopt {rec['same_as_ipopt']} "
-              f"({time.perf_counter() - t1:.0f} s; elapsed {done:.0f} s, about {done / i * (len(cases) - i):.0f} s left)",
-              flush=True)
+        fps[(v, m, o)] = fp
+        tasks.append(executor.Task((v, m, o), solve_case, (problem, v, m, o, args.max_iter), label=f"{v} {m} {o}"))
+
+    def done(task, rec):
+        v, m, o = task.key
+        if isinstance(rec, executor.Failure):
+            rec = {"variant": v, "method": m, "objective": o, "max_iter": args.max_iter, "status": rec.status,
+                   "traceback": rec.traceback}
+            bar.step(f"{v} {m} {o}: {rec['status'][:120]}")
+        else:
+            rec.update(_against_ipopt(args.out, rec, vcfg))  # in the driver: the Ipopt cases live here
+            bar.step(f"{v} {m} {o}: {rec['converged']}/{rec['starts']} converged, median "
+                     f"{rec['median_iterations']:g} iterations, same as Ipopt {rec['same_as_ipopt']}")
+        rec["fingerprint"] = fps[task.key]
+        rec["executor"] = executor.describe(ex["workers"], ex["scheduler"])  # wall times beside other cases
+        _write_json(case_file(args.out, v, m, o), rec)
+
+    try:
+        executor.run(tasks, done, workers=ex["workers"], scheduler=ex["scheduler"])
+    finally:
+        bar.close()
     records = _table_records(args.out, problem, args.max_iter, vcfg)
     md = markdown(records, args.max_iter)
     base = Path(args.out) / "scvx" / "variants"
