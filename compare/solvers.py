@@ -15,6 +15,7 @@ REGISTRY = {
     "ipopt": "nlp.solver:IPOPT",
     "scvx": "scvx.solver:SCVX",
     "scvx-so": "scvx.solver:SCVX_SECOND_ORDER",
+    "scvx-aug": "scvx.solver:SCVX_AUGMENTED",
     "ptr": "scvx.solver:PTR",
     "fatrop": "nlp.fatrop:FATROP",
     "pipeline": "compare.pipeline:PIPELINE",

@@ -23,7 +23,8 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 def _structure_key(o: dict) -> tuple:
     scales = tuple(o[k] for k in ("scale_m", "scale_r", "scale_v", "scale_q", "scale_omega", "scale_thrust", "scale_s"))
-    return (o["backend"], o["tr_norm"], scales, o["algorithm"] != "scvx", o["hessian_repair"] == "global-clip")
+    return (o["backend"], o["tr_norm"], scales, o["algorithm"] != "scvx",
+            o["algorithm"] == "second-order" and o["hessian_repair"] == "global-clip", o["algorithm"] == "augmented")
 
 
 def subproblem_for(transcription, options: dict):

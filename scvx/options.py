@@ -24,6 +24,10 @@ KEYS = {
     "hessian_repair": "algorithm.hessian_repair",
     "sigma_increase": "algorithm.shift_increase",
     "delta0": "algorithm.delta0",
+    "active_tol": "algorithm.active_tol",
+    "aug_increase": "algorithm.augment_increase",
+    "aug_sigma_max": "algorithm.augment_sigma_max",
+    "aug_rho_grow": "algorithm.augment_rho_grow",
     "vc_tol": "penalty.vc_tol",
     "worse_streak": "penalty.worse_streak",
     "backend": "subproblem.backend",
@@ -64,7 +68,7 @@ KEYS = {
 }
 TOML_TO_FLAT = {v: k for k, v in KEYS.items()}
 TR_NORMS = ("inf", "2")
-ALGORITHMS = ("scvx", "ptr", "second-order")
+ALGORITHMS = ("scvx", "ptr", "second-order", "augmented")
 BACKENDS = ("direct", "cvxpy")
 
 
@@ -133,6 +137,10 @@ def validate(data: dict) -> dict:
     o["hessian_repair"] = choice(data, "algorithm.hessian_repair", ("clip", "shift", "global-clip"))
     o["sigma_increase"] = number(data, "algorithm.shift_increase", 1.0, lo_open=True)
     o["delta0"] = number(data, "algorithm.delta0", **pos)
+    o["active_tol"] = number(data, "algorithm.active_tol", **pos)
+    o["aug_increase"] = number(data, "algorithm.augment_increase", 1.0, 1e3, lo_open=True)
+    o["aug_sigma_max"] = number(data, "algorithm.augment_sigma_max", 1.0, 1e16)
+    o["aug_rho_grow"] = number(data, "algorithm.augment_rho_grow", 0.0, 1.0, lo_open=True)
     o["backend"] = choice(data, "subproblem.backend", BACKENDS)
     if o["algorithm"] != "scvx" and o["backend"] != "direct":
         raise ConfigError(f"config key 'subproblem.backend' must be 'direct' for algorithm.variant = "

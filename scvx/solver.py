@@ -81,6 +81,7 @@ class IterationRecord:
     curvature: float | None = None        # 1/2 dz^T H dz of the step (second-order, PTR)
     sigma: float | None = None            # second-order: augmentation weight (-1: blocks clipped instead)
     delta: float | None = None            # second-order: shift of the Hessian
+    correction: bool | None = None        # augmented: the step is the second-order correction
     linearize_ms: float | None = None
     clarabel_ms: float | None = None
     solve_call_ms: float | None = None
@@ -100,6 +101,11 @@ class IterationState:
     J: float = 0.0                # penalized cost at z under lam
     y: np.ndarray | None = None   # dynamics multipliers (second-order model)
     mu: dict = field(default_factory=dict)  # T_min multipliers and row scales by site (second-order model)
+    active: dict = field(default_factory=dict)  # augmented: predicted-active T_min rows, site -> row scale
+    cones: dict = field(default_factory=dict)   # augmented: predicted-active cones, ConeSite index -> mu
+    cone_sites: list = field(default_factory=list)  # augmented: the subproblem's ConeSites
+    kappa: float = 0.0            # augmented: l1 weight on cone violations in the merit
+    sigma_model: float = 0.0      # augmented: the last sigma of the model (not in the merit)
     increases: int = 0
     worse_streak: int = 0
     failures: int = 0
@@ -122,6 +128,11 @@ class Candidate:
     actual: float
     rho: float
     duals: np.ndarray | None
+    lin: np.ndarray | None = None  # the linearized dynamics rows at the candidate (-nu)
+    tangent: dict | None = None    # augmented: the tangent rows of the subproblem (ConeSite index -> (grad, rhs))
+    jdz: np.ndarray | None = None  # augmented: J dz of the step
+    z_ref: np.ndarray | None = None  # the reference the step was taken from
+    newton: bool = False           # augmented: the step came from the Newton-mode model
 
 
 def _inf_norm(v):
@@ -142,9 +153,21 @@ def _lift_thrust(t, z):
     return z, int(np.count_nonzero(low))
 
 
-def _cost(L, lam, z, g, sigma=0.0):
-    """The merit function: f + sum lam_i |g_i| (+ 1/2 sigma ||g||^2 under the second-order model)."""
-    return L.objective(z) + float(lam @ np.abs(g)) + 0.5 * sigma * float(g @ g)
+def _cost(L, lam, z, g, sigma=0.0, st=None):
+    """The merit function: f + sum lam_i |g_i| (+ 1/2 sigma ||g||^2 under the second-order models).
+
+    Augmented (st given): + kappa sum max(0, phi) over every cone (a tangent half-space lets a step
+    leave a cone by O(dz^2))."""
+    J = L.objective(z) + float(lam @ np.abs(g)) + 0.5 * sigma * float(g @ g)
+    if st is not None and st.cone_sites:
+        zf = z[L.free]
+        phis = np.array([c.phi(zf) for c in st.cone_sites])
+        J += st.kappa * float(np.sum(np.maximum(phis, 0.0)))
+    return J
+
+
+def _merit(L, st, z, g):
+    return _cost(L, st.lam, z, g, st.sigma, st if st.cone_sites else None)
 
 
 # --- the steps ------------------------------------------------------------------------------------------
@@ -164,7 +187,10 @@ def _start(t, L, guess, o):
     st = IterationState(z=z, g=g, blocks=L.lin.jacobian_blocks(z), lam=L.penalty_rows(o), eta=o["eta0"])
     st.lin_s = time.perf_counter() - t_lin
     st.sigma = o["sigma"] if o["algorithm"] == "second-order" else 0.0
-    st.J = _cost(L, st.lam, z, g, st.sigma)
+    if o["algorithm"] == "augmented":
+        st.cone_sites = L.cone_sites
+        st.kappa = float(np.max(st.lam))
+    st.J = _merit(L, st, z, g)
     if o["algorithm"] == "ptr":
         st.eta = o["ptr_radius"]
     return st, desc
@@ -185,7 +211,7 @@ def _dense(L, blocks, Hf) -> np.ndarray:
     return full
 
 
-def _convexified_hessian(L, st, vals, o, rec):
+def _convexified_hessian(L, st, vals, o, rec, H=None):
     """P's blocks: B_k = H_k + sigma J_k^T J_k (H_k the exact Lagrangian Hessian of interval k, T_min
     curvature included), made positive semidefinite by `hessian_repair`:
 
@@ -200,12 +226,13 @@ def _convexified_hessian(L, st, vals, o, rec):
     the merit function (`_cost`): it leaves the step unchanged where no virtual control is needed.
     """
     z = st.z
-    y = st.y if st.y is not None else np.zeros(L.n_dyn)
-    H = L.hessian.blocks_at(z, y)
     sigma = o["sigma"]
-    for k, (mu, alpha) in st.mu.items():
-        loc = L.thrust_columns[k]
-        H[k][np.ix_(loc, loc)] += thrust_min_curvature(z[L.lin.blocks[k].cols[loc]], mu, alpha)
+    if H is None:  # (the augmented model hands in the blocks it already has)
+        y = st.y if st.y is not None else np.zeros(L.n_dyn)
+        H = L.hessian.blocks_at(z, y)
+        for k, (mu, alpha) in st.mu.items():
+            loc = L.thrust_columns[k]
+            H[k][np.ix_(loc, loc)] += thrust_min_curvature(z[L.lin.blocks[k].cols[loc]], mu, alpha)
     Hf = L.hessian.objective_at(z)
     B = [Hk + sigma * (J.T @ J) for Hk, J in zip(H, vals["J"])]
     nf = L.n_free
@@ -237,6 +264,94 @@ def _convexified_hessian(L, st, vals, o, rec):
     return B, Hf, (delta / L.scale_free ** 2 if delta else np.zeros(nf)), extra_q
 
 
+def _is_definite(M) -> bool:
+    try:
+        np.linalg.cholesky(M)
+        return True
+    except np.linalg.LinAlgError:
+        return False
+
+
+def _augmented_hessian(L, st, vals, o, rec):
+    """P's blocks for the augmented model, or the second-order model's where it has none.
+
+    Newton mode: B_k = H_k + sigma (J_k^T J_k + A_k^T A_k), H_k the exact Hessian of the Lagrangian of
+    interval k: the dynamics (multipliers y), the predicted-active T_min rows and the predicted-active
+    cones (multipliers above active_tol), A_k the gradients of those active rows. The active cones are
+    modelled as in SQP: their tangent half-space (and the cone itself, shifted out by an O(eta^2)
+    margin), with mu * Hessian(phi) in P, since the exact cone would add its curvature a second time.
+
+    At a minimizer satisfying the second-order conditions H is positive definite on the null space of
+    the dynamics and active rows (measured at Ipopt's rk4 max-fuel and min-fuel answers; the Hessian of
+    the nonconvex rows alone is negative definite there, the active cones make it definite), so
+    H + sigma (J^T J + A^T A) is definite for sigma large enough (Finsler): sigma starts at a quarter of
+    the previous one (never below `sigma`) and is multiplied by augment_increase until the assembled
+    free-variable matrix, shifted by delta0 times H's largest diagonal entry (flat directions), has a
+    Cholesky factor. Nothing is clipped. The dynamics term is 1/2 sigma ||J dz + g||^2 = 1/2 sigma
+    ||nu||^2, matched in the merit by 1/2 sigma ||g||^2; the active rows' term is 1/2 sigma ||A dz||^2,
+    a regularizer left out of the model's value: zero at a fixed point, so the answer is not biased
+    towards a wrongly predicted row, and O(dz^2) near the answer, where the active rows' values are.
+    Where a step keeps the active rows the model is the exact second-order one: the SQP (Newton) step.
+
+    Past augment_sigma_max (no definite model: a wrong active set, or far from a minimizer) this
+    iteration takes the second-order model (`_convexified_hessian`: sigma, blocks clipped)."""
+    z, t = st.z, L.t
+    y = st.y if st.y is not None else np.zeros(L.n_dyn)
+    H = L.hessian.blocks_at(z, y)
+    for k, (mu, alpha) in st.mu.items():
+        loc = L.thrust_columns[k]
+        H[k][np.ix_(loc, loc)] += thrust_min_curvature(z[L.lin.blocks[k].cols[loc]], mu, alpha)
+    Hf = L.hessian.objective_at(z)
+    H_base = [Hk.copy() for Hk in H]
+    G = [J.T @ J for J in vals["J"]]
+    extra = np.zeros(L.n_free)
+    for b, J in zip(L.lin.blocks, vals["J"]):
+        extra[b.cols_free] += J.T @ st.g[b.rows]
+    rows = []  # (free positions, gradient) of each active inequality row
+    for k, alpha in st.active.items():
+        loc = L.thrust_columns[k]
+        a = -alpha * vals["thrust_dir"][k]
+        G[k][np.ix_(loc, loc)] += np.outer(a, a)
+        rows.append((L.lin.blocks[k].cols_free[loc], a))
+    zf = z[L.free]
+    tangent = {}
+    for i, mu in st.cones.items():
+        c = st.cone_sites[i]
+        # the exact cone stays, shifted out by twice the most the tangent plane departs from it inside
+        # the trust region (1/2 |A_m|^2 / |r| |dv|^2): it never cuts a step that keeps the tangent row
+        # and the model's curvature, and it bounds what a step can lose on the cone (O(eta^2))
+        rad2 = float(np.sum((st.eta * L.scale_free[c.cols]) ** 2))
+        shift = c.curvature_bound(zf) * rad2
+        if not np.isfinite(shift):  # at the cone's apex: no tangent plane, the cone stays exact
+            continue
+        kb, loc = L.cone_block[i]
+        gr, phi = c.grad(zf), c.phi(zf)
+        H[kb][np.ix_(loc, loc)] += mu * c.hess(zf)
+        G[kb][np.ix_(loc, loc)] += np.outer(gr, gr)
+        tangent[i] = (gr, float(gr @ zf[c.cols]) - phi, shift)
+        rows.append((c.cols, gr))
+    full_H = _dense(L, H, Hf)
+    full_G = _dense(L, G, None)
+    D = 1.0 / L.scale_free ** 2
+    delta = o["delta0"] * max(1.0, float(np.max(np.abs(np.diag(full_H)))))
+    sigma = max(o["sigma"], st.sigma_model / o["aug_increase"] ** 2)
+    while not _is_definite(full_H + sigma * full_G + np.diag(delta * D)):
+        sigma *= o["aug_increase"]
+        if sigma > o["aug_sigma_max"]:
+            break
+    if sigma > o["aug_sigma_max"]:  # no definite model for this active set: the second-order model
+        st.sigma_model, st.sigma = o["aug_sigma_max"], o["sigma"]
+        vals["cone_tangent"], vals["active_rows"] = {}, []
+        B, Hf, diag, extra_q = _convexified_hessian(L, st, vals, o, rec, H_base)
+        rec.delta = -1.0
+        return B, Hf, diag, extra_q, o["sigma"]
+    vals["cone_tangent"], vals["active_rows"], vals["newton"] = tangent, rows, True
+    st.cones = {i: st.cones[i] for i in tangent}
+    st.sigma_model = st.sigma = sigma
+    rec.sigma, rec.delta = sigma, delta
+    return [Hk + sigma * Gk for Hk, Gk in zip(H, G)], Hf, delta * D, sigma * extra, sigma
+
+
 def _curvature_values(L, st, vals, o, rec) -> dict:
     """q, P blocks and diagonal of the model's quadratic part at the reference (variants with one)."""
     zf = st.z[L.free]
@@ -244,6 +359,10 @@ def _curvature_values(L, st, vals, o, rec) -> dict:
     blocks, H_obj, diag, extra_q = [None] * len(L.lin.blocks), None, np.zeros(L.n_free), np.zeros(L.n_free)
     if o["algorithm"] == "second-order":
         blocks, H_obj, diag, extra_q = _convexified_hessian(L, st, vals, o, rec)
+    elif o["algorithm"] == "augmented":
+        blocks, H_obj, diag, extra_q, rec.sigma = _augmented_hessian(L, st, vals, o, rec)
+        st.J = _merit(L, st, st.z, st.g)  # the merit follows the model's sigma
+
     elif o["algorithm"] == "ptr":
         diag = 2.0 * o["ptr_weight"] / L.scale_free ** 2
     # q = grad - P zbar (+ sigma J^T g) on the free variables, P applied block by block
@@ -279,6 +398,8 @@ def _quadratic(vals, dzf, L) -> float:
     for b, J in zip(L.lin.blocks, vals["J"]):  # the sigma part is virtual control, counted in vc
         Jd = J @ dzf[b.cols_free]
         q -= 0.5 * vals["sigma"] * float(Jd @ Jd)
+    for cols, a in vals.get("active_rows", ()):  # augmented: counted with the active rows in vc
+        q -= 0.5 * vals["sigma"] * float(a @ dzf[cols]) ** 2
     if vals["H_objective"] is not None:
         d = dzf[L.pos_free[L.hessian.objective_cols]]
         q += 0.5 * float(d @ vals["H_objective"] @ d)
@@ -326,7 +447,7 @@ def _evaluate_candidate(L, st, r, vals, o, rec) -> Candidate:
     f_ref = L.objective(st.z)
     f_model = f_ref + float(L.gradient(st.z) @ dz) + quad if not L.linear_objective else L.objective(zc) + quad
     g_c = L.lin.residual(zc)
-    J_c = _cost(L, st.lam, zc, g_c, st.sigma)
+    J_c = _merit(L, st, zc, g_c)
     st.lin_s += time.perf_counter() - t_lin
     predicted = st.J - (f_model + vc)
     actual = st.J - J_c
@@ -338,7 +459,46 @@ def _evaluate_candidate(L, st, r, vals, o, rec) -> Candidate:
     rec.predicted, rec.actual, rec.rho, rec.defect_inf_candidate = predicted, actual, rho, _inf_norm(g_c)
     rec.curvature = quad if L.curvature else None
     return Candidate(z=zc, g=g_c, J=J_c, model=f_model + vc, vc_inf=vc_inf, predicted=predicted, actual=actual,
-                     rho=rho, duals=r.duals)
+                     rho=rho, duals=r.duals, lin=lin, tangent=vals.get("cone_tangent"), jdz=lin - st.g, z_ref=st.z,
+                     newton=bool(vals.get("newton")))
+
+
+def _second_order_correction(L, sub, st, vals, c, o, rec) -> Candidate:
+    """Newton mode, a step the merit rates below rho2 (Maratos: the l1 merit sees the O(dz^2) defect
+    and cone loss a Lagrangian model does not): solve once more at the same reference with the
+    linearized rows shifted by what the step left over, g(z + dz) - (J dz + g) for the dynamics and
+    phi(z + dz) - (its tangent row) for the active cones, so the corrected step meets them to O(dz^3).
+    It is kept, judged against the first step's predicted reduction, when its rho is higher."""
+    zc, zf_c = c.z, c.z[L.free]
+    vals2 = dict(vals)
+    vals2["c"] = [cc + (c.g[b.rows] - c.lin[b.rows]) for b, cc in zip(L.lin.blocks, vals["c"])]
+    tangent = {}
+    for i, (gr, rhs, shift) in vals["cone_tangent"].items():
+        cs = st.cone_sites[i]
+        tangent[i] = (gr, rhs - (cs.phi(zf_c) - (float(gr @ zf_c[cs.cols]) - rhs)), shift)
+    vals2["cone_tangent"] = tangent
+    if not all_finite(vals2):
+        return c
+    keep = dataclasses.replace(rec)
+    r2 = _solve_subproblem(sub, vals2, o, st, rec)
+    if r2 is None or not r2.ok:
+        _restore(rec, keep)
+        return c
+    c2 = _evaluate_candidate(L, st, r2, vals2, o, rec)
+    rho2 = c2.actual / c.predicted if c.predicted > 0 else -np.inf
+    if not rho2 > c.rho:
+        _restore(rec, keep)
+        return c
+    c2.predicted, c2.rho = c.predicted, rho2
+    c2.lin = c2.lin - np.concatenate([c.g[b.rows] - c.lin[b.rows] for b in L.lin.blocks])  # J dz + g
+    c2.jdz = c2.lin - st.g
+    rec.predicted, rec.rho, rec.correction = c.predicted, rho2, True
+    return c2
+
+
+def _restore(rec, keep):
+    for f in dataclasses.fields(rec):
+        setattr(rec, f.name, getattr(keep, f.name))
 
 
 def _converged(st, c, o, rec) -> bool:
@@ -387,6 +547,46 @@ def _take_multipliers(L, sub, st, c):
             st.mu[k] = (mu, alpha)
 
 
+def _take_augmented_multipliers(L, sub, st, c, o):
+    """The NLP multipliers the augmented subproblem's solution implies, and the predicted active set.
+
+    The subproblem's stationarity holds sigma A^T (A dz + c) beside Clarabel's A^T duals, so the
+    multipliers of the rows themselves are the duals plus sigma times the linearized row at the solution:
+    y = y_dual + sigma (J dz + g) for the dynamics, mu = mu_dual + sigma alpha (T_min - e.u) for an active
+    T_min row (max 0). A T_min row is predicted active when its mu exceeds active_tol."""
+    if c.duals is None:
+        return
+    sig = st.sigma
+    st.y = c.duals[: L.n_dyn] + sig * c.lin
+    st.mu, active = {}, {}
+    T_min = L.t.problem.T_min
+    for k, row, ucomp, coef in sub.thrust_rows():
+        a = np.zeros(NU)
+        a[ucomp[ucomp >= 0]] = coef[ucomp >= 0]  # the row a.u <= -alpha T_min, a = -alpha e
+        alpha = float(np.linalg.norm(a))
+        if alpha == 0.0:
+            continue
+        u = st.z[L.t.ix_U + k * NU: L.t.ix_U + (k + 1) * NU]
+        mu = float(c.duals[row])
+        if k in st.active and c.newton:  # Newton mode: the row's regularizer sigma (a.du)^2
+            mu += sig * float(a @ (u - c.z_ref[L.t.ix_U + k * NU: L.t.ix_U + (k + 1) * NU]))
+        if mu > 0.0 and np.linalg.norm(u) > 0.0:
+            st.mu[k] = (mu, alpha)
+        if mu > o["active_tol"]:
+            active[k] = alpha
+    st.active = active
+    zf, cones = st.z[L.free], {}
+    for i, cs in enumerate(st.cone_sites):
+        if i in (c.tangent or {}):  # the tangent row's dual, plus sigma times the row
+            gr, _, _ = c.tangent[i]
+            mu = float(c.duals[cs.row_tan]) + sig * float(gr @ (zf[cs.cols] - c.z_ref[L.free][cs.cols]))
+        else:              # the exact cone's dual: its first entry is phi's multiplier
+            mu = float(c.duals[cs.row_soc])
+        if mu > o["active_tol"]:
+            cones[i] = mu
+    st.cones = cones
+
+
 def _accept_or_reject(L, sub, st, c, o) -> bool:
     # From a reference outside the convex constraints J is blind to that violation: the first solved
     # step (which restores them) is taken whatever its rho. PTR takes every solved step.
@@ -399,15 +599,20 @@ def _accept_or_reject(L, sub, st, c, o) -> bool:
         _move(st, c, o, L)
         if o["algorithm"] == "second-order":
             _take_multipliers(L, sub, st, c)
+        elif o["algorithm"] == "augmented":
+            _take_augmented_multipliers(L, sub, st, c, o)
     return accept
 
 
-def _update_radius(st, c, o):
+def _update_radius(st, c, o, rec=None):
     if o["algorithm"] == "ptr":
         return
     if c.rho < o["rho1"]:
         st.eta *= o["shrink"]
     elif c.rho >= o["rho2"]:
+        st.eta = min(st.eta * o["grow"], o["eta_max"])
+    elif c.newton and c.rho >= o["aug_rho_grow"] and rec is not None and rec.step >= 0.99 * rec.radius:
+        # a Newton step the region cut short, and a fair model: let the next one be longer
         st.eta = min(st.eta * o["grow"], o["eta_max"])
 
 
@@ -419,7 +624,7 @@ def _penalty_safeguard(L, st, c, accept, rec, o):
     if (chose_nu or stuck or st.worse_streak >= o["worse_streak"]) and st.increases < o["lam_max_increases"]:
         st.increases, st.worse_streak = st.increases + 1, 0
         st.lam = st.lam * o["lam_increase"]
-        st.J = _cost(L, st.lam, st.z, st.g, st.sigma)  # the same point under the new penalty
+        st.J = _merit(L, st, st.z, st.g)  # the same point under the new penalty
         st.eta = max(st.eta, o["eta0"]) if stuck else st.eta
 
 
@@ -481,11 +686,13 @@ def _solve_from(transcription, guess, o) -> Solution:
             continue
         st.failures = 0
         c = _evaluate_candidate(L, st, r, vals, o, rec)
+        if vals.get("newton") and c.rho < o["rho2"]:
+            c = _second_order_correction(L, sub, st, vals, c, o, rec)
         if _converged(st, c, o, rec):
             st.status = "converged"
             break
         accept = _accept_or_reject(L, sub, st, c, o)
-        _update_radius(st, c, o)
+        _update_radius(st, c, o, rec)
         _penalty_safeguard(L, st, c, accept, rec, o)
         rec.accepted, rec.radius_next = accept, st.eta
         rec.lambda_scale = o["lam_increase"] ** st.increases
@@ -535,4 +742,5 @@ class ScvxSolver:
 
 SCVX = ScvxSolver()
 SCVX_SECOND_ORDER = ScvxSolver("scvx-so", "SCvx (2nd order)", "second-order")
+SCVX_AUGMENTED = ScvxSolver("scvx-aug", "SCvx (augmented)", "augmented")
 PTR = ScvxSolver("ptr", "PTR", "ptr")

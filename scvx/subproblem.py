@@ -99,7 +99,10 @@ class Layout:
         self.grad_free = grad[self.free]
         # the second-order model and PTR's proximal term add a quadratic objective to the subproblem
         self.curvature = options["algorithm"] != "scvx"
-        self.dense_curvature = self.curvature and options["hessian_repair"] == "global-clip"
+        # the augmented model switches predicted-active cones to tangent half-spaces (scvx.conic.ConeSite)
+        self.augmented = options["algorithm"] == "augmented"
+        self.cone_sites, self.cone_block = [], []  # filled by the augmented subproblem
+        self.dense_curvature = options["algorithm"] == "second-order" and options["hessian_repair"] == "global-clip"
         # the column sets of P's dense blocks: one per interval block, or one over all free variables
         self.curvature_sets = [b.cols_free for b in self.lin.blocks]
         if self.dense_curvature:
@@ -199,12 +202,13 @@ INFEASIBLE = ("infeasible", "infeasible_inaccurate", "PrimalInfeasible", "Almost
 class SubResult:
     """One convex solve: z (None on failure), ||nu||_1, status, ok, Clarabel's own solve time, the wall
     time spent inside Clarabel (data update + solve), and the whole solve call (CVXPY included)."""
-    __slots__ = ("z", "nu_l1", "status", "ok", "clarabel_s", "inside_s", "call_s", "duals")
+    __slots__ = ("z", "nu_l1", "status", "ok", "clarabel_s", "inside_s", "call_s", "duals", "x")
 
     def __init__(self, z, nu_l1, status, ok, clarabel_s, inside_s, call_s):
         self.z, self.nu_l1, self.status, self.ok = z, nu_l1, status, ok
         self.clarabel_s, self.inside_s, self.call_s = clarabel_s, inside_s, call_s
         self.duals = None  # Clarabel's dual vector (direct back-end), for the second-order model
+        self.x = None      # Clarabel's primal vector (direct back-end)
 
     @property
     def infeasible(self) -> bool:
