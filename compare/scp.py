@@ -28,8 +28,8 @@ from .validate import load_validation, relative_gap, same_point, state_distance
 from .provenance import is_failed, read_json, write_text
 
 COMMAND = "scp"
-HELP = "the SCP variants (scvx, ptr, second-order) side by side: converged starts, iterations, time, same point as Ipopt"
-VARIANTS = ("scvx", "ptr", "second-order")
+HELP = "the SCP variants (scvx, ptr, second-order, augmented) side by side: converged starts, iterations, time, same point as Ipopt"
+VARIANTS = ("scvx", "ptr", "second-order", "augmented")
 
 
 def case_file(out: Path, variant: str, method: str, objective: str) -> Path:

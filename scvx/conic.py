@@ -45,10 +45,11 @@ class ConeSite:
     cone out by an O(eta^2) margin and puts mu * Hessian(phi) into P: the SQP subproblem, where the exact
     cone would add its curvature a second time."""
 
-    def __init__(self, name, k, cols, b_m, A_m, b_n, a_n, c_n, c_0, row_n, row_soc, row_tan, ids_tan):
+    def __init__(self, name, k, cols, b_m, A_m, b_n, a_n, c_n, c_0, row_n, row_soc, row_tan, ids_tan, ids_rev):
         self.name, self.k, self.cols = name, k, cols
         self.b_m, self.A_m, self.b_n, self.a_n, self.scale = b_m, A_m, b_n, a_n, c_0 / c_n
         self.row_n, self.row_soc, self.row_tan, self.ids_tan = row_n, row_soc, row_tan, ids_tan
+        self.row_rev, self.ids_rev = row_tan + 1, ids_rev  # the reverse row: the tangent row as an equation
 
     def phi(self, zf):
         v = zf[self.cols]
@@ -255,6 +256,7 @@ class ClarabelSubproblem:
         # per thrust site: (k, entry ids, DA entries (n,3), A0 entries, family, first row, Db (m,3), b0,
         #                   u component of each entry (-1: not a u column))
         self._thrust = []
+        self._thrust_rev = {}
         for con, k in t.path_sites:
             if con.bound_index is not None:
                 continue
@@ -284,14 +286,20 @@ class ClarabelSubproblem:
                 if uses_ref:
                     self._thrust.append((k, ids, T.DA[rows_l[rr], cc], T.A0[rows_l[rr], cc], kind, first,
                                          T.Db[rows_l], b_fold[rows_l], u_comp[cc], rr))
+                    if self.L.augmented:  # the reverse row: makes a predicted-active T_min row an equation
+                        ids_r = self._new_ids(rr.size)
+                        first_r = self._rows["nonneg"].add(rr, gcol[cc], np.zeros(rr.size), ids_r,
+                                                           np.ones(size), [("nonneg", size)])
+                        self._thrust_rev[k] = (ids_r, first_r, size)
                 blocks_here.append((kind, first, size))
                 row_start += size
             if self.L.augmented and not uses_ref and [c[0] for c in T.cones] == ["nonneg", "soc"]:
                 # the augmented model's tangent row of this cone: structure on the site's free columns
                 zc = np.unique(gcol[(gcol >= 0) & (gcol < self.L.n_free)])
-                ids = self._new_ids(zc.size)
-                first = self._rows["nonneg"].add(np.zeros(zc.size, np.int64), zc, np.zeros(zc.size), ids,
-                                                 np.ones(1), [("nonneg", 1)])
+                ids = self._new_ids(2 * zc.size)
+                r2 = np.concatenate([np.zeros(zc.size, np.int64), np.ones(zc.size, np.int64)])
+                first = self._rows["nonneg"].add(r2, np.concatenate([zc, zc]), np.zeros(2 * zc.size), ids,
+                                                 np.ones(2), [("nonneg", 2)])
                 self._cone_pending.append((con.name, k, zc, blocks_here, first, ids))
 
     def _assemble(self):
@@ -342,7 +350,7 @@ class ClarabelSubproblem:
                 raise SubproblemError(f"cone '{name}' is not of the form t <= affine, ||affine|| <= t")
             out.append(ConeSite(name, k, zc, self.b[rs + 1:rs + size].copy(), dense[1][1:, zc], float(self.b[rn]),
                                 dense[0][zc], float(dense[0][aux[0]]), -float(dense[1][0, aux[0]]), rn, rs,
-                                self._fam_offset["nonneg"] + first_tan, ids))
+                                self._fam_offset["nonneg"] + first_tan, ids[:zc.size], ids[zc.size:]))
         return out
 
     def _curvature_pattern(self):
@@ -405,11 +413,24 @@ class ClarabelSubproblem:
         for i, c in enumerate(self.cone_sites):  # augmented: tangent half-space or the exact cone
             if i in tangent:
                 grad, rhs, shift = tangent[i]
-                data[self._pos[c.ids_tan]] = grad
-                b[c.row_tan], b[c.row_n] = rhs, c.b_n + shift / c.scale
+                data[self._pos[c.ids_tan]], data[self._pos[c.ids_rev]] = grad, -grad
+                b[c.row_tan], b[c.row_rev], b[c.row_n] = rhs, -rhs, c.b_n + shift / c.scale
             else:
-                data[self._pos[c.ids_tan]] = 0.0
-                b[c.row_tan], b[c.row_n] = 1.0, c.b_n
+                data[self._pos[c.ids_tan]], data[self._pos[c.ids_rev]] = 0.0, 0.0
+                b[c.row_tan], b[c.row_rev], b[c.row_n] = 1.0, 1.0, c.b_n
+        equal = v.get("tmin_equal", ())
+        for k, ids, DA, A0, kind, first, Db, b0, _uc, _rr in self._thrust:
+            if k not in self._thrust_rev:
+                continue
+            ids_r, first_r, size = self._thrust_rev[k]
+            o = self._fam_offset["nonneg"] + first_r
+            if k in equal:
+                e = v["thrust_dir"][k]
+                data[self._pos[ids_r]] = -(A0 + DA @ e)
+                b[o: o + size] = -(b0 + Db @ e)
+            else:
+                data[self._pos[ids_r]] = 0.0
+                b[o: o + size] = 1.0
         self.q[nf:nf + nd] = v["lam"]
         self.q[nf + nd:nf + 2 * nd] = v["lam"]
         if "q_free" in v:
@@ -421,6 +442,10 @@ class ClarabelSubproblem:
                     np.add.at(pd, pos, B[iu, ju])
             pd[self._p_diag] += v["H_diag"]
             self.P.data[:] = pd
+
+    def thrust_reverse_rows(self) -> dict:
+        """Global row of each T_min site's reverse row (augmented), by site."""
+        return {k: self._fam_offset["nonneg"] + first for k, (_, first, _) in self._thrust_rev.items()}
 
     def thrust_rows(self):
         """(site k, global row, u components, coefficients) of each linearized T_min row, for its dual."""

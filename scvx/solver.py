@@ -284,8 +284,8 @@ def _augmented_hessian(L, st, vals, o, rec):
     At a minimizer satisfying the second-order conditions H is positive definite on the null space of
     the dynamics and active rows (measured at Ipopt's rk4 max-fuel and min-fuel answers; the Hessian of
     the nonconvex rows alone is negative definite there, the active cones make it definite), so
-    H + sigma (J^T J + A^T A) is definite for sigma large enough (Finsler): sigma starts at a quarter of
-    the previous one (never below `sigma`) and is multiplied by augment_increase until the assembled
+    H + sigma (J^T J + A^T A) is definite for sigma large enough (Finsler): sigma starts at the previous one
+    over augment_increase (never below `sigma`) and is multiplied by augment_increase until the assembled
     free-variable matrix, shifted by delta0 times H's largest diagonal entry (flat directions), has a
     Cholesky factor. Nothing is clipped. The dynamics term is 1/2 sigma ||J dz + g||^2 = 1/2 sigma
     ||nu||^2, matched in the merit by 1/2 sigma ||g||^2; the active rows' term is 1/2 sigma ||A dz||^2,
@@ -334,7 +334,7 @@ def _augmented_hessian(L, st, vals, o, rec):
     full_G = _dense(L, G, None)
     D = 1.0 / L.scale_free ** 2
     delta = o["delta0"] * max(1.0, float(np.max(np.abs(np.diag(full_H)))))
-    sigma = max(o["sigma"], st.sigma_model / o["aug_increase"] ** 2)
+    sigma = max(o["sigma"], st.sigma_model / o["aug_increase"])
     while not _is_definite(full_H + sigma * full_G + np.diag(delta * D)):
         sigma *= o["aug_increase"]
         if sigma > o["aug_sigma_max"]:
@@ -346,6 +346,7 @@ def _augmented_hessian(L, st, vals, o, rec):
         rec.delta = -1.0
         return B, Hf, diag, extra_q, o["sigma"]
     vals["cone_tangent"], vals["active_rows"], vals["newton"] = tangent, rows, True
+    vals["tmin_equal"] = set(st.active)  # the active rows held as equations: the SQP step on that active set
     st.cones = {i: st.cones[i] for i in tangent}
     st.sigma_model = st.sigma = sigma
     rec.sigma, rec.delta = sigma, delta
@@ -557,9 +558,9 @@ def _take_augmented_multipliers(L, sub, st, c, o):
     if c.duals is None:
         return
     sig = st.sigma
-    st.y = c.duals[: L.n_dyn] + sig * c.lin
+    st.y = c.duals[: L.n_dyn] + (sig * c.lin if c.newton else 0.0)
     st.mu, active = {}, {}
-    T_min = L.t.problem.T_min
+    rev = sub.thrust_reverse_rows()
     for k, row, ucomp, coef in sub.thrust_rows():
         a = np.zeros(NU)
         a[ucomp[ucomp >= 0]] = coef[ucomp >= 0]  # the row a.u <= -alpha T_min, a = -alpha e
@@ -567,7 +568,7 @@ def _take_augmented_multipliers(L, sub, st, c, o):
         if alpha == 0.0:
             continue
         u = st.z[L.t.ix_U + k * NU: L.t.ix_U + (k + 1) * NU]
-        mu = float(c.duals[row])
+        mu = float(c.duals[row]) - (float(c.duals[rev[k]]) if k in rev else 0.0)
         if k in st.active and c.newton:  # Newton mode: the row's regularizer sigma (a.du)^2
             mu += sig * float(a @ (u - c.z_ref[L.t.ix_U + k * NU: L.t.ix_U + (k + 1) * NU]))
         if mu > 0.0 and np.linalg.norm(u) > 0.0:
@@ -579,7 +580,8 @@ def _take_augmented_multipliers(L, sub, st, c, o):
     for i, cs in enumerate(st.cone_sites):
         if i in (c.tangent or {}):  # the tangent row's dual, plus sigma times the row
             gr, _, _ = c.tangent[i]
-            mu = float(c.duals[cs.row_tan]) + sig * float(gr @ (zf[cs.cols] - c.z_ref[L.free][cs.cols]))
+            mu = (float(c.duals[cs.row_tan]) - float(c.duals[cs.row_rev])
+                  + sig * float(gr @ (zf[cs.cols] - c.z_ref[L.free][cs.cols])))
         else:              # the exact cone's dual: its first entry is phi's multiplier
             mu = float(c.duals[cs.row_soc])
         if mu > o["active_tol"]:
