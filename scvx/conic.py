@@ -40,7 +40,8 @@ class ConeSite:
 
         phi(v) = ||b_m - A_m v|| - c_0 (b_n - a_n . v) / c_n  <= 0
 
-    is the constraint in its own units; its multiplier is the cone dual's first entry. The augmented
+    is the constraint (a positive multiple of the paper's residual: 1 / cos(gimbal) for the gimbal cone as
+    CVXPY compiles it, 1 for the others); its multiplier is the cone dual's first entry. The augmented
     model adds to a predicted-active cone its tangent half-space grad phi . dv + phi <= 0, shifts the
     cone out by an O(eta^2) margin and puts mu * Hessian(phi) into P: the SQP subproblem, where the exact
     cone would add its curvature a second time."""

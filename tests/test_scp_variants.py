@@ -48,7 +48,8 @@ def _relaxed_problem():
                                s_min=0.1, s_max=100.0)
 
 
-def test_second_order_step_equals_newtons_step_for_a_quadratic_objective():
+@pytest.mark.parametrize("variant", ["second-order", "augmented"])
+def test_second_order_step_equals_newtons_step_for_a_quadratic_objective(variant):
     p = _relaxed_problem()
     z_ref_holder = {}
 
@@ -70,11 +71,13 @@ def test_second_order_step_equals_newtons_step_for_a_quadratic_objective():
         return 0.5 * ca.sum1(ca.DM(w) * d * d)
 
     t = Transcription(p, "rk4", objective=quadratic)
-    o = scvx.load_options(algorithm="second-order", lam=1e3, eta0=1e3, eta_max=1e3)
+    o = scvx.load_options(algorithm=variant, lam=1e3, eta0=1e3, eta_max=1e3)
     L, sub, _ = subproblem_for(t, o)
     st, _ = _start(t, L, z_ref_holder["z0"], o)
     rec = IterationRecord(iteration=1, objective=0.0, radius=st.eta, defect_inf=0.0, lambda_scale=1.0)
     vals = _model(L, st, o, rec)
+    if variant == "augmented":  # H = W is definite: the Newton-mode model, nothing clipped
+        assert vals["newton"] and rec.delta >= 0.0 and rec.sigma == o["sigma"]
     sub.set(vals)
     r = sub.solve(o["clarabel"])
     assert r.ok and r.nu_l1 < 1e-8
@@ -107,12 +110,17 @@ def rk4_8():
     return Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="min-fuel")
 
 
+# augmented: rk4 min-fuel on 8 nodes from the default guess (the table below), and from a perturbed KKT point
+AUG_MIN_FUEL = 63
+AUG_LOCAL = {"min-fuel": 10, "max-fuel": 6}
+
+
 # Deterministic (one BLAS thread, fixed start, fixed Clarabel settings): measured once, asserted exactly.
 # rk4 min-fuel on 8 nodes from the default guess; all three reach the same m_N to 1e-8.
-EXPECTED_ITERATIONS = {"scvx": 42, "second-order": 20, "ptr": 57}
+EXPECTED_ITERATIONS = {"scvx": 42, "second-order": 20, "ptr": 57, "augmented": AUG_MIN_FUEL}
 
 
-@pytest.mark.parametrize("variant", ["scvx", "second-order", "ptr"])
+@pytest.mark.parametrize("variant", ["scvx", "second-order", "ptr", "augmented"])
 def test_variants_converge_in_a_bounded_number_of_iterations(rk4_8, variant):
     sol = scvx.solve_from(rk4_8, None, scvx.load_options(algorithm=variant))
     again = scvx.solve_from(rk4_8, None, scvx.load_options(algorithm=variant))
@@ -122,6 +130,55 @@ def test_variants_converge_in_a_bounded_number_of_iterations(rk4_8, variant):
     assert sol.stats["algorithm"] == variant
     assert sol.stats["iterations"] == EXPECTED_ITERATIONS[variant]
     assert sol.m_final == pytest.approx(1.6109559, abs=1e-6)
+
+
+@pytest.mark.parametrize("objective, s_guess, expected", [("min-fuel", 5.0, AUG_LOCAL["min-fuel"]),
+                                                        ("max-fuel", 14.0, AUG_LOCAL["max-fuel"])])
+def test_augmented_converges_like_newton_near_the_answer(objective, s_guess, expected):
+    """From Ipopt's KKT point perturbed by 1e-3 (scaled), the augmented model ends within 1e-4 of that
+    point in a few iterations, the last steps shrinking superlinearly (the second-order model: 12 and 60
+    iterations, 2.2e-4 and 1.6e-2 away, linear)."""
+    from scvx.subproblem import scale_vector
+
+    t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective=objective)
+    ip = solvers.get("ipopt").solve(t, straight_line_guess(t.problem, s_guess, lateral_thrust=0.1))
+    assert ip.success
+    zs = t.pack(ip.X, ip.U, ip.s, ip.Y)
+    free = np.nonzero(t.lbz != t.ubz)[0]
+    z0 = zs.copy()
+    z0[free] += 1e-3 * scale_vector(t, scvx.load_options())[free] * np.random.default_rng(0).standard_normal(free.size)
+    sol = scvx.solve_from(t, z0, scvx.load_options(algorithm="augmented"))
+    assert sol.status == "converged" and sol.stats["iterations"] == expected
+    assert np.max(np.abs(t.pack(sol.X, sol.U, sol.s, sol.Y) - zs)) <= 1e-4
+    steps = [h["step"] for h in sol.history[-3:]]
+    assert steps[-1] < 0.1 * steps[-2] and steps[-2] < 0.1 * steps[-3]
+    assert all(h["delta"] >= 0.0 for h in sol.history[-3:])  # Newton mode: nothing clipped
+
+
+def test_cone_site_is_the_constraint():
+    """The augmented model's cone data read back from Clarabel: phi is the paper's residual of the
+    constraint times one positive factor per constraint (its compiled scaling: 1 / cos(gimbal) for the
+    gimbal cone, 1 for the others), its gradient matches finite differences, its Hessian is PSD."""
+    from ocp.constraints import Placement
+
+    t = Transcription(dataclasses.replace(load_problem(), nodes=6), "rk4", objective="min-fuel")
+    L, sub, _ = subproblem_for(t, scvx.load_options(algorithm="augmented"))
+    assert {c.name for c in sub.cone_sites} == {"glide_slope", "tilt", "angular_rate", "thrust_max", "gimbal", "speed"}
+    rng = np.random.default_rng(3)
+    X, U, s = straight_line_guess(t.problem, 5.0, lateral_thrust=0.1)
+    z = L.project(t.pack(X + 0.1 * rng.standard_normal(X.shape), U + rng.standard_normal(U.shape), s))
+    zf = z[L.free]
+    cons = {con.name: con for con, _ in t.path_sites}
+    for c in sub.cone_sites:
+        con = cons[c.name]
+        x = t.unpack(z)["X"][c.k] if con.where is Placement.NODE else None
+        u = t.unpack(z)["U"][c.k] if con.where is Placement.CONTROL else None
+        factor = 1.0 / np.cos(np.radians(t.problem.gimbal_max_deg)) if c.name == "gimbal" else 1.0
+        assert c.phi(zf) == pytest.approx(factor * con.residual(x, u, float(t.unpack(z)["s"]), t.problem), abs=1e-12)
+        gr, h = c.grad(zf), 1e-6
+        fd = np.array([(c.phi(zf + h * e) - c.phi(zf - h * e)) / (2 * h) for e in np.eye(zf.size)[c.cols]])
+        assert np.max(np.abs(gr - fd)) < 1e-6
+        assert np.linalg.eigvalsh(c.hess(zf)).min() >= -1e-10
 
 
 def test_pipeline_adds_both_stages(rk4_8):
