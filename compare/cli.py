@@ -39,7 +39,7 @@ from . import executor, provenance, solvers
 
 # Subcommands defined in their own modules (see the module docstring).
 PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp",
-           "compare.adversarial")
+           "compare.adversarial", "compare.mesh")
 SUBCOMMANDS = ("methods", "reference", "study")
 
 
@@ -378,8 +378,15 @@ def _bench_configs(args) -> set:
     return set(args.solver)
 
 
+def _mesh_configs(args) -> set:
+    from .mesh import check
+
+    return _named("mesh.toml", lambda: check(args, load_problem(args.problem)))
+
+
 COMMAND_CONFIGS = {"divert": _divert_configs, "adversarial": _adversarial_configs, "analyze": _analyze_configs,
-                   "scp": _scp_configs, "bench": _bench_configs}
+                   "scp": _scp_configs, "bench": _bench_configs,
+                   "mesh": _mesh_configs}
 
 
 def main(argv=None) -> int:

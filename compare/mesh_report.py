@@ -1,0 +1,340 @@
+"""The mesh study's tables (mesh.md) and figures, from the mesh.json data alone."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from . import provenance
+
+OBJ_KEYS = (("min-fuel", "min_fuel", ("optim", "ol")), ("max-fuel", "max_fuel", ("optim", "ol", "ref_ol")))
+LABELS = {"optim": "Optim", "ol": "OL", "ref_ol": "Ref OL"}
+
+
+def _yn(v) -> str:
+    return "-" if v is None else ("✓" if v else "×")
+
+
+def _e(v) -> str:
+    return "-" if v is None else f"{v:.1e}"
+
+
+def _by(data):
+    by = {}
+    for r in data["rows"]:
+        by.setdefault(r["method"], {})[r["nodes"]] = r
+    order = []
+    for r in data["rows"]:
+        if r["method"] not in order:
+            order.append(r["method"])
+    return by, order
+
+
+def min_passing_nodes(data, obj_key: str = "max_fuel", mark: str = "ol") -> dict:
+    """Per scheme: the smallest N of the list at which the mark passes (None: never), and whether it also
+    passes at every larger N of the list (the mark could come and go)."""
+    by, order = _by(data)
+    out = {}
+    for m in order:
+        cells = [(n, ((by[m][n].get(obj_key) or {}).get(mark))) for n in sorted(by[m])]
+        passing = [n for n, v in cells if v]
+        first = passing[0] if passing else None
+        stays = first is not None and all(v for n, v in cells if n >= first)
+        out[m] = {"name": by[m][cells[0][0]]["name"], "first": first, "stays": stays,
+                  "passes": passing, "fails": [n for n, v in cells if v is False]}
+    return out
+
+
+def markdown(data: dict, table1: dict | None) -> str:
+    meta = data["meta"]
+    nodes = meta["nodes"]
+    by, order = _by(data)
+    ms = meta["multistart"]
+    out = ["# Mesh study — Table I's marks against the number of nodes N", "",
+           f"Solver {meta['solver']}; N = {', '.join(map(str, nodes))}; start set: final times "
+           f"{', '.join(f'{v:g}' for v in ms['s'])} x lateral thrust {', '.join(f'{v:g}' for v in ms['lateral_thrust'])}"
+           f" ({meta['multistart_starts']} starts"
+           + (", reduced from the study's 15: see below" if meta["reduced_start_set"] else ", the study's set") + "), "
+           f"the same for each N's best-known minimizers and its cases. Every case is judged exactly as Table I's "
+           f"(OL tolerance {meta['validation']['ol_tol']:g}, Ref OL {meta['validation']['ref_ol_tol']:g}).", "",
+           "## Best-known minimizers per N", "",
+           "| N | min-fuel m_N | t_f | gl3/dop853 agreed | max-fuel m_N | t_f | agreed |", "|---|---|---|---|---|---|---|"]
+    for n in nodes:
+        r = meta["references"].get(str(n), {})
+        cells = []
+        for o in ("min-fuel", "max-fuel"):
+            x = r.get(o) or {}
+            cells += [_f(x.get("m_final"), 6), _f(x.get("t_final"), 4), _yn(x.get("agreed"))]
+        out.append(f"| {n} | " + " | ".join(cells) + " |")
+    for obj, key, marks in OBJ_KEYS:
+        if not any(key in r and r[key] and "status" in r[key] for r in data["rows"]):
+            continue
+        out += ["", f"## {obj}: {' / '.join(LABELS[k] for k in marks)}", "",
+                "| # | Method | " + " | ".join(f"N = {n}" for n in nodes) + " |", "|---|---|" + "---|" * len(nodes)]
+        for i, m in enumerate(order, 1):
+            cells = []
+            for n in nodes:
+                c = (by[m].get(n) or {}).get(key)
+                if by[m].get(n, {}).get("not_applicable"):
+                    cells.append("n/a")
+                elif not c:
+                    cells.append("-")
+                else:
+                    cells.append(" ".join(_yn(c.get(k)) for k in marks))
+            out.append(f"| {i} | {by[m][nodes[0]]['name'] if nodes[0] in by[m] else m} | " + " | ".join(cells) + " |")
+        out += ["", f"{obj} eps_OL" + (" / eps_RefOL" if key == "max_fuel" else "") + ":", "",
+                "| Method | " + " | ".join(f"N = {n}" for n in nodes) + " |", "|---|" + "---|" * len(nodes)]
+        for m in order:
+            cells = []
+            for n in nodes:
+                c = (by[m].get(n) or {}).get(key) or {}
+                cells.append(_e(c.get("eps_ol")) + (f" / {_e(c.get('eps_ref_ol'))}" if key == "max_fuel" else ""))
+            out.append(f"| {_name(by, m)} | " + " | ".join(cells) + " |")
+    mins = min_passing_nodes(data)
+    out += ["", "## Smallest N at which max-fuel OL passes", "",
+            "| Method | smallest N | passes at every larger N of the list | fails at |", "|---|---|---|---|"]
+    for m, v in mins.items():
+        out.append(f"| {v['name']} | {v['first'] if v['first'] is not None else f'never (N ≤ {nodes[-1]})'} | "
+                   f"{_yn(v['stays']) if v['first'] is not None else '-'} | {', '.join(map(str, v['fails'])) or '-'} |")
+    bdf = [r for r in data["rows"] if r.get("startup_steps")]
+    if bdf:
+        out += ["", "BDF start-up: a k-step BDF takes k-1 explicit steps (bdf4: rk4, bdf6: rk6) before its first "
+                "BDF step, so at small N most of its intervals are the start-up scheme's:", ""]
+        for m in sorted({r["method"] for r in bdf}):
+            parts = [f"N = {r['nodes']}: {r['startup_steps']} of {r['intervals']}"
+                     + (" (n/a: no BDF step)" if r.get("not_applicable") else "")
+                     for r in bdf if r["method"] == m]
+            out.append(f"- {_name(by, m)}: " + "; ".join(parts))
+    out += _table1_check(data, table1)
+    out += _timing(data, by, order, nodes)
+    out += ["", "## Cost", "",
+            f"Cases run on: {meta['executor']} ({meta['cores']} cores, {meta['machine']}); this run "
+            f"(reuse included) took {meta['wall_s']:.0f} s wall. Solver time stored in the case files (the "
+            "multi-start solve of each case, sum over schemes and objectives):", "",
+            "| N | " + " | ".join(str(n) for n in nodes) + " |", "|---|" + "---|" * len(nodes),
+            "| multi-start s | " + " | ".join(_f(_sum_wall(data, n), 0) for n in nodes) + " |"]
+    return "\n".join(out) + "\n"
+
+
+def _name(by, m):
+    return next(iter(by[m].values()))["name"]
+
+
+def _f(v, k):
+    return "-" if v is None else f"{v:.{k}f}"
+
+
+def _sum_wall(data, n):
+    vals = [(r.get(k) or {}).get("wall_s") for r in data["rows"] if r["nodes"] == n for k in ("min_fuel", "max_fuel")]
+    vals = [v for v in vals if v is not None]
+    return sum(vals) if vals else None
+
+
+def _table1_check(data, table1) -> list:
+    n0 = data["meta"]["problem"]["nodes"]
+    if n0 not in data["meta"]["nodes"]:
+        return []
+    out = ["", f"## N = {n0} against the committed Table I", ""]
+    if table1 is None:
+        return out + [f"No committed Table I of {data['meta']['solver']} to compare with."]
+    diffs, total = [], 0
+    for r in data["rows"]:
+        if r["nodes"] != n0 or r["method"] not in table1:
+            continue
+        for obj, key, marks in OBJ_KEYS:
+            c = r.get(key) or {}
+            for k in marks:
+                ours, theirs = c.get(k), table1[r["method"]][key].get(k)
+                if ours is None and theirs is None:
+                    continue
+                total += 1
+                if ours != theirs:
+                    diffs.append(f"- {r['name']}, {obj} {LABELS[k]}: mesh {_yn(ours)}, Table I {_yn(theirs)} "
+                                 f"(eps_OL mesh {_e(c.get('eps_ol'))}, Table I {_e(table1[r['method']][key].get('eps_ol'))})")
+    out.append(f"{total - len(diffs)} of {total} marks agree with `{data['meta']['solver']}/table1.json`."
+               + (" Differences:" if diffs else ""))
+    return out + (["", *diffs] if diffs else [])
+
+
+def _timing(data, by, order, nodes) -> list:
+    meta = data["meta"]
+    t = meta["timing"]
+    out = ["", "## Warm-solve time", "",
+           f"Each case re-solved from its own answer (warm: exact-Hessian phase only), {t['repeats']} times after "
+           f"one untimed solve that builds the solver; median wall s of the solve alone (min–max), and the median "
+           f"iterations. Timing cases ran {t['workers']} at a time ({t['executor']})."]
+    for obj, key, _ in OBJ_KEYS:
+        rows = []
+        for m in order:
+            cells = []
+            for n in nodes:
+                w = ((by[m].get(n) or {}).get("warm_solve_s") or {}).get(obj)
+                cells.append("-" if not w else f"{w['median']:.3f} ({w['min']:.3f}–{w['max']:.3f}) {w['iterations']} it")
+            rows.append(f"| {_name(by, m)} | " + " | ".join(cells) + " |")
+        out += ["", f"{obj}:", "", "| Method | " + " | ".join(f"N = {n}" for n in nodes) + " |",
+                "|---|" + "---|" * len(nodes), *rows]
+    return out
+
+
+# ---------------------------------------------------------------- figures
+
+def figures(data: dict, folder: Path) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    return [fig_min_nodes(data, Path(folder) / "mesh_min_nodes.png"),
+            fig_eps(data, Path(folder) / "mesh_eps_ol.png"),
+            fig_warm(data, Path(folder) / "mesh_warm_time.png")]
+
+
+def _node_axis(ax, nodes, log=True):
+    from matplotlib.ticker import NullFormatter
+
+    if log:
+        ax.set_xscale("log")
+    ax.set_xticks(nodes)
+    ax.set_xticklabels([str(n) for n in nodes])
+    ax.xaxis.set_minor_formatter(NullFormatter())
+
+
+def fig_min_nodes(data, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    by, order = _by(data)
+    nodes = data["meta"]["nodes"]
+    mins = min_passing_nodes(data)
+    fig, ax = plt.subplots(figsize=(9, 0.42 * len(order) + 1.8))
+    ys = {m: len(order) - 1 - i for i, m in enumerate(order)}
+    right = nodes[-1] * 1.6 if len(nodes) > 1 else nodes[-1] + 2
+    for m in order:
+        y = ys[m]
+        for n in nodes:
+            r = by[m].get(n) or {}
+            v = (r.get("max_fuel") or {}).get("ol")
+            if r.get("not_applicable"):
+                ax.plot(n, y, marker="s", ms=6, mfc="none", mec="0.6", ls="none")
+            elif v is True:
+                ax.plot(n, y, marker="o", ms=7, color="tab:green", ls="none")
+            elif v is False:
+                ax.plot(n, y, marker="x", ms=7, mew=2, color="tab:red", ls="none")
+            else:
+                ax.plot(n, y, marker="o", ms=6, mfc="none", mec="0.5", ls="none")
+        first = mins[m]["first"]
+        if first is None:
+            ax.text(nodes[-1] * 1.08, y, f"never (N ≤ {nodes[-1]})", va="center", color="tab:red", fontsize=9,
+                    fontweight="bold")
+        else:
+            ax.plot(first, y, marker="D", ms=13, mfc="none", mec="k", mew=1.6, ls="none")
+            if not mins[m]["stays"]:
+                ax.text(nodes[-1] * 1.08, y, "fails again at larger N", va="center", color="tab:orange", fontsize=8)
+    ax.set_yticks([ys[m] for m in order])
+    ax.set_yticklabels([_name(by, m) for m in order])
+    _node_axis(ax, nodes)
+    ax.set_xlim(nodes[0] / 1.15, right)
+    ax.set_ylim(-0.7, len(order) - 0.3)
+    ax.set_xlabel("number of nodes N (log scale)")
+    ax.set_title(f"Smallest N at which max-fuel OL passes (ε_OL ≤ {data['meta']['validation']['ol_tol']:g}), "
+                 f"{data['meta']['solver']}")
+    ax.grid(True, axis="x", alpha=0.3)
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], marker="o", color="tab:green", ls="none", label="OL ✓"),
+               Line2D([], [], marker="x", color="tab:red", mew=2, ls="none", label="OL ×"),
+               Line2D([], [], marker="D", mfc="none", mec="k", ms=10, ls="none", label="smallest passing N"),
+               Line2D([], [], marker="o", mfc="none", mec="0.5", ls="none", label="not judged"),
+               Line2D([], [], marker="s", mfc="none", mec="0.6", ls="none", label="n/a (BDF start-up only)")]
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12 - 0.5 / len(order)), ncol=5,
+              fontsize=8, frameon=False)
+    fig.tight_layout()
+    provenance.save_figure(fig, path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _styles(order):
+    import matplotlib.pyplot as plt
+
+    cmap = plt.get_cmap("tab20")
+    marks = "o^sv<>DpP*hX8d"
+    return {m: dict(color=cmap(i % 20), marker=marks[i % len(marks)]) for i, m in enumerate(order)}
+
+
+def _slope(ns, vs):
+    """Least-squares slope of log eps against log N over the largest three N (the observed order, negated)."""
+    pts = [(math.log(n), math.log(v)) for n, v in zip(ns, vs) if v and v > 0][-3:]
+    if len(pts) < 2:
+        return None
+    mx = sum(p[0] for p in pts) / len(pts)
+    my = sum(p[1] for p in pts) / len(pts)
+    den = sum((p[0] - mx) ** 2 for p in pts)
+    return sum((p[0] - mx) * (p[1] - my) for p in pts) / den if den else None
+
+
+def fig_eps(data, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    by, order = _by(data)
+    nodes = data["meta"]["nodes"]
+    st = _styles(order)
+    tol = data["meta"]["validation"]["ol_tol"]
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.6), sharey=True)
+    for ax, (obj, key, _) in zip(axes, OBJ_KEYS):
+        for m in order:
+            ns, vs = [], []
+            for n in nodes:
+                v = ((by[m].get(n) or {}).get(key) or {}).get("eps_ol")
+                if v is not None and v > 0:
+                    ns.append(n)
+                    vs.append(v)
+            if ns:
+                k = _slope(ns, vs)
+                ax.plot(ns, vs, lw=1.3, ms=5, label=f"{_name(by, m)}" + (f" (slope {k:.1f})" if k is not None else ""),
+                        **st[m])
+        ax.axhline(tol, color="k", ls="--", lw=1.2, label=f"OL tolerance {tol:g}")
+        ax.set_yscale("log")
+        _node_axis(ax, nodes)
+        ax.set_xlabel("number of nodes N (log scale)")
+        ax.set_title(f"{obj}: open-loop landing miss of each scheme's own answer")
+        ax.grid(True, which="both", alpha=0.25)
+        ax.legend(fontsize=7, ncol=2, loc="lower left")
+    axes[0].set_ylabel("ε_OL = ‖r_OL(t_f) − r_N‖ (normalized length)")
+    fig.suptitle("ε_OL against N (slope: log-log fit over the three largest N, i.e. minus the observed order)",
+                 fontsize=10)
+    fig.tight_layout()
+    provenance.save_figure(fig, path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def fig_warm(data, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    by, order = _by(data)
+    nodes = data["meta"]["nodes"]
+    st = _styles(order)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), sharey=True)
+    for ax, (obj, _, _) in zip(axes, OBJ_KEYS):
+        for m in order:
+            ns, med, lo, hi = [], [], [], []
+            for n in nodes:
+                w = ((by[m].get(n) or {}).get("warm_solve_s") or {}).get(obj)
+                if w:
+                    ns.append(n)
+                    med.append(w["median"])
+                    lo.append(w["median"] - w["min"])
+                    hi.append(w["max"] - w["median"])
+            if ns:
+                ax.errorbar(ns, med, yerr=[lo, hi], lw=1.2, ms=5, capsize=2, label=_name(by, m), **st[m])
+        ax.set_yscale("log")
+        _node_axis(ax, nodes)
+        ax.set_xlabel("number of nodes N (log scale)")
+        ax.set_title(f"{obj}: warm re-solve from its own answer")
+        ax.grid(True, which="both", alpha=0.25)
+        ax.legend(fontsize=7, ncol=2, loc="upper left")
+    t = data["meta"]["timing"]
+    axes[0].set_ylabel(f"wall time of one solve, s (median of {t['repeats']}, bars min–max)")
+    fig.suptitle(f"{data['meta']['solver']} warm-solve time against N ({t['workers']} timing case(s) at a time)",
+                 fontsize=10)
+    fig.tight_layout()
+    provenance.save_figure(fig, path, dpi=130)
+    plt.close(fig)
+    return path
