@@ -245,7 +245,7 @@ def run(args, problem) -> int:
     say(f"mesh: N = {', '.join(map(str, cfg['nodes']))}; {solver}; {len(cfg['methods'])} schemes x "
         f"{len(cfg['objectives'])} objectives; {len(opts['multistart']['s']) * len(opts['multistart']['lateral_thrust'])}"
         f" starts; cases run on: {executor.describe(ex['workers'], ex['scheduler'])}")
-    records, refs_by_n, skipped = {}, {}, {}
+    records, timings, refs_by_n, skipped = {}, {}, {}, {}
     for n in cfg["nodes"]:
         p = node_problem(problem, n)
         folder = root / f"N{n}"
@@ -258,10 +258,12 @@ def run(args, problem) -> int:
         recs = run_study(p, solver, methods, cfg["objectives"], folder, refs, vcfg, force=args.force,
                          options=opts, progress=say, workers=ex["workers"], scheduler=ex["scheduler"],
                          quiet=ex["quiet"])
-        for r in recs:
-            records[(n, r["method"], r["objective"])] = r
-        say(f"mesh N = {n}: references and {len(recs)} cases in {time.perf_counter() - tn:.1f} s")
-    timings = _time_cases(problem, cfg, solver, opts, records, root, args.force, say, ex)
+        here = {(n, r["method"], r["objective"]): r for r in recs}
+        records.update(here)
+        # timed right after this N's cases, with none of them running: a stopped run keeps whole N columns
+        timings.update(_time_cases(problem, cfg, solver, opts, here, root, args.force, say, ex))
+        say(f"mesh N = {n}: references, {len(recs)} cases and their warm-solve timing in "
+            f"{time.perf_counter() - tn:.1f} s")
     meta = {"solver": solver, "nodes": cfg["nodes"], "versions": versions(), "problem": problem.to_dict(),
             "validation": vcfg, "methods": cfg["methods"], "objectives": cfg["objectives"],
             "multistart": opts["multistart"], "multistart_starts": len(opts["multistart"]["s"])
@@ -277,6 +279,7 @@ def run(args, problem) -> int:
     provenance.write_json(root / "mesh.json", data)
     from . import mesh_report
 
+    meta["wall_s"] = time.perf_counter() - t0
     md = mesh_report.markdown(data, table1_marks(Path(args.out), solver))
     provenance.write_text(root / "mesh.md", md)
     figs = mesh_report.figures(data, root)
@@ -365,11 +368,17 @@ def build_rows(cfg, solver, records, timings, problem) -> list:
                             "eps_ol": rec.get("eps_ol"), "success": rec.get("success"),
                             "m_final": rec.get("m_final"), "t_final": rec.get("t_final"),
                             "objective_gap": rec.get("objective_gap"), "state_distance": rec.get("state_distance"),
-                            "iterations": rec.get("iterations"), "wall_s": rec.get("wall_s"), "vars": rec.get("vars")}
+                            "iterations": rec.get("iterations"), "wall_s": rec.get("wall_s"), "vars": rec.get("vars"),
+                            "case_wall_s": rec.get("case_wall_s"),
+                            "answer_vs_basin_distance": rec.get("answer_vs_basin_distance"),
+                            "answer_vs_basin_gap": rec.get("answer_vs_basin_gap"),
+                            "basin_objective_gap": rec.get("basin_objective_gap"),
+                            "basin_state_distance": rec.get("basin_state_distance"),
+                            "start": (rec.get("solution") or {}).get("guess")}
                     if o == "max-fuel":
                         cell["ref_ol"] = rec.get("ref_ol")
                         cell["eps_ref_ol"] = rec.get("eps_ref_ol")
-                elif why is not None:
+                elif why is not None and o in cfg["objectives"]:
                     cell = {"status": "not applicable", "optim": None, "ol": None, "eps_ol": None}
                     if o == "max-fuel":
                         cell.update(ref_ol=None, eps_ref_ol=None)
@@ -402,5 +411,13 @@ def table1_marks(out: Path, solver: str) -> dict | None:
         rows = provenance.read_json(path)["rows"]
     except (ValueError, KeyError, TypeError):
         return None
-    return {r["id"]: {k: {x: (r.get(k) or {}).get(x) for x in ("optim", "ol", "ref_ol", "eps_ol", "eps_ref_ol")}
-                      for k in ("min_fuel", "max_fuel")} for r in rows}
+    keys = ("optim", "ol", "ref_ol", "eps_ol", "eps_ref_ol", "m_final", "answer_vs_basin_distance")
+    marks = {r["id"]: {k: {x: (r.get(k) or {}).get(x) for x in keys} for k in ("min_fuel", "max_fuel")} for r in rows}
+    for mid, cells in marks.items():  # the start that won each Table I case (explains an Optim difference)
+        for k, cell in cells.items():
+            try:
+                rec = provenance.read_json(case_path(out, solver, mid, k.replace("_", "-")))
+                cell["start"] = (rec.get("solution") or {}).get("guess")
+            except (OSError, ValueError):
+                cell["start"] = None
+    return marks

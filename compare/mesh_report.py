@@ -91,10 +91,15 @@ def markdown(data: dict, table1: dict | None) -> str:
             out.append(f"| {_name(by, m)} | " + " | ".join(cells) + " |")
     mins = min_passing_nodes(data)
     out += ["", "## Smallest N at which max-fuel OL passes", "",
-            "| Method | smallest N | passes at every larger N of the list | fails at |", "|---|---|---|---|"]
+            "The slopes are least-squares fits of log ε_OL against log N over the three largest N (minus the "
+            "observed order of the landing miss; the formal order of each scheme is in `python -m compare methods`).",
+            "", "| Method | smallest N | passes at every larger N of the list | fails at | min-fuel ε_OL slope "
+            "| max-fuel ε_OL slope |", "|---|---|---|---|---|---|"]
     for m, v in mins.items():
+        slopes = [_f(eps_slope(by, m, nodes, k), 1) for k in ("min_fuel", "max_fuel")]
         out.append(f"| {v['name']} | {v['first'] if v['first'] is not None else f'never (N ≤ {nodes[-1]})'} | "
-                   f"{_yn(v['stays']) if v['first'] is not None else '-'} | {', '.join(map(str, v['fails'])) or '-'} |")
+                   f"{_yn(v['stays']) if v['first'] is not None else '-'} | {', '.join(map(str, v['fails'])) or '-'} "
+                   f"| {slopes[0]} | {slopes[1]} |")
     bdf = [r for r in data["rows"] if r.get("startup_steps")]
     if bdf:
         out += ["", "BDF start-up: a k-step BDF takes k-1 explicit steps (bdf4: rk4, bdf6: rk6) before its first "
@@ -104,14 +109,17 @@ def markdown(data: dict, table1: dict | None) -> str:
                      + (" (n/a: no BDF step)" if r.get("not_applicable") else "")
                      for r in bdf if r["method"] == m]
             out.append(f"- {_name(by, m)}: " + "; ".join(parts))
+    out += _optim_reasons(data)
     out += _table1_check(data, table1)
     out += _timing(data, by, order, nodes)
     out += ["", "## Cost", "",
-            f"Cases run on: {meta['executor']} ({meta['cores']} cores, {meta['machine']}); this run "
-            f"(reuse included) took {meta['wall_s']:.0f} s wall. Solver time stored in the case files (the "
-            "multi-start solve of each case, sum over schemes and objectives):", "",
+            f"Executor of this invocation: {meta['executor']} ({meta['cores']} cores, {meta['machine']}); it took "
+            f"{meta['wall_s']:.0f} s wall, stored cases reused. Time stored in the case files, summed over the "
+            "schemes and objectives of each N: the multi-start solve, and the whole case (transcription build, "
+            "multi-start, warm solve from the best-known minimizer, replay and checks):", "",
             "| N | " + " | ".join(str(n) for n in nodes) + " |", "|---|" + "---|" * len(nodes),
-            "| multi-start s | " + " | ".join(_f(_sum_wall(data, n), 0) for n in nodes) + " |"]
+            "| multi-start s | " + " | ".join(_f(_sum_wall(data, n), 0) for n in nodes) + " |",
+            "| whole case s | " + " | ".join(_f(_sum_wall(data, n, "case_wall_s"), 0) for n in nodes) + " |"]
     return "\n".join(out) + "\n"
 
 
@@ -123,10 +131,49 @@ def _f(v, k):
     return "-" if v is None else f"{v:.{k}f}"
 
 
-def _sum_wall(data, n):
-    vals = [(r.get(k) or {}).get("wall_s") for r in data["rows"] if r["nodes"] == n for k in ("min_fuel", "max_fuel")]
+def _sum_wall(data, n, field="wall_s"):
+    vals = [(r.get(k) or {}).get(field) for r in data["rows"] if r["nodes"] == n for k in ("min_fuel", "max_fuel")]
     vals = [v for v in vals if v is not None]
     return sum(vals) if vals else None
+
+
+def optim_reason(c: dict, vcfg: dict) -> str | None:
+    """Why an Optim mark is × (the two tests of compare.validate.optimality), None when it is ✓ or not judged."""
+    if not c or c.get("optim") is not False:
+        return None
+    keys = ("basin_objective_gap", "basin_state_distance", "answer_vs_basin_gap", "answer_vs_basin_distance")
+    if any(c.get(k) is None for k in keys):
+        return "no basin"  # the answer or the warm solve from the best-known minimizer failed
+    if not (c["basin_objective_gap"] <= vcfg["optim_basin_objective_rtol"]
+            and c["basin_state_distance"] <= vcfg["optim_basin_state_tol"]):
+        return "basin"
+    return "other"
+
+
+def _optim_reasons(data) -> list:
+    vcfg = data["meta"]["validation"]
+    nodes = data["meta"]["nodes"]
+    out = ["", "## Why Optim is ×", "",
+           "Optim needs (1) the scheme's own minimizer in the best-known basin (warm-started from it) within "
+           f"{vcfg['optim_basin_objective_rtol']:g} relative in objective and {vcfg['optim_basin_state_tol']:g} in the "
+           "nodes of the best-known one ('basin'), and (2) the multi-start answer to be that minimizer "
+           f"({vcfg['optim_same_objective_rtol']:g}, {vcfg['optim_same_state_tol']:g}; else 'other minimizer'). "
+           "Counts of × by reason ('no basin': the answer or the warm solve failed), and whether the two "
+           "reference schemes (gl3, dop853) agreed on the best-known minimizer at that N:", "",
+           "| N | min-fuel × (basin / other minimizer / no basin) | reference agreed | max-fuel × (basin / other / no basin) | reference agreed |",
+           "|---|---|---|---|---|"]
+    for n in nodes:
+        cells = []
+        for obj, key, _ in OBJ_KEYS:
+            reasons = [optim_reason(r.get(key), vcfg) for r in data["rows"] if r["nodes"] == n]
+            judged = [r for r in data["rows"] if r["nodes"] == n and (r.get(key) or {}).get("optim") is not None]
+            bad = [x for x in reasons if x]
+            cells.append(f"{len(bad)} of {len(judged)} ({bad.count('basin')} / {bad.count('other')} / "
+                         f"{bad.count('no basin')})")
+            ref = (data["meta"]["references"].get(str(n)) or {}).get(obj) or {}
+            cells.append(_yn(ref.get("agreed")))
+        out.append(f"| {n} | " + " | ".join(cells) + " |")
+    return out
 
 
 def _table1_check(data, table1) -> list:
@@ -148,11 +195,24 @@ def _table1_check(data, table1) -> list:
                     continue
                 total += 1
                 if ours != theirs:
-                    diffs.append(f"- {r['name']}, {obj} {LABELS[k]}: mesh {_yn(ours)}, Table I {_yn(theirs)} "
-                                 f"(eps_OL mesh {_e(c.get('eps_ol'))}, Table I {_e(table1[r['method']][key].get('eps_ol'))})")
+                    t = table1[r["method"]][key]
+                    diffs.append(f"- {r['name']}, {obj} {LABELS[k]}: mesh {_yn(ours)}, Table I {_yn(theirs)}. "
+                                 f"m_N mesh {_f(c.get('m_final'), 6)}, Table I {_f(t.get('m_final'), 6)}; answer to "
+                                 f"the scheme's own basin minimizer (max node distance) mesh "
+                                 f"{_e(c.get('answer_vs_basin_distance'))}, Table I {_e(t.get('answer_vs_basin_distance'))}; "
+                                 f"eps_OL mesh {_e(c.get('eps_ol'))}, Table I {_e(t.get('eps_ol'))}; mesh answer from "
+                                 f"{c.get('start') or '-'}, Table I's from {t.get('start') or '-'}"
+                                 + (" (a start the mesh's reduced set does not hold: the mesh's best start ends "
+                                    "at another local minimizer)" if k == "optim" and t.get("start")
+                                    and t["start"] not in _start_labels(data["meta"]["multistart"]) else ""))
     out.append(f"{total - len(diffs)} of {total} marks agree with `{data['meta']['solver']}/table1.json`."
                + (" Differences:" if diffs else ""))
     return out + (["", *diffs] if diffs else [])
+
+
+def _start_labels(ms) -> set:
+    """The labels ocp.problem.starting_set gives the starts of a multi-start set."""
+    return {f"line(s={s:g}, Tz={tz:g})" for s in ms["s"] for tz in ms["lateral_thrust"]}
 
 
 def _timing(data, by, order, nodes) -> list:
@@ -224,8 +284,11 @@ def fig_min_nodes(data, path: Path) -> Path:
                     fontweight="bold")
         else:
             ax.plot(first, y, marker="D", ms=13, mfc="none", mec="k", mew=1.6, ls="none")
+            ax.text(nodes[-1] * 1.08, y, f"from N = {first}", va="center", color="tab:green", fontsize=9,
+                    fontweight="bold")
             if not mins[m]["stays"]:
-                ax.text(nodes[-1] * 1.08, y, "fails again at larger N", va="center", color="tab:orange", fontsize=8)
+                ax.text(nodes[-1] * 1.08, y - 0.3, "fails again at larger N", va="center", color="tab:orange",
+                        fontsize=7)
     ax.set_yticks([ys[m] for m in order])
     ax.set_yticklabels([_name(by, m) for m in order])
     _node_axis(ax, nodes)
@@ -233,7 +296,7 @@ def fig_min_nodes(data, path: Path) -> Path:
     ax.set_ylim(-0.7, len(order) - 0.3)
     ax.set_xlabel("number of nodes N (log scale)")
     ax.set_title(f"Smallest N at which max-fuel OL passes (ε_OL ≤ {data['meta']['validation']['ol_tol']:g}), "
-                 f"{data['meta']['solver']}")
+                 f"{data['meta']['solver']}", pad=22)
     ax.grid(True, axis="x", alpha=0.3)
     from matplotlib.lines import Line2D
 
@@ -242,8 +305,7 @@ def fig_min_nodes(data, path: Path) -> Path:
                Line2D([], [], marker="D", mfc="none", mec="k", ms=10, ls="none", label="smallest passing N"),
                Line2D([], [], marker="o", mfc="none", mec="0.5", ls="none", label="not judged"),
                Line2D([], [], marker="s", mfc="none", mec="0.6", ls="none", label="n/a (BDF start-up only)")]
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12 - 0.5 / len(order)), ncol=5,
-              fontsize=8, frameon=False)
+    ax.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=5, fontsize=8, frameon=False)
     fig.tight_layout()
     provenance.save_figure(fig, path, dpi=130)
     plt.close(fig)
@@ -256,6 +318,16 @@ def _styles(order):
     cmap = plt.get_cmap("tab20")
     marks = "o^sv<>DpP*hX8d"
     return {m: dict(color=cmap(i % 20), marker=marks[i % len(marks)]) for i, m in enumerate(order)}
+
+
+def eps_slope(by, m, nodes, key):
+    ns, vs = [], []
+    for n in nodes:
+        v = ((by[m].get(n) or {}).get(key) or {}).get("eps_ol")
+        if v is not None and v > 0:
+            ns.append(n)
+            vs.append(v)
+    return _slope(ns, vs)
 
 
 def _slope(ns, vs):
@@ -295,10 +367,11 @@ def fig_eps(data, path: Path) -> Path:
         ax.set_xlabel("number of nodes N (log scale)")
         ax.set_title(f"{obj}: open-loop landing miss of each scheme's own answer")
         ax.grid(True, which="both", alpha=0.25)
-        ax.legend(fontsize=7, ncol=2, loc="lower left")
+        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
     axes[0].set_ylabel("ε_OL = ‖r_OL(t_f) − r_N‖ (normalized length)")
     fig.suptitle("ε_OL against N (slope: log-log fit over the three largest N, i.e. minus the observed order)",
                  fontsize=10)
+    fig.set_size_inches(13, 7.4)
     fig.tight_layout()
     provenance.save_figure(fig, path, dpi=130)
     plt.close(fig)
@@ -311,7 +384,7 @@ def fig_warm(data, path: Path) -> Path:
     by, order = _by(data)
     nodes = data["meta"]["nodes"]
     st = _styles(order)
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6.6), sharey=True)
     for ax, (obj, _, _) in zip(axes, OBJ_KEYS):
         for m in order:
             ns, med, lo, hi = [], [], [], []
@@ -329,7 +402,7 @@ def fig_warm(data, path: Path) -> Path:
         ax.set_xlabel("number of nodes N (log scale)")
         ax.set_title(f"{obj}: warm re-solve from its own answer")
         ax.grid(True, which="both", alpha=0.25)
-        ax.legend(fontsize=7, ncol=2, loc="upper left")
+        ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
     t = data["meta"]["timing"]
     axes[0].set_ylabel(f"wall time of one solve, s (median of {t['repeats']}, bars min–max)")
     fig.suptitle(f"{data['meta']['solver']} warm-solve time against N ({t['workers']} timing case(s) at a time)",
