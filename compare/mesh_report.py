@@ -367,7 +367,8 @@ def fig_eps(data, path: Path) -> Path:
         ax.set_xlabel("number of nodes N (log scale)")
         ax.set_title(f"{obj}: open-loop landing miss of each scheme's own answer")
         ax.grid(True, which="both", alpha=0.25)
-        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
     axes[0].set_ylabel("ε_OL = ‖r_OL(t_f) − r_N‖ (normalized length)")
     fig.suptitle("ε_OL against N (slope: log-log fit over the three largest N, i.e. minus the observed order)",
                  fontsize=10)
@@ -402,7 +403,8 @@ def fig_warm(data, path: Path) -> Path:
         ax.set_xlabel("number of nodes N (log scale)")
         ax.set_title(f"{obj}: warm re-solve from its own answer")
         ax.grid(True, which="both", alpha=0.25)
-        ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
     t = data["meta"]["timing"]
     axes[0].set_ylabel(f"wall time of one solve, s (median of {t['repeats']}, bars min–max)")
     fig.suptitle(f"{data['meta']['solver']} warm-solve time against N ({t['workers']} timing case(s) at a time)",

@@ -8,13 +8,13 @@ from compare import cli, mesh, reference, study
 
 MESH_TOML = """
 [mesh]
-nodes = [6, 7]
+nodes = [5, 7]
 solver = "ipopt"
 methods = ["rk4", "bdf6"]
 objectives = ["max-fuel"]
 
 [multistart]
-s = [5.0]
+s = [7.0]
 lateral_thrust = [0.3]
 
 [timing]
@@ -41,17 +41,17 @@ def test_files_and_marks(run):
     for name in ("mesh.md", "mesh.json", "mesh_min_nodes.png", "mesh_eps_ol.png", "mesh_warm_time.png"):
         assert (folder / name).is_file(), name
     data = json.loads((folder / "mesh.json").read_text())
-    assert data["meta"]["nodes"] == [6, 7] and data["meta"]["solver"] == "ipopt"
+    assert data["meta"]["nodes"] == [5, 7] and data["meta"]["solver"] == "ipopt"
     assert data["meta"]["multistart_starts"] == 1
     for key in ("versions", "problem", "validation"):
         assert key in data["meta"]
     rows = {(r["nodes"], r["method"]): r for r in data["rows"]}
-    assert sorted(rows) == [(6, "bdf6"), (6, "rk4"), (7, "bdf6"), (7, "rk4")]
-    # bdf6 on 6 nodes: its 5 intervals would all be rk6 start-up steps, so it is not transcribed there
-    na = rows[(6, "bdf6")]
+    assert sorted(rows) == [(5, "bdf6"), (5, "rk4"), (7, "bdf6"), (7, "rk4")]
+    # bdf6 on 5 nodes: its 4 intervals would all be rk6 start-up steps, so it is not transcribed there
+    na = rows[(5, "bdf6")]
     assert na["not_applicable"] and na["max_fuel"]["ol"] is None and na["warm_solve_s"] == {}
     assert rows[(7, "bdf6")]["startup_steps"] == 5 and rows[(7, "bdf6")]["intervals"] == 6
-    for key in [(6, "rk4"), (7, "rk4"), (7, "bdf6")]:
+    for key in [(5, "rk4"), (7, "rk4"), (7, "bdf6")]:
         r = rows[key]
         assert r["min_fuel"] is None  # not in this run's objectives
         assert set(r["max_fuel"]) >= {"status", "optim", "ol", "ref_ol", "eps_ol", "eps_ref_ol"}
@@ -60,12 +60,12 @@ def test_files_and_marks(run):
         w = r["warm_solve_s"]["max-fuel"]
         assert w["repeats"] == 1 and w["min"] <= w["median"] <= w["max"] and w["iterations"] >= 0
         assert r["workers"] == 1
-    for n in (6, 7):
+    for n in (5, 7):
         assert (folder / f"N{n}" / "reference" / "max-fuel.json").is_file()
         assert (folder / f"N{n}" / "ipopt" / "cases" / "rk4_max-fuel.json").is_file()
         assert (folder / f"N{n}" / "ipopt" / "warm" / "rk4_max-fuel.json").is_file()
     md = (folder / "mesh.md").read_text()
-    assert "N = 6" in md and "Smallest N at which max-fuel OL passes" in md and "n/a" in md
+    assert "N = 5" in md and "Smallest N at which max-fuel OL passes" in md and "n/a" in md
 
 
 def test_rerun_reuses_every_case(run, monkeypatch):
@@ -84,7 +84,7 @@ def test_rerun_reuses_every_case(run, monkeypatch):
 
 
 @pytest.mark.parametrize("nodes, match", [("2,7", r"'--nodes\[0\]' = 2 must be an integer in \[3, 200\]"),
-                                          ("7,6", "'--nodes' must be strictly increasing"),
+                                          ("7,5", "'--nodes' must be strictly increasing"),
                                           ("201", r"'--nodes\[0\]' = 201 must be an integer in \[3, 200\]")])
 def test_bad_node_list_is_one_line(nodes, match, capsys, tmp_path):
     assert cli.main(["mesh", "--nodes", nodes, "--out", str(tmp_path)]) == 2
@@ -96,7 +96,7 @@ def test_bad_node_list_is_one_line(nodes, match, capsys, tmp_path):
 
 
 def test_bad_config_is_one_line(tmp_path, capsys):
-    (tmp_path / "mesh.toml").write_text(MESH_TOML.replace("nodes = [6, 7]", "nodes = [6, 500]"))
+    (tmp_path / "mesh.toml").write_text(MESH_TOML.replace("nodes = [5, 7]", "nodes = [6, 500]"))
     assert cli.main(["--configs", str(tmp_path), "mesh", "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "mesh.toml" in err and "'mesh.nodes[1]' = 500" in err and "[3, 200]" in err
