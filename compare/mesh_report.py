@@ -93,12 +93,17 @@ def markdown(data: dict, table1: dict | None) -> str:
     out += ["", "## Smallest N at which max-fuel OL passes", "",
             "The slopes are least-squares fits of log ε_OL against log N over the three largest N (minus the "
             "observed order of the landing miss; the formal order of each scheme is in `python -m compare methods`).",
-            "", "| Method | smallest N | passes at every larger N of the list | fails at | min-fuel ε_OL slope "
-            "| max-fuel ε_OL slope |", "|---|---|---|---|---|---|"]
+            "", "| Method | smallest N | passes at every larger N of the list | fails at | min-fuel OL: smallest N "
+            "| min-fuel ε_OL slope | max-fuel ε_OL slope |", "|---|---|---|---|---|---|---|"]
+    never = f"never (N ≤ {nodes[-1]})"
+    mins_min = min_passing_nodes(data, "min_fuel")
     for m, v in mins.items():
         slopes = [_f(eps_slope(by, m, nodes, k), 1) for k in ("min_fuel", "max_fuel")]
-        out.append(f"| {v['name']} | {v['first'] if v['first'] is not None else f'never (N ≤ {nodes[-1]})'} | "
+        first_min = mins_min[m]["first"]
+        out.append(f"| {v['name']} | {v['first'] if v['first'] is not None else never} | "
                    f"{_yn(v['stays']) if v['first'] is not None else '-'} | {', '.join(map(str, v['fails'])) or '-'} "
+                   f"| {first_min if first_min is not None else never}"
+                   f"{'' if first_min is None or mins_min[m]['stays'] else ' (fails again later)'} "
                    f"| {slopes[0]} | {slopes[1]} |")
     bdf = [r for r in data["rows"] if r.get("startup_steps")]
     if bdf:
