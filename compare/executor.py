@@ -47,6 +47,7 @@ class Task:
     args: tuple = ()
     kwargs: dict = field(default_factory=dict)
     label: str = ""               # for progress lines (default: str(key))
+    priority: float = 0.0         # a cost hint: Dask starts higher ones first (longest first: no long tail)
 
     @property
     def name(self) -> str:
@@ -311,9 +312,10 @@ def _run_dask(tasks, on_done, workers, scheduler) -> None:
         with _client(scheduler or cluster) as client:
             bundle = client.scatter(config_bundle(), broadcast=True) if scheduler else config_bundle()
             by_future = {}
-            for task in tasks:
+            # submitted longest first: the scheduler hands the first ones to idle workers as they arrive
+            for task in sorted(tasks, key=lambda t: -t.priority):
                 fut = client.submit(_call, bundle, task.fn, task.args, task.kwargs, pure=False,
-                                    key=f"case-{len(by_future)}-{_slug(task.name)}")
+                                    priority=task.priority, key=f"case-{len(by_future)}-{_slug(task.name)}")
                 by_future[fut] = task
             try:
                 for fut in as_completed(list(by_future), loop=client.loop):

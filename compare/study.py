@@ -82,6 +82,23 @@ def study_case(problem, solver: str, options: dict, method: str, objective: str,
     return run_case(problem, solver, solve, method, objective, refs, vcfg)
 
 
+def cost_hint(method: str, objective: str, path: Path | None = None) -> float:
+    """A rough cost of a case in seconds, for the executor to start the long ones first (so that the last
+    case to finish is a short one): the wall time a file at `path` recorded, even a stale one, else a
+    guess from Table I's case files: a max-fuel case takes 2-10x its min-fuel one, a scheme with more
+    stages costs more."""
+    if path is not None and path.is_file():
+        try:
+            rec = provenance.read_json(path)
+            t = rec.get("case_wall_s", rec.get("wall_s"))
+            if isinstance(t, (int, float)) and t == t and t >= 0:
+                return float(t)
+        except Exception:  # an unreadable file is judged (and set aside) by the reuse rule, not here
+            pass
+    stages = getattr(get_method(method), "s", 1)
+    return (5.0 if objective == "min-fuel" else 10.0) * (1.0 + 0.3 * stages) / 2.0
+
+
 def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, vcfg: dict,
               force: bool = False, options=None, progress=print, workers: int | None = 0,
               scheduler: str | None = None, quiet: bool = False) -> list:
@@ -108,7 +125,7 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
         else:
             fps[(m, o)] = fp
             tasks.append(executor.Task((m, o), study_case, (problem, solver, opts, m, o, refs, vcfg),
-                                       label=f"{solver} {m} {o}"))
+                                       label=f"{solver} {m} {o}", priority=cost_hint(m, o, path)))
 
     def done(task, rec):
         m, o = task.key
