@@ -339,9 +339,11 @@ def jr_study_setup(problem, method: str, ref: dict, vcfg: dict, options: dict):
 
 
 def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, force: bool, progress=print,
-                 workers: int | None = 0, scheduler: str | None = None, quiet: bool = False) -> list:
+                 workers: int | None = 0, scheduler: str | None = None, quiet: bool = False,
+                 solve: bool = True) -> list:
     """Every scheme maximizes J_r from one warm start at the GL3 maximizer (no multi-start): stored cases
-    reused by the fingerprint rule, the rest run on the executor and written here as each finishes."""
+    reused by the fingerprint rule, the rest run on the executor and written here as each finishes.
+    `solve=False`: only the stored cases that may be reused (a report of what is there; nothing solved)."""
     opts = solvers.get("ipopt").load_options()
     name = f"{A.PREFIX}{p}"
     if ref.get("objective_name") != name:
@@ -356,7 +358,7 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
         if rec is not None:
             records[m] = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve (not written)
             bar.step(f"{m} {name}: reused {path}")
-        else:
+        elif solve:
             fps[m] = fp
             tasks.append(executor.Task(m, jr_study_case, (problem, m, ref, vcfg, opts), label=f"J_r study {m}"))
 
@@ -376,7 +378,7 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
         executor.run(tasks, done, workers=workers, scheduler=scheduler)
     finally:
         bar.close()
-    return [records[m] for m in methods]
+    return [records[m] for m in methods if m in records]
 
 
 def _max_fuel_marks(out: Path, method: str):
@@ -550,13 +552,15 @@ def run(args, problem) -> int:
                           + cases[p]["nlpsol_build_s"] for p in cases}
     study_md = None
     ps = cfg["study"]["p"]
-    if args.study:
-        ref = load_reference(out, f"{A.PREFIX}{ps}")
-        if ref is None:
-            raise SystemExit(f"no converged J_r p={ps} maximizer to start the study from")
-        records = run_jr_study(problem, ps, out / "adversarial", ref, vcfg, args.methods or _study_methods(),
-                               args.force, progress=say, workers=ex["workers"], scheduler=ex["scheduler"],
-                               quiet=ex["quiet"])
+    ref = load_reference(out, f"{A.PREFIX}{ps}")
+    if args.study and ref is None:
+        raise SystemExit(f"no converged J_r p={ps} maximizer to start the study from")
+    # without --study the report still covers the study's stored cases that are current (nothing solved)
+    records = [] if ref is None else run_jr_study(
+        problem, ps, out / "adversarial", ref, vcfg, args.methods or _study_methods(), args.force and args.study,
+        progress=say if args.study else _quiet, workers=ex["workers"], scheduler=ex["scheduler"],
+        quiet=ex["quiet"] or not args.study, solve=args.study)
+    if records:
         study_md = study_markdown(records, ps, out)
         summary["study"] = {"p": ps, "start": "warm, GL3 J_r maximizer", "rows": [
             {k: r.get(k) for k in ("method", "status", "success", "objective_value", "eps_ol", "ol", "eps_ref_ol",

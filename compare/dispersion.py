@@ -412,7 +412,7 @@ def run(args, problem) -> int:
         f"on {executor.describe(ex['workers'], ex['scheduler'])}")
     res = sweep(problem, cfg, args.out, args.results, vcfg, force=args.force, progress=say,
                 workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
-    command = "python -m compare " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["dispersion"] else None
+    command = "python -m compare " + " ".join(_reproducing(sys.argv[1:])) if sys.argv[1:2] == ["dispersion"] else None
     summary = write_report(problem, cfg, vcfg, res, args.out, command=command,
                            executor=executor.describe(ex["workers"], ex["scheduler"]),
                            wall_s=time.perf_counter() - t0)
@@ -420,3 +420,21 @@ def run(args, problem) -> int:
     print(f"wrote {args.out / 'dispersion.md'}, dispersion.json and the figures; "
           f"wall time {time.perf_counter() - t0:.1f} s ({res['solved']} solved, {res['reused']} reused)")
     return 0
+
+
+def _reproducing(argv: list) -> list:
+    """The command line without the executor's options (--workers, --scheduler, --quiet): where the cases
+    ran does not change what they are, so a rerun elsewhere states the same command."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+            continue
+        name = a.split("=", 1)[0]
+        if name in ("--workers", "--scheduler"):
+            skip = "=" not in a
+            continue
+        if a == "--quiet":
+            continue
+        out.append(a)
+    return out

@@ -108,9 +108,7 @@ def markdown(rows_: list, meta: dict) -> str:
     r = meta["ranges"]
     lines = [
         "# Monte-Carlo dispersions of the initial state", "",
-        f"Made by `{meta['command']}`" + (f" (this run: {meta['wall_s']:.0f} s on {meta['executor']}, "
-                                          f"{meta['solved']} cases solved, {meta['reused']} reused)"
-                                          if meta.get("wall_s") is not None else "")
+        f"Made by `{meta['command']}`"
         + f". {meta['samples']} samples, seed {meta['seed']}, drawn once ({meta['distribution']} in the box, "
           "numpy `default_rng(seed)`), the same samples for every scheme, solver and objective.", "",
         "Offsets from the nominal initial state (normalized units; `configs/dispersion.toml`):", "",
@@ -132,8 +130,8 @@ def markdown(rows_: list, meta: dict) -> str:
         "samples; wall = the solver's time per sample (Ipopt's build is paid once per scheme, objective and "
         "worker, in that worker's first sample). "
         f"The cases took {meta['cases_wall_s']:.0f} s of worker time in all (build, solve and replay, summed over "
-        f"the case files; the machine's load average was {meta['load_average'][2]:.1f} over the last 15 min at "
-        "the end of this run on its 2 cores, so read the times as upper bounds).", "",
+        "the case files; cases solved beside each other on shared cores, or beside other work, take longer than "
+        "alone: read the times as upper bounds).", "",
         "| objective | scheme | solver | converged | pass (conv. & OL) | pass 95 % CI | median eps_OL | p90 eps_OL "
         "| median iterations | median wall [s] |",
         "|---|---|---|---|---|---|---|---|---|---|"]
