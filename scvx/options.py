@@ -117,10 +117,41 @@ def _clarabel_settings(data: dict) -> dict:
         if isinstance(ref, bool):
             if not isinstance(val, bool):
                 raise ConfigError(f"config key 'clarabel.{key}' must be true or false, got {val!r}")
-        elif isinstance(ref, (int, float)):
-            val = number(data, f"clarabel.{key}", 0.0, math.inf, integer=isinstance(ref, int))
+        elif isinstance(ref, int):  # iteration counts: their cost grows without bound
+            val = number(data, f"clarabel.{key}", 0, CLARABEL_INT_MAX, integer=True)
+        elif isinstance(ref, float):
+            val = number(data, f"clarabel.{key}", 0.0, math.inf)
+        elif isinstance(ref, str) and not isinstance(val, str):
+            raise ConfigError(f"config key 'clarabel.{key}' must be a string (default {ref!r}), got {val!r}")
         out[key] = val
+    _probe_clarabel(out)
     return out
+
+
+CLARABEL_INT_MAX = 1_000_000
+
+
+def _probe_clarabel(settings: dict) -> None:
+    """Clarabel checks a string setting's value only when a solver is made: make one on a one-variable
+    problem, so that a bad value is refused here, naming the key, and not at the first solve."""
+    import re
+
+    import clarabel
+    import numpy as np
+    import scipy.sparse as sp
+
+    s = clarabel.DefaultSettings()
+    for key, val in settings.items():
+        setattr(s, key, val)
+    s.verbose = False
+    try:
+        clarabel.DefaultSolver(sp.csc_matrix((1, 1)), np.ones(1), sp.csc_matrix(-np.ones((1, 1))), np.zeros(1),
+                               [clarabel.NonnegativeConeT(1)], s)
+    except Exception as exc:
+        m = re.search(r'field "([a-z_]+)"', str(exc))
+        key = m.group(1) if m else "?"
+        raise ConfigError(f"config key 'clarabel.{key}' = {settings.get(key)!r} is refused by Clarabel "
+                          f"({' '.join(str(exc).split())})") from None
 
 
 def validate(data: dict) -> dict:
@@ -154,7 +185,7 @@ def validate(data: dict) -> dict:
         o[flat] = number(data, KEYS[flat], **pos)
     o["tr_norm"] = choice(data, "trust_region.norm", TR_NORMS)
     o["eta_min"] = number(data, "trust_region.eta_min", **pos)
-    o["eta_max"] = number(data, "trust_region.eta_max", o["eta_min"])
+    o["eta_max"] = number(data, "trust_region.eta_max", o["eta_min"], 1e6)  # scaled units: variables are O(1)
     o["eta0"] = number(data, "trust_region.eta0", o["eta_min"], o["eta_max"])
     o["rho0"] = number(data, "trust_region.rho0", 0.0, 1.0, hi_open=True)
     o["rho1"] = number(data, "trust_region.rho1", o["rho0"], 1.0, lo_open=True, hi_open=True)
