@@ -118,8 +118,8 @@ def markdown(data: dict, table1: dict | None) -> str:
     out += _table1_check(data, table1)
     out += _timing(data, by, order, nodes)
     out += ["", "## Cost", "",
-            f"Executor of this invocation: {meta['executor']} ({meta['cores']} cores, {meta['machine']}); it took "
-            f"{meta['wall_s']:.0f} s wall, stored cases reused. Time stored in the case files, summed over the "
+            "Time stored in the case files (where and when this report was last assembled is in mesh.json "
+            "`meta`), summed over the "
             "schemes and objectives of each N: the multi-start solve, and the whole case (transcription build, "
             "multi-start, warm solve from the best-known minimizer, replay and checks):", "",
             "| N | " + " | ".join(str(n) for n in nodes) + " |", "|---|" + "---|" * len(nodes),
