@@ -244,7 +244,7 @@ def run_case(problem, sample: dict, method: str, objective: str, solver_name: st
     rec["solution"] = {"U": sol.U.tolist(), "s": _finite(sol.s)} if sol.success else None
     rec["case_wall_s"] = time.perf_counter() - t0
     rec["versions"] = versions()
-    return _clean(rec)
+    return provenance.plain(rec)
 
 
 def _better(runs: list):
@@ -254,20 +254,6 @@ def _better(runs: list):
 
 def _finite(v):
     return float(v) if v is not None and np.isfinite(v) else None
-
-
-def _clean(v):
-    if isinstance(v, dict):
-        return {k: _clean(w) for k, w in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(w) for w in v]
-    if isinstance(v, (np.floating, np.integer)):
-        v = v.item()
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 def case_path(out: Path, seed: int, solver: str, method: str, objective: str, index: int) -> Path:

@@ -156,19 +156,7 @@ def run_case(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg
         "solver_stats": {k: v for k, v in last.stats.items() if k in ("structure", "phases", "fatrop")},
         "options": opts, "problem": p.to_dict(), "versions": versions(),
     })
-    return _clean(rec)
-
-
-def _clean(v):
-    if isinstance(v, dict):
-        return {k: _clean(w) for k, w in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(w) for w in v]
-    if isinstance(v, (np.floating, np.integer)):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
+    return provenance.plain(rec)
 
 
 def case_path(out: Path, site: str, method: str, solver: str) -> Path:
@@ -345,10 +333,10 @@ def feasibility_limit(problem, cfg: dict, progress=print) -> dict:
 
     try:
         if not feasible(lo):
-            return _clean({**base, "status": f"error: limit.lo = {lo} is not feasible; lower it",
+            return provenance.plain({**base, "status": f"error: limit.lo = {lo} is not feasible; lower it",
                            "versions": versions()})
         if feasible(hi):
-            return _clean({**base, "status": f"error: limit.hi = {hi} is feasible; raise it", "versions": versions()})
+            return provenance.plain({**base, "status": f"error: limit.hi = {hi} is feasible; raise it", "versions": versions()})
         while hi - lo > lim["tol"]:
             mid = 0.5 * (lo + hi)
             if feasible(mid):
@@ -356,9 +344,9 @@ def feasibility_limit(problem, cfg: dict, progress=print) -> dict:
             else:
                 hi = mid
     except Exception as exc:  # a bug or a solver crash is recorded, never lost (nor reused)
-        return _clean({**base, "status": f"exception: {exc}", "traceback": traceback.format_exc(),
+        return provenance.plain({**base, "status": f"exception: {exc}", "traceback": traceback.format_exc(),
                        "versions": versions()})
-    return _clean({**base, "status": "bracketed", "last_feasible": lo, "first_infeasible": hi,
+    return provenance.plain({**base, "status": "bracketed", "last_feasible": lo, "first_infeasible": hi,
                    "limit": 0.5 * (lo + hi), "half_width": 0.5 * (hi - lo), "versions": versions()})
 
 

@@ -19,6 +19,8 @@ import math
 import os
 from pathlib import Path
 
+import numpy as np
+
 from ocp.transcription import TRANSCRIPTION_VERSION
 
 # validation settings that only decide marks from stored numbers (validate.rejudge applies them without a
@@ -48,6 +50,22 @@ def write_text(path: str | Path, text: str | bytes) -> Path:
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def plain(v):
+    """A record as plain JSON values: numpy scalars as Python ones, tuples as lists, and a non-finite float
+    as None (JSON has no NaN; a stored NaN would make the file bad by the schema check)."""
+    if isinstance(v, dict):
+        return {k: plain(w) for k, w in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [plain(w) for w in v]
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, (np.floating, np.integer)):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
 
 
 def write_json(path: str | Path, data, indent: int = 1) -> Path:
@@ -168,7 +186,6 @@ def legacy_reference_changes(rec: dict, problem, options) -> list:
     """A reference without a fingerprint records no problem: it is reused only if its solutions record
     the current solver options and its answer is consistent with the current problem (nodes, initial
     state, terminal position and velocity, thrust and final-time bounds)."""
-    import numpy as np
 
     out = []
     sols = rec.get("solutions") or {}
@@ -203,7 +220,6 @@ REFERENCE_KEYS = ("objective_name", "objective", "X", "U", "s", "agreed", "agree
 
 
 def _finite_array(value, name: str) -> None:
-    import numpy as np
 
     try:
         a = np.asarray(value, dtype=float)
@@ -272,7 +288,6 @@ def _check_fingerprint(rec: dict) -> None:
 
 def _check_trajectory(X, U, name: str, nodes=None) -> None:
     """X (N, 14) and U (N - 1 or N, 3), finite, N the recorded node count when there is one."""
-    import numpy as np
 
     _finite_array(X, f"{name}X")
     _finite_array(U, f"{name}U")
