@@ -211,6 +211,19 @@ def _dense(L, blocks, Hf) -> np.ndarray:
     return full
 
 
+def _lagrangian_blocks(st, L) -> list:
+    """Per interval block, the Hessian of the Lagrangian of the nonconvex rows at the iterate: the dynamics
+    rows with the last subproblem's multipliers (zero before the first), plus each active T_min row's
+    curvature."""
+    z = st.z
+    y = st.y if st.y is not None else np.zeros(L.n_dyn)
+    H = L.hessian.blocks_at(z, y)
+    for k, (mu, alpha) in st.mu.items():
+        loc = L.thrust_columns[k]
+        H[k][np.ix_(loc, loc)] += thrust_min_curvature(z[L.lin.blocks[k].cols[loc]], mu, alpha)
+    return H
+
+
 def _convexified_hessian(L, st, vals, o, rec, H=None):
     """P's blocks: B_k = H_k + sigma J_k^T J_k (H_k the exact Lagrangian Hessian of interval k, T_min
     curvature included), made positive semidefinite by `hessian_repair`:
@@ -228,11 +241,7 @@ def _convexified_hessian(L, st, vals, o, rec, H=None):
     z = st.z
     sigma = o["sigma"]
     if H is None:  # (the augmented model hands in the blocks it already has)
-        y = st.y if st.y is not None else np.zeros(L.n_dyn)
-        H = L.hessian.blocks_at(z, y)
-        for k, (mu, alpha) in st.mu.items():
-            loc = L.thrust_columns[k]
-            H[k][np.ix_(loc, loc)] += thrust_min_curvature(z[L.lin.blocks[k].cols[loc]], mu, alpha)
+        H = _lagrangian_blocks(st, L)
     Hf = L.hessian.objective_at(z)
     B = [Hk + sigma * (J.T @ J) for Hk, J in zip(H, vals["J"])]
     nf = L.n_free
@@ -296,11 +305,7 @@ def _augmented_hessian(L, st, vals, o, rec):
     Past augment_sigma_max (no definite model: a wrong active set, or far from a minimizer) this
     iteration takes the second-order model (`_convexified_hessian`: sigma, blocks clipped)."""
     z, t = st.z, L.t
-    y = st.y if st.y is not None else np.zeros(L.n_dyn)
-    H = L.hessian.blocks_at(z, y)
-    for k, (mu, alpha) in st.mu.items():
-        loc = L.thrust_columns[k]
-        H[k][np.ix_(loc, loc)] += thrust_min_curvature(z[L.lin.blocks[k].cols[loc]], mu, alpha)
+    H = _lagrangian_blocks(st, L)
     Hf = L.hessian.objective_at(z)
     H_base = [Hk.copy() for Hk in H]
     G = [J.T @ J for J in vals["J"]]
