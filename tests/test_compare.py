@@ -8,23 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import nlp
 from compare import report, validate
 from compare.cli import _ensure_references, main
 from compare.study import case_path, run_study
-from ocp import load_problem
 from ocp.solution import Solution
-
-
-@pytest.fixture(scope="module")
-def problem():
-    return load_problem()
-
-
-@pytest.fixture(scope="module")
-def small_options():
-    # one symmetry-breaking start instead of the full multi-start set
-    return nlp.load_options(**{"multistart.s": [5.0], "multistart.lateral_thrust": [0.1]})
 
 
 @pytest.fixture(scope="module")

@@ -17,23 +17,11 @@ import pytest
 from compare import executor, validate
 from compare.cli import _ensure_references
 from compare.study import case_path, run_study
-from ocp import load_problem
 from ocp.config import CONFIG_DIR, ConfigError
 
-import nlp
 
 ROOT = Path(__file__).resolve().parent.parent
 METHODS = ["rk4", "trapezoidal", "rk38", "gl1"]
-
-
-@pytest.fixture(scope="module")
-def problem():
-    return load_problem()
-
-
-@pytest.fixture(scope="module")
-def small_options():
-    return nlp.load_options(**{"multistart.s": [5.0], "multistart.lateral_thrust": [0.1]})
 
 
 @pytest.fixture(scope="module")
