@@ -28,6 +28,7 @@ KEYS = {
     "aug_increase": "algorithm.augment_increase",
     "aug_sigma_max": "algorithm.augment_sigma_max",
     "aug_rho_grow": "algorithm.augment_rho_grow",
+    "aug_model": "algorithm.augment_model",
     "vc_tol": "penalty.vc_tol",
     "worse_streak": "penalty.worse_streak",
     "backend": "subproblem.backend",
@@ -52,6 +53,7 @@ KEYS = {
     "eps_abs": "convergence.eps_abs",
     "eps_rel": "convergence.eps_rel",
     "feas_tol": "convergence.feas_tol",
+    "kkt_tol": "convergence.kkt_tol",
     "max_iter": "convergence.max_iter",
     "max_failures": "convergence.max_failures",
     "s_guess": "guess.s",
@@ -70,6 +72,7 @@ TOML_TO_FLAT = {v: k for k, v in KEYS.items()}
 TR_NORMS = ("inf", "2")
 ALGORITHMS = ("scvx", "ptr", "second-order", "augmented")
 BACKENDS = ("direct", "cvxpy")
+AUGMENT_MODELS = ("finsler", "clip", "shift")
 
 
 def _set(data: dict, dotted: str, value) -> None:
@@ -172,6 +175,7 @@ def validate(data: dict) -> dict:
     o["aug_increase"] = number(data, "algorithm.augment_increase", 1.0, 1e3, lo_open=True)
     o["aug_sigma_max"] = number(data, "algorithm.augment_sigma_max", 1.0, 1e16)
     o["aug_rho_grow"] = number(data, "algorithm.augment_rho_grow", 0.0, 1.0, lo_open=True)
+    o["aug_model"] = choice(data, "algorithm.augment_model", AUGMENT_MODELS)
     o["backend"] = choice(data, "subproblem.backend", BACKENDS)
     if o["algorithm"] != "scvx" and o["backend"] != "direct":
         raise ConfigError(f"config key 'subproblem.backend' must be 'direct' for algorithm.variant = "
@@ -195,6 +199,7 @@ def validate(data: dict) -> dict:
     o["eps_abs"] = number(data, "convergence.eps_abs", 0.0)
     o["eps_rel"] = number(data, "convergence.eps_rel", 0.0)
     o["feas_tol"] = number(data, "convergence.feas_tol", **pos)
+    o["kkt_tol"] = number(data, "convergence.kkt_tol", 0.0, 1.0, lo_open=True)
     o["max_iter"] = number(data, "convergence.max_iter", 1, 100000, integer=True)
     o["max_failures"] = number(data, "convergence.max_failures", 1, 1000, integer=True)
     o["s_guess"] = number(data, "guess.s", **pos)

@@ -12,7 +12,9 @@ The variants (`[algorithm] variant` in configs/scvx.toml) share everything but t
 
 * "scvx": no H; box trust region of radius eta; accept when rho >= rho0; radius by rho.
 * "second-order": H = block-wise PSD-clipped Hessian of the Lagrangian of the nonconvex rows, with the
-  multipliers of the last accepted subproblem (scvx/curvature.py); otherwise as "scvx".
+  multipliers of the last accepted subproblem (scvx/curvature.py); a step rated below rho2 gets one
+  second-order correction (`_second_order_correction`); otherwise as "scvx".
+* "augmented": the second-order model in Newton mode where it can be made definite (`_augmented_hessian`).
 * "ptr": no trust-region radius (a wide safety box only); the proximal term w_tr ||dz / scale||^2 in the
   model; every solved step is taken; converged when the scaled step is below ptr_step_tol and the
   dynamics hold to feas_tol.
@@ -35,7 +37,11 @@ Convergence (status "converged"), SCvx variants: at the reference zr the model p
 most eps_abs + eps_rel |J(zr)|, AND the returned point satisfies the discrete dynamics to
 ||g_dyn||_inf <= feas_tol: the candidate when it does (and J did not rise beyond that tolerance), else zr
 itself. A prediction below rounding noise, noise (1 + |J|), counts as rho = 1 unless J rises beyond it.
-Other endings: "trust_region_collapsed", "max_iterations", "subproblem_failed" (max_failures consecutive
+The curvature variants ("second-order", "augmented") also need the step's first-order KKT residual
+||scale * W dz||_inf <= kkt_tol (W the model's curvature without its sigma terms): a repaired model can
+predict almost nothing, or less than nothing, for a step that is far from a KKT point (before
+this test, rk4 max-fuel "converged" at m_N = 1.108 and 1.0435 where Ipopt, warm from there, went on to
+1.0414 and 1.0419). Other endings: "trust_region_collapsed", "max_iterations", "subproblem_failed" (max_failures consecutive
 failed solves), "nonfinite_linearization" (nothing is handed to Clarabel). Every ending returns a
 Solution; only "converged" is a success.
 """
@@ -79,6 +85,7 @@ class IterationRecord:
     rho: float | None = None
     defect_inf_candidate: float | None = None
     curvature: float | None = None        # 1/2 dz^T H dz of the step (second-order, PTR)
+    stationarity: float | None = None     # ||scale * W dz||_inf: the step's first-order KKT residual
     sigma: float | None = None            # second-order: augmentation weight (-1: blocks clipped instead)
     delta: float | None = None            # second-order: shift of the Hessian
     correction: bool | None = None        # augmented: the step is the second-order correction
@@ -115,6 +122,7 @@ class IterationState:
     status: str = "max_iterations"
     iteration: int = 0
     sigma: float = 0.0            # quadratic penalty weight in the merit (second-order model)
+    delta_last: float = 0.0       # augmented, augment_model "shift": the last shift
 
 
 @dataclass
@@ -196,6 +204,8 @@ def _start(t, L, guess, o):
     return st, desc
 
 
+# The variants whose model has curvature from the Lagrangian (and so the KKT test and the correction step).
+CURVATURE_SCP = ("second-order", "augmented")
 # The shift repair gives up (and clips instead) past this multiple of H's largest diagonal entry.
 SHIFT_LIMIT = 1e12
 
@@ -339,6 +349,8 @@ def _augmented_hessian(L, st, vals, o, rec):
     full_G = _dense(L, G, None)
     D = 1.0 / L.scale_free ** 2
     delta = o["delta0"] * max(1.0, float(np.max(np.abs(np.diag(full_H)))))
+    if o["aug_model"] != "finsler":
+        return _tangent_model(L, st, vals, o, rec, H, G, Hf, tangent, rows, extra)
     sigma = max(o["sigma"], st.sigma_model / o["aug_increase"])
     while not _is_definite(full_H + sigma * full_G + np.diag(delta * D)):
         sigma *= o["aug_increase"]
@@ -351,11 +363,46 @@ def _augmented_hessian(L, st, vals, o, rec):
         rec.delta = -1.0
         return B, Hf, diag, extra_q, o["sigma"]
     vals["cone_tangent"], vals["active_rows"], vals["newton"] = tangent, rows, True
+    vals["newton_finsler"] = True
     vals["tmin_equal"] = set(st.active)  # the active rows held as equations: the SQP step on that active set
     st.cones = {i: st.cones[i] for i in tangent}
     st.sigma_model = st.sigma = sigma
     rec.sigma, rec.delta = sigma, delta
     return [Hk + sigma * Gk for Hk, Gk in zip(H, G)], Hf, delta * D, sigma * extra, sigma
+
+
+def _tangent_model(L, st, vals, o, rec, H, G, Hf, tangent, rows, extra):
+    """augment_model "clip" / "shift": the augmented model's blocks (active cones as tangent rows with
+    their curvature in P) at the fixed sigma, made definite without the Finsler search: each block
+    clipped to PSD, or the assembled matrix shifted by delta D (delta from a third of the last one, times 4
+    until it has a Cholesky factor). Measured worse than both "finsler" and the second-order model
+    (configs/scvx.toml); kept so the comparison can be rerun."""
+    sg = o["sigma"]
+    B = [Hk + sg * Gk for Hk, Gk in zip(H, G)]
+    diag = np.zeros(L.n_free)
+    if o["aug_model"] == "clip":
+        B = [psd_clip(Bk) for Bk in B]
+        Hf = psd_clip(Hf) if Hf is not None else None
+        rec.delta = 0.0
+    else:
+        D = 1.0 / L.scale_free ** 2
+        full = _dense(L, B, Hf)
+        scale = max(1.0, float(np.max(np.abs(np.diag(full)))))
+        delta = o["delta0"] * scale
+        if not _is_definite(full + np.diag(delta * D)):
+            delta = max(delta, st.delta_last / 3.0)
+            while not _is_definite(full + np.diag(delta * D)):
+                delta *= 4.0
+                if not delta < SHIFT_LIMIT * scale:  # (or NaN) nothing definite to find: clip instead
+                    B, delta = [psd_clip(Bk) for Bk in B], 0.0
+                    Hf = psd_clip(Hf) if Hf is not None else None
+                    break
+        st.delta_last = rec.delta = delta
+        diag = delta * D
+    vals["cone_tangent"], vals["active_rows"], vals["newton"] = tangent, rows, True
+    st.cones = {i: st.cones[i] for i in tangent}
+    st.sigma_model = st.sigma = rec.sigma = sg
+    return B, Hf, diag, sg * extra, sg
 
 
 def _curvature_values(L, st, vals, o, rec) -> dict:
@@ -404,12 +451,32 @@ def _quadratic(vals, dzf, L) -> float:
     for b, J in zip(L.lin.blocks, vals["J"]):  # the sigma part is virtual control, counted in vc
         Jd = J @ dzf[b.cols_free]
         q -= 0.5 * vals["sigma"] * float(Jd @ Jd)
-    for cols, a in vals.get("active_rows", ()):  # augmented: counted with the active rows in vc
-        q -= 0.5 * vals["sigma"] * float(a @ dzf[cols]) ** 2
+    if vals.get("newton_finsler"):  # Finsler mode: the active rows' regularizer is left out of the value
+        for cols, a in vals.get("active_rows", ()):
+            q -= 0.5 * vals["sigma"] * float(a @ dzf[cols]) ** 2
     if vals["H_objective"] is not None:
         d = dzf[L.pos_free[L.hessian.objective_cols]]
         q += 0.5 * float(d @ vals["H_objective"] @ d)
     return q
+
+
+def _model_curvature_times(vals, dzf, L) -> np.ndarray:
+    """W dz: the model's curvature (H + delta D, repaired) applied to the step, without the
+    sigma (J^T J + A^T A) part. The subproblem's stationarity makes -W dz the NLP's Lagrangian gradient
+    at the candidate to first order, with the multipliers the step implies, whatever the repair did
+    to W: zero only at a KKT point (a damped model shortens the step, never this residual)."""
+    w = vals["H_diag"] * dzf
+    for cols, B in zip(L.curvature_sets, vals["H_blocks"]):
+        if B is not None:
+            w[cols] += B @ dzf[cols]
+    for b, J in zip(L.lin.blocks, vals["J"]):
+        w[b.cols_free] -= vals["sigma"] * (J.T @ (J @ dzf[b.cols_free]))
+    for cols, a in vals.get("active_rows", ()):
+        w[cols] -= vals["sigma"] * a * float(a @ dzf[cols])
+    if vals["H_objective"] is not None:
+        oc = L.pos_free[L.hessian.objective_cols]
+        w[oc] += vals["H_objective"] @ dzf[oc]
+    return w
 
 
 def _solve_subproblem(sub, vals, o, st, rec):
@@ -464,22 +531,28 @@ def _evaluate_candidate(L, st, r, vals, o, rec) -> Candidate:
     rec.step = float(np.max(np.abs(d))) if o["tr_norm"] == "inf" else float(np.linalg.norm(d))
     rec.predicted, rec.actual, rec.rho, rec.defect_inf_candidate = predicted, actual, rho, _inf_norm(g_c)
     rec.curvature = quad if L.curvature else None
+    if L.curvature:
+        rec.stationarity = float(np.max(np.abs(L.scale_free * _model_curvature_times(vals, dz[L.free], L))))
     return Candidate(z=zc, g=g_c, J=J_c, model=f_model + vc, vc_inf=vc_inf, predicted=predicted, actual=actual,
                      rho=rho, duals=r.duals, lin=lin, tangent=vals.get("cone_tangent"), jdz=lin - st.g, z_ref=st.z,
                      newton=bool(vals.get("newton")))
 
 
 def _second_order_correction(L, sub, st, vals, c, o, rec) -> Candidate:
-    """Newton mode, a step the merit rates below rho2 (Maratos: the l1 merit sees the O(dz^2) defect
+    """A curvature-model step the merit rates below rho2 (Maratos: the l1 merit sees the O(dz^2) defect
     and cone loss a Lagrangian model does not): solve once more at the same reference with the
     linearized rows shifted by what the step left over, g(z + dz) - (J dz + g) for the dynamics and
     phi(z + dz) - (its tangent row) for the active cones, so the corrected step meets them to O(dz^3).
-    It is kept, judged against the first step's predicted reduction, when its rho is higher."""
+    It is kept, judged against the first step's predicted reduction, when its rho is higher.
+
+    Both curvature variants take it. The second-order model needs it as much as the Newton mode: without
+    it rk4 min-fuel from the default guess crawled for 25 iterations at a fixed radius with rho 0.1-0.4,
+    the defect each step created eating its gain (42 -> 24 iterations at sigma = 3, configs/scvx.toml)."""
     zc, zf_c = c.z, c.z[L.free]
     vals2 = dict(vals)
     vals2["c"] = [cc + (c.g[b.rows] - c.lin[b.rows]) for b, cc in zip(L.lin.blocks, vals["c"])]
     tangent = {}
-    for i, (gr, rhs, shift) in vals["cone_tangent"].items():
+    for i, (gr, rhs, shift) in vals.get("cone_tangent", {}).items():
         cs = st.cone_sites[i]
         tangent[i] = (gr, rhs - (cs.phi(zf_c) - (float(gr @ zf_c[cs.cols]) - rhs)), shift)
     vals2["cone_tangent"] = tangent
@@ -518,6 +591,10 @@ def _converged(st, c, o, rec) -> bool:
         return True
     tol = o["eps_abs"] + o["eps_rel"] * abs(st.J)
     if c.predicted > tol:
+        return False
+    # A curvature model can predict little (or, from a reference outside a tangent half-space, less than
+    # nothing) for a step far from a KKT point: the step's first-order KKT residual must be small too.
+    if o["algorithm"] in CURVATURE_SCP and not (rec.stationarity is not None and rec.stationarity <= o["kkt_tol"]):
         return False
     cand_ok = feasible_c and c.J <= st.J + tol
     if not (cand_ok or np.max(np.abs(st.g)) <= o["feas_tol"]):
@@ -693,7 +770,7 @@ def _solve_from(transcription, guess, o) -> Solution:
             continue
         st.failures = 0
         c = _evaluate_candidate(L, st, r, vals, o, rec)
-        if vals.get("newton") and c.rho < o["rho2"]:
+        if o["algorithm"] in CURVATURE_SCP and c.rho < o["rho2"]:
             c = _second_order_correction(L, sub, st, vals, c, o, rec)
         if _converged(st, c, o, rec):
             st.status = "converged"

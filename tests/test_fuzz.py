@@ -160,6 +160,9 @@ CONFIG_CASES = [
     ("scvx.toml", "trust_region", "eta_mn", "1e-8", "trust_region.eta_min"),
     ("scvx.toml", "penalty", "lambda", "-5.0", "penalty.lambda"),
     ("scvx.toml", "algorithm", "variant", '"newton"', "algorithm.variant"),
+    ("scvx.toml", "algorithm", "augment_model", '"eig"', "algorithm.augment_model"),
+    ("scvx.toml", "convergence", "kkt_tol", "0.0", "convergence.kkt_tol"),
+    ("scvx.toml", "convergence", "kkt_tol", "2.0", "convergence.kkt_tol"),
     ("scvx.toml", "guess", "s", "nan", "guess.s"),
     # further classes: unbounded start sets, missing solver keys, scheduler addresses, nested wrong types
     ("study.toml", "multistart", "s", "[1e9]", "multistart.s[0]"),

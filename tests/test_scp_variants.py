@@ -111,13 +111,13 @@ def rk4_8():
 
 
 # augmented: rk4 min-fuel on 8 nodes from the default guess (the table below), and from a perturbed KKT point
-AUG_MIN_FUEL = 63
-AUG_LOCAL = {"min-fuel": 10, "max-fuel": 6}
+AUG_MIN_FUEL = 17
+AUG_LOCAL = {"min-fuel": 16, "max-fuel": 8}
 
 
 # Deterministic (one BLAS thread, fixed start, fixed Clarabel settings): measured once, asserted exactly.
 # rk4 min-fuel on 8 nodes from the default guess; all three reach the same m_N to 1e-8.
-EXPECTED_ITERATIONS = {"scvx": 42, "second-order": 20, "ptr": 57, "augmented": AUG_MIN_FUEL}
+EXPECTED_ITERATIONS = {"scvx": 42, "second-order": 19, "ptr": 57, "augmented": AUG_MIN_FUEL}
 
 
 @pytest.mark.parametrize("variant", ["scvx", "second-order", "ptr", "augmented"])
@@ -136,8 +136,8 @@ def test_variants_converge_in_a_bounded_number_of_iterations(rk4_8, variant):
                                                         ("max-fuel", 14.0, AUG_LOCAL["max-fuel"])])
 def test_augmented_converges_like_newton_near_the_answer(objective, s_guess, expected):
     """From Ipopt's KKT point perturbed by 1e-3 (scaled), the augmented model ends within 1e-4 of that
-    point in a few iterations, the last steps shrinking superlinearly (the second-order model: 12 and 60
-    iterations, 2.2e-4 and 1.6e-2 away, linear)."""
+    point in a few iterations, the last steps shrinking superlinearly (the second-order model: 12 and 342
+    iterations, 2.1e-4 and 4.0e-4 away, linear)."""
     from scvx.subproblem import scale_vector
 
     t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective=objective)
@@ -150,7 +150,7 @@ def test_augmented_converges_like_newton_near_the_answer(objective, s_guess, exp
     sol = scvx.solve_from(t, z0, scvx.load_options(algorithm="augmented"))
     assert sol.status == "converged" and sol.stats["iterations"] == expected
     assert np.max(np.abs(t.pack(sol.X, sol.U, sol.s, sol.Y) - zs)) <= 1e-4
-    steps = [h["step"] for h in sol.history[-3:]]
+    steps = [h["step"] for h in sol.history if h["accepted"]][-3:]  # (a step refused on rounding noise repeats)
     assert steps[-1] < 0.1 * steps[-2] and steps[-2] < 0.1 * steps[-3]
     assert all(h["delta"] >= 0.0 for h in sol.history[-3:])  # Newton mode: nothing clipped
 
@@ -261,3 +261,17 @@ def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, cap
     ip.unlink()
     text, rec = run()
     assert rec["same_as_ipopt"] is None and rec["ipopt_case"] is None
+
+
+def test_a_small_prediction_far_from_a_kkt_point_is_not_convergence():
+    """rk4 max-fuel (15 nodes) from s = 5 under the tangent-shift augmented model: at iteration 125 the
+    model predicts a reduction below the tolerance (here, below zero) for a step whose first-order KKT
+    residual is 7e-3, at m_N = 1.108 where Ipopt, warm from there, goes on to 1.041. Without the KKT test
+    (kkt_tol = 1) that is "converged"; with it the iteration goes on."""
+    t = Transcription(load_problem(), "rk4", objective="max-fuel")
+    base = dict(algorithm="augmented", aug_model="shift", s_guess=5.0)
+    loose = scvx.solve_from(t, None, scvx.load_options(kkt_tol=1.0, max_iter=200, **base))
+    assert loose.status == "converged" and loose.stats["iterations"] == 125
+    assert loose.history[-1]["predicted"] < 0.0 and loose.history[-1]["stationarity"] > 1e-3
+    strict = scvx.solve_from(t, None, scvx.load_options(max_iter=126, **base))
+    assert strict.status == "max_iterations" and strict.stats["iterations"] == 126
