@@ -28,9 +28,18 @@ REMOVED_OPTIONS = {"sigma_active": 0.0}
 
 
 def _without_removed(options):
+    """A recorded options dict without the removed no-op options and, for an SCvx solve that records its
+    variant, without the options that variant never reads (`scvx.options.VARIANT_ONLY`): retuning the
+    second-order model's sigma does not make a first-order solve stale."""
     if not isinstance(options, dict):
         return options
-    return {k: v for k, v in options.items() if not (k in REMOVED_OPTIONS and v == REMOVED_OPTIONS[k])}
+    unread = set()
+    if isinstance(options.get("algorithm"), str):
+        from scvx.options import ALGORITHMS, unread_by
+        if options["algorithm"] in ALGORITHMS:
+            unread = unread_by(options["algorithm"])
+    return {k: v for k, v in options.items()
+            if not (k in REMOVED_OPTIONS and v == REMOVED_OPTIONS[k]) and k not in unread}
 
 
 def legacy_changes(legacy: dict) -> list:

@@ -69,6 +69,20 @@ KEYS = {
     "scale_s": "scaling.s",
 }
 TOML_TO_FLAT = {v: k for k, v in KEYS.items()}
+# Options only some variants read (every other option is read by all four). A stored solve of a variant
+# not listed did the same arithmetic whatever their value, so a change to one is no difference for it.
+_CURVATURE = ("second-order", "augmented")
+VARIANT_ONLY = {
+    "ptr_weight": ("ptr",), "ptr_step_tol": ("ptr",), "ptr_radius": ("ptr",),
+    "sigma": _CURVATURE, "hessian_repair": _CURVATURE, "sigma_increase": _CURVATURE, "delta0": _CURVATURE,
+    "kkt_tol": _CURVATURE, "active_tol": ("augmented",), "aug_increase": ("augmented",),
+    "aug_sigma_max": ("augmented",), "aug_rho_grow": ("augmented",), "aug_model": ("augmented",),
+}
+
+
+def unread_by(algorithm: str) -> set:
+    """The option names `algorithm` never reads."""
+    return {k for k, users in VARIANT_ONLY.items() if algorithm not in users}
 TR_NORMS = ("inf", "2")
 ALGORITHMS = ("scvx", "ptr", "second-order", "augmented")
 BACKENDS = ("direct", "cvxpy")

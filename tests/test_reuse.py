@@ -95,6 +95,25 @@ def test_committed_adversarial_and_projection_cases_are_reused():
         assert reuse.stored(f, fp, leg, print) is not None, f
 
 
+def test_an_option_the_recorded_variant_never_reads_is_no_difference():
+    first = {"algorithm": "scvx", "lam": 5.0, "sigma": 10.0, "ptr_weight": 0.01}
+    now = {"algorithm": "scvx", "lam": 5.0, "sigma": 3.0, "ptr_weight": 0.1, "kkt_tol": 1e-5}
+    assert reuse.legacy_changes({"options": (first, now)}) == []
+    # the second-order variant reads sigma (and a changed option every variant reads counts for all)
+    assert reuse.legacy_changes({"options": (dict(first, algorithm="second-order"),
+                                             dict(now, algorithm="second-order"))}) == ["options"]
+    assert reuse.legacy_changes({"options": (first, dict(now, lam=6.0))}) == ["options"]
+    # an options dict of another solver is compared as it is
+    assert reuse.legacy_changes({"options": ({"tol": 1e-8, "sigma": 1.0}, {"tol": 1e-8, "sigma": 2.0})}) == ["options"]
+
+
+def test_variant_only_names_real_options():
+    from scvx.options import ALGORITHMS, KEYS, VARIANT_ONLY
+
+    assert set(VARIANT_ONLY) <= set(KEYS)
+    assert all(set(users) <= set(ALGORITHMS) for users in VARIANT_ONLY.values())
+
+
 def test_removed_option_is_a_difference_unless_at_its_no_op_value():
     assert reuse.legacy_changes({"options": ({"a": 1, "sigma_active": 0.0}, {"a": 1})}) == []
     assert reuse.legacy_changes({"options": ({"a": 1, "sigma_active": 1.0}, {"a": 1})}) == ["options"]
