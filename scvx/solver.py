@@ -41,8 +41,8 @@ The curvature variants ("second-order", "augmented") also need the step's first-
 ||scale * W dz||_inf <= kkt_tol (W the model's curvature without its sigma terms): a repaired model can
 predict almost nothing, or less than nothing, for a step that is far from a KKT point (before
 this test, rk4 max-fuel "converged" at m_N = 1.108 and 1.0435 where Ipopt, warm from there, went on to
-1.0414 and 1.0419). Other endings: "trust_region_collapsed", "max_iterations", "subproblem_failed" (max_failures consecutive
-failed solves), "nonfinite_linearization" (nothing is handed to Clarabel). Every ending returns a
+1.0414 and 1.0419). Other endings: "trust_region_collapsed", "max_iterations", "subproblem_failed"
+(max_failures consecutive failed solves), "nonfinite_linearization" (nothing is handed to Clarabel). Every ending returns a
 Solution; only "converged" is a success.
 """
 from __future__ import annotations
@@ -547,7 +547,8 @@ def _second_order_correction(L, sub, st, vals, c, o, rec) -> Candidate:
 
     Both curvature variants take it. The second-order model needs it as much as the Newton mode: without
     it rk4 min-fuel from the default guess crawled for 25 iterations at a fixed radius with rho 0.1-0.4,
-    the defect each step created eating its gain (42 -> 24 iterations at sigma = 3, configs/scvx.toml)."""
+    the defect each step created eating its gain (36 iterations at sigma = 10 without it, 24 at sigma = 3
+    with it; configs/scvx.toml)."""
     zc, zf_c = c.z, c.z[L.free]
     vals2 = dict(vals)
     vals2["c"] = [cc + (c.g[b.rows] - c.lin[b.rows]) for b, cc in zip(L.lin.blocks, vals["c"])]
