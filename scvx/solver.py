@@ -266,16 +266,11 @@ def _convexified_hessian(L, st, vals, o, rec, H=None):
         D = 1.0 / L.scale_free ** 2
         full = _dense(L, B, Hf)
         scale = max(1.0, float(np.max(np.abs(np.diag(full)))))
-        while True:
-            try:
-                np.linalg.cholesky(full + np.diag(delta * D))
-                break
-            except np.linalg.LinAlgError:
-                delta = o["delta0"] * scale if delta == 0.0 else delta * o["sigma_increase"]
-                if not delta < SHIFT_LIMIT * scale:  # (or NaN) nothing definite is left to find: clip
-                    B, delta = [psd_clip(Bk) for Bk in B], 0.0
-                    Hf = psd_clip(Hf) if Hf is not None else None
-                    break
+        if not _is_definite(full):
+            delta = _smallest_shift(full, D, o["delta0"] * scale, o["sigma_increase"], SHIFT_LIMIT * scale)
+            if delta is None:  # nothing definite is left to find: clip
+                B, delta = [psd_clip(Bk) for Bk in B], 0.0
+                Hf = psd_clip(Hf) if Hf is not None else None
     rec.sigma, rec.delta = sigma, delta
     extra_q = np.zeros(nf)
     for b, J in zip(L.lin.blocks, vals["J"]):
@@ -289,6 +284,17 @@ def _is_definite(M) -> bool:
         return True
     except np.linalg.LinAlgError:
         return False
+
+
+def _smallest_shift(full, D, first, increase, limit):
+    """The first of first, first * increase, ... below `limit` for which full + delta diag(D) has a
+    Cholesky factor; None when none does (or a value is NaN)."""
+    delta = first
+    while delta < limit:
+        if _is_definite(full + np.diag(delta * D)):
+            return delta
+        delta *= increase
+    return None
 
 
 def _augmented_hessian(L, st, vals, o, rec):
@@ -390,13 +396,10 @@ def _tangent_model(L, st, vals, o, rec, H, G, Hf, tangent, rows, extra):
         scale = max(1.0, float(np.max(np.abs(np.diag(full)))))
         delta = o["delta0"] * scale
         if not _is_definite(full + np.diag(delta * D)):
-            delta = max(delta, st.delta_last / 3.0)
-            while not _is_definite(full + np.diag(delta * D)):
-                delta *= 4.0
-                if not delta < SHIFT_LIMIT * scale:  # (or NaN) nothing definite to find: clip instead
-                    B, delta = [psd_clip(Bk) for Bk in B], 0.0
-                    Hf = psd_clip(Hf) if Hf is not None else None
-                    break
+            delta = _smallest_shift(full, D, max(delta, st.delta_last / 3.0), 4.0, SHIFT_LIMIT * scale)
+            if delta is None:  # nothing definite to find: clip instead
+                B, delta = [psd_clip(Bk) for Bk in B], 0.0
+                Hf = psd_clip(Hf) if Hf is not None else None
         st.delta_last = rec.delta = delta
         diag = delta * D
     vals["cone_tangent"], vals["active_rows"], vals["newton"] = tangent, rows, True
