@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp import methods as M
-from ocp.config import ConfigError, check_keys, choice, choice_list, config_path, flag, load_toml, number
+from ocp.config import ConfigError, check_keys, choice, choice_list, flag, load_checked, number
 from ocp.problem import IM, IR, IV
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
@@ -50,12 +50,7 @@ OBJECTIVES = ("min-fuel", "max-fuel")
 def load_config(path: str = "dispersion.toml", problem=None) -> dict:
     """configs/dispersion.toml, every key checked; the box is checked against the problem's initial-state
     constraints when `problem` is given. Raises ConfigError naming the file and the dotted key."""
-    file = config_path(path)
-    d = load_toml(file)
-    try:
-        return _config(d, problem)
-    except ConfigError as exc:
-        raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
+    return load_checked(path, lambda d: _config(d, problem))
 
 
 def _config(d: dict, problem) -> dict:

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from ocp import methods as M
-from ocp.config import ConfigError, check_keys, choice, choice_list, config_path, load_toml, number, number_list
+from ocp.config import ConfigError, check_keys, choice, choice_list, config_path, load_checked, number, number_list
 from ocp.problem import NODES_RANGE
 from ocp.solution import versions
 from ocp.transcription import Transcription, check_grid
@@ -55,12 +55,7 @@ def check_nodes(values, name: str, kind: str = "config key") -> list:
 
 
 def load_config(path: str = "mesh.toml") -> dict:
-    file = config_path(path)
-    d = load_toml(file)
-    try:
-        return _config(d)
-    except ConfigError as exc:
-        raise ConfigError(f"{file}: {exc}") from None
+    return load_checked(path, _config)
 
 
 def _config(d: dict) -> dict:

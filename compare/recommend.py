@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 
 from ocp import methods as M
-from ocp.config import ConfigError, check_keys, config_path, load_toml, number
+from ocp.config import check_keys, load_checked, number
 
 from .provenance import read_json, write_text
 
@@ -31,13 +31,12 @@ class MissingSweep(ValueError):
 
 
 def load_config(path: str = "recommend.toml") -> dict:
-    file = config_path(path)
-    d = load_toml(file)
-    try:
-        check_keys(d, KEYS, "recommend.toml")
-        return {"min_pass_ci_low": number(d, "stress.min_pass_ci_low", 0.0, 1.0)}
-    except ConfigError as exc:
-        raise ConfigError(f"{file}: {exc}") from None
+    return load_checked(path, _config)
+
+
+def _config(d: dict) -> dict:
+    check_keys(d, KEYS, "recommend.toml")
+    return {"min_pass_ci_low": number(d, "stress.min_pass_ci_low", 0.0, 1.0)}
 
 
 # --- reading the stored sweeps -------------------------------------------------------------------------

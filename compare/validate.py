@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ocp.config import ConfigError, config_path, load_toml, number
+from ocp.config import ConfigError, config_path, load_checked, load_toml, number
 from ocp.constraints import max_violation
 from ocp.problem import IQ, IR, IV, IW, Problem
 from ocp.solution import Solution
@@ -57,11 +57,7 @@ def load_study(path: str = "study.toml") -> dict:
 
 
 def load_validation(path: str = "study.toml") -> dict:
-    file = config_path(path)
-    try:
-        return _validation(load_toml(file))
-    except ConfigError as exc:
-        raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
+    return load_checked(path, _validation)
 
 
 def _validation(d: dict) -> dict:

@@ -46,6 +46,17 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"{path}: not valid TOML (not UTF-8 text: {exc.reason})") from None
 
 
+def load_checked(name: str | Path, parse):
+    """parse(the TOML of config file `name`): read and checked in one place, so that every ConfigError the
+    parse raises names the file in front of the dotted key (once, even when the parse named it already)."""
+    file = config_path(str(name))
+    data = load_toml(file)
+    try:
+        return parse(data)
+    except ConfigError as exc:
+        raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
+
+
 def config_path(name: str) -> Path:
     """A file of the project's `configs/` folder (or any path given as is)."""
     p = Path(name)

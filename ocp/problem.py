@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, check_keys, choice, config_path, load_toml, number, vector
+from .config import ConfigError, check_keys, choice, load_checked, number, vector
 
 # State layout x = [m, r_I(3), v_I(3), q(4), omega_B(3)], control u = T_B(3).
 NX, NU = 14, 3
@@ -108,12 +108,7 @@ NODES_RANGE = (3, 200)
 
 
 def load_problem(path: str | Path = "rocket.toml") -> Problem:
-    file = config_path(path)
-    d = load_toml(file)
-    try:
-        return _problem(d)
-    except ConfigError as exc:
-        raise ConfigError(f"{file}: {exc}") from None
+    return load_checked(path, _problem)
 
 
 def _problem(d: dict) -> Problem:
