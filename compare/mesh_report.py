@@ -261,6 +261,17 @@ def _node_axis(ax, nodes, log=True):
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
+def _log_log_panel(ax, nodes, title: str, ncol: int) -> None:
+    """A per-objective panel against N: log-log axes, node ticks, grid, the legend under the panel."""
+    ax.set_yscale("log")
+    _node_axis(ax, nodes)
+    ax.set_xlabel("number of nodes N (log scale)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.25)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, ncol=ncol, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
+
+
 def fig_min_nodes(data, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
@@ -367,13 +378,7 @@ def fig_eps(data, path: Path) -> Path:
                 ax.plot(ns, vs, lw=1.3, ms=5, label=f"{_name(by, m)}" + (f" (slope {k:.1f})" if k is not None else ""),
                         **st[m])
         ax.axhline(tol, color="k", ls="--", lw=1.2, label=f"OL tolerance {tol:g}")
-        ax.set_yscale("log")
-        _node_axis(ax, nodes)
-        ax.set_xlabel("number of nodes N (log scale)")
-        ax.set_title(f"{obj}: open-loop landing miss of each scheme's own answer")
-        ax.grid(True, which="both", alpha=0.25)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
+        _log_log_panel(ax, nodes, f"{obj}: open-loop landing miss of each scheme's own answer", ncol=3)
     axes[0].set_ylabel("ε_OL = ‖r_OL(t_f) − r_N‖ (normalized length)")
     fig.suptitle("ε_OL against N (slope: log-log fit over the three largest N, i.e. minus the observed order)",
                  fontsize=10)
@@ -403,13 +408,7 @@ def fig_warm(data, path: Path) -> Path:
                     hi.append(w["max"] - w["median"])
             if ns:
                 ax.errorbar(ns, med, yerr=[lo, hi], lw=1.2, ms=5, capsize=2, label=_name(by, m), **st[m])
-        ax.set_yscale("log")
-        _node_axis(ax, nodes)
-        ax.set_xlabel("number of nodes N (log scale)")
-        ax.set_title(f"{obj}: warm re-solve from its own answer")
-        ax.grid(True, which="both", alpha=0.25)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
+        _log_log_panel(ax, nodes, f"{obj}: warm re-solve from its own answer", ncol=4)
     t = data["meta"]["timing"]
     axes[0].set_ylabel(f"wall time of one solve, s (median of {t['repeats']}, bars min–max)")
     fig.suptitle(f"{data['meta']['solver']} warm-solve time against N ({t['workers']} timing case(s) at a time)",
