@@ -26,7 +26,7 @@ from ocp.transcription import TRANSCRIPTION_VERSION
 # validation settings that only decide marks from stored numbers (validate.rejudge applies them without a
 # solve); the others (replay and map tolerances) change the stored numbers themselves
 JUDGE_ONLY = ("ol_tol", "ref_ol_tol", "optim_basin_objective_rtol", "optim_basin_state_tol",
-              "optim_same_objective_rtol", "optim_same_state_tol")
+              "optim_same_objective_rtol", "optim_same_state_tol", "kkt_node_tol")
 
 
 # ---- atomic writes -------------------------------------------------------------------------------------

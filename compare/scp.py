@@ -23,7 +23,7 @@ from ocp.problem import starting_set
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import executor, provenance, reuse, solvers
+from . import executor, kkt, provenance, reuse, solvers
 from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
 from .provenance import is_failed, write_text
@@ -57,7 +57,7 @@ def run_case(problem, variant, method, objective, max_iter, out, vcfg) -> dict:
     """One variants case judged against the Ipopt case stored under `out`."""
     rec = solve_case(problem, variant, method, objective, max_iter)
     rec.update(_against_ipopt(out, rec, vcfg))
-    return rec
+    return kkt_columns(rec, problem, vcfg)[0]
 
 
 def solve_case(problem, variant, method, objective, max_iter) -> dict:
@@ -70,7 +70,7 @@ def solve_case(problem, variant, method, objective, max_iter) -> dict:
         sol = S.solve(tr, g, o)
         runs.append({"guess": label, "status": sol.status, "success": sol.success,
                      "iterations": sol.stats["iterations"], "wall_s": sol.stats["wall_s"],
-                     "objective": sol.objective, "X": sol.X.tolist(), "U": sol.U.tolist()})
+                     "objective": sol.objective, "s": float(sol.s), "X": sol.X.tolist(), "U": sol.U.tolist()})
     ok = [r for r in runs if r["success"]]
     best = min(ok, key=lambda r: r["objective"]) if ok else None
     rec = {"variant": variant, "method": method, "objective": objective, "max_iter": max_iter,
@@ -79,9 +79,13 @@ def solve_case(problem, variant, method, objective, max_iter) -> dict:
            "median_wall_s": statistics.median(r["wall_s"] for r in runs),
            "median_iterations_converged": statistics.median(r["iterations"] for r in ok) if ok else None,
            "best_objective": best["objective"] if best else None,
-           "runs": [{k: v for k, v in r.items() if k not in ("X", "U")} for r in runs],
+           "runs": [{k: v for k, v in r.items() if k not in ("X", "U", "s")} for r in runs],
            "best_X": best["X"] if best else None, "best_U": best["U"] if best else None,
+           "best_s": best["s"] if best else None,
            "options": o, "problem": problem.to_dict(), "versions": versions()}
+    if best is not None:  # in the worker: the check is one more solve of this case
+        rec.update(kkt.measure(tr, best["X"], best["U"], best["s"], best["objective"]))
+        rec["kkt_fingerprint"] = kkt.fingerprint(problem, method, objective, best["X"], best["U"], best["s"])
     return rec
 
 
@@ -129,25 +133,88 @@ def rejudge_against_ipopt(out, rec: dict, vcfg: dict) -> tuple[dict, bool]:
     return {**rec, **cols}, True
 
 
-def markdown(records: list, max_iter: int) -> str:
+KKT_COLUMNS = (*kkt.NUMBERS, "kkt_within", "kkt_reason", "kkt_fingerprint")
+
+
+def kkt_columns(rec: dict, problem, vcfg: dict) -> tuple[dict, bool]:
+    """A variants record with the KKT check of its best answer (compare.kkt): measured once and stored with
+    its fingerprint, so a record that has it is only marked again under the current kkt_node_tol. A record
+    stored without the answer's t_f gets it from its nodes first (`best_s_recovered`, with the dynamics
+    defect reached); when no s makes the nodes satisfy the dynamics, the columns stay None with the reason.
+    (record, whether anything changed)."""
+    cols, extra = dict.fromkeys(KKT_COLUMNS), {}
+    if rec.get("best_X") is None:
+        cols["kkt_reason"] = "no converged start"
+        return _with_columns(rec, cols, extra, vcfg)
+    X, U = np.array(rec["best_X"], float), np.array(rec["best_U"], float)
+    tr = None
+    if rec.get("best_s") is None:  # a record from before best_s was kept
+        tr = Transcription(problem, rec["method"], objective=rec["objective"])
+        s, _, defect = kkt.recover_s(tr, X, U)
+        extra = {"best_s": s, "best_s_recovered": True, "best_s_defect": defect}
+    s = extra.get("best_s", rec.get("best_s"))
+    defect = extra.get("best_s_defect", rec.get("best_s_defect"))
+    if defect is not None and defect > kkt.RECOVERY_DEFECT_TOL:
+        cols["kkt_reason"] = (f"t_f not recoverable from the stored nodes: dynamics defect {defect:.1e} "
+                              f"> {kkt.RECOVERY_DEFECT_TOL:g}")
+        return _with_columns(rec, cols, extra, vcfg)
+    fp = kkt.fingerprint(problem, rec["method"], rec["objective"], rec["best_X"], rec["best_U"], s)
+    if rec.get("kkt_fingerprint") == fp:  # measured for this very answer and Ipopt setup: no solve
+        cols.update({k: rec.get(k) for k in kkt.NUMBERS})
+    else:
+        tr = tr or Transcription(problem, rec["method"], objective=rec["objective"])
+        cols.update(kkt.measure(tr, X, U, s, rec["best_objective"]))
+    cols["kkt_fingerprint"] = fp
+    return _with_columns(rec, cols, extra, vcfg)
+
+
+def _with_columns(rec, cols, extra, vcfg) -> tuple[dict, bool]:
+    cols["kkt_within"] = kkt.within(cols, vcfg["kkt_node_tol"])
+    if not extra and all(k in rec and rec[k] == cols[k] for k in KKT_COLUMNS):
+        return rec, False
+    return {**rec, **extra, **cols}, True
+
+
+def _kkt_note(rec: dict) -> str:
+    if rec["kkt_reason"] is not None:
+        return f"not checked: {rec['kkt_reason']}"
+    note = f"{rec['kkt_status']}, node distance {rec['kkt_node_distance']}"
+    if rec.get("best_s_recovered"):
+        note += f" (t_f = {rec['best_s']:.9g} recovered from the nodes, dynamics defect {rec['best_s_defect']:.1e})"
+    return note
+
+
+def _kkt_cell(r: dict) -> tuple[str, str]:
+    d = r.get("kkt_node_distance")
+    if d is None:
+        return "-", "-"
+    return f"{d:.1e}", "✓" if r.get("kkt_within") else "×"
+
+
+def markdown(records: list, max_iter: int, kkt_tol: float) -> str:
     out = ["# SCP variants side by side", "",
            f"Every start of the study's multi-start set, at most {max_iter} iterations each. Median iterations "
            "and wall time are over all starts (a start that did not converge counts with its cap); 'best' is "
            "the lowest converged objective; 'same as Ipopt' applies the study's same-point rule to that answer "
-           "and Ipopt's stored answer of the case.", "",
+           "and Ipopt's stored answer of the case. 'Dist. to own KKT point' is the node distance from that "
+           "answer to the KKT point Ipopt reaches warm-started from it on the same transcription (the study's "
+           f"basin solve); ✓ when at most {kkt_tol:g} ([validation] kkt_node_tol).", "",
            "| variant | method | objective | converged | median iterations | median wall s | best objective "
-           "| Ipopt objective | node dist. to Ipopt | same as Ipopt |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+           f"| Ipopt objective | node dist. to Ipopt | same as Ipopt | dist. to own KKT point | within {kkt_tol:g} |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     order = {v: i for i, v in enumerate(VARIANTS)}
     for r in sorted(records, key=lambda r: (r["objective"], M.ALL_IDS.index(r["method"]), order.get(r["variant"], 9))):
         best = "-" if r["best_objective"] is None else f"{r['best_objective']:.7f}"
         ipo = "-" if r.get("ipopt_objective") is None else f"{r['ipopt_objective']:.7f}"
         dist = "-" if r.get("node_distance_to_ipopt") is None else f"{r['node_distance_to_ipopt']:.1e}"
         same = "-" if r.get("same_as_ipopt") is None else ("✓" if r["same_as_ipopt"] else "×")
+        kdist, kin = _kkt_cell(r)
         out.append(f"| {r['variant']} | {r['method']} | {r['objective']} | {r['converged']}/{r['starts']} "
-                   f"| {r['median_iterations']:g} | {r['median_wall_s']:.2f} | {best} | {ipo} | {dist} | {same} |")
-    out += ["", "Totals per variant (all cases present):", "",
-            "| variant | converged starts | cases same as Ipopt | summed wall s |", "|---|---|---|---|"]
+                   f"| {r['median_iterations']:g} | {r['median_wall_s']:.2f} | {best} | {ipo} | {dist} | {same} "
+                   f"| {kdist} | {kin} |")
+    out += ["", "Totals per variant (all cases present; 'at own KKT point': of the cases with a converged answer):", "",
+            f"| variant | converged starts | cases same as Ipopt | at own KKT point (≤ {kkt_tol:g}) | summed wall s |",
+            "|---|---|---|---|---|"]
     for v in VARIANTS:
         rs = [r for r in records if r["variant"] == v]
         if not rs:
@@ -156,7 +223,9 @@ def markdown(records: list, max_iter: int) -> str:
         total = sum(r["starts"] for r in rs)
         same = sum(1 for r in rs if r.get("same_as_ipopt"))
         wall = sum(x["wall_s"] for r in rs for x in r["runs"])
-        out.append(f"| {v} | {conv}/{total} | {same}/{len(rs)} | {wall:.0f} |")
+        answered = sum(1 for r in rs if r["best_objective"] is not None)
+        at_kkt = sum(1 for r in rs if r.get("kkt_within"))
+        out.append(f"| {v} | {conv}/{total} | {same}/{len(rs)} | {at_kkt}/{answered} | {wall:.0f} |")
     return "\n".join(out)
 
 
@@ -178,7 +247,10 @@ def _table_records(out, problem, max_iter: int, vcfg: dict) -> list:
             print(f"left out of the table: {path} (missing keys {', '.join(missing)})")
             continue
         rec, changed = rejudge_against_ipopt(out, rec, vcfg)
-        if changed:
+        rec, checked = kkt_columns(rec, problem, vcfg)
+        if checked:
+            print(f"{path.name}: own KKT point {_kkt_note(rec)}")
+        if changed or checked:
             _write_json(path, rec)
         records.append(rec)
     return records
@@ -227,6 +299,7 @@ def run(args, problem) -> int:
             bar.step(f"{v} {m} {o}: {rec['status'][:120]}")
         else:
             rec.update(_against_ipopt(args.out, rec, vcfg))  # in the driver: the Ipopt cases live here
+            rec, _ = kkt_columns(rec, problem, vcfg)  # measured in the worker: only marked here
             bar.step(f"{v} {m} {o}: {rec['converged']}/{rec['starts']} converged, median "
                      f"{rec['median_iterations']:g} iterations, same as Ipopt {rec['same_as_ipopt']}")
         rec["fingerprint"] = fps[task.key]
@@ -238,7 +311,7 @@ def run(args, problem) -> int:
     finally:
         bar.close()
     records = _table_records(args.out, problem, args.max_iter, vcfg)
-    md = markdown(records, args.max_iter)
+    md = markdown(records, args.max_iter, vcfg["kkt_node_tol"])
     base = Path(args.out) / "scvx" / "variants"
     _write_json(base.parent / "variants.json", {"max_iter": args.max_iter, "versions": versions(),
                                                 "records": [{k: v for k, v in r.items() if k not in ("best_X", "best_U", "options", "problem")}

@@ -28,7 +28,7 @@ _MIRROR_U = np.array([1.0, 1.0, -1.0])   # T_z
 STUDY_KEYS = ("validation.ol_tol", "validation.ref_ol_tol", "validation.optim_basin_objective_rtol",
               "validation.optim_basin_state_tol", "validation.optim_same_objective_rtol",
               "validation.optim_same_state_tol", "validation.map_newton_tol", "validation.map_newton_max_iter",
-              "validation.replay_rtol", "validation.replay_atol",
+              "validation.replay_rtol", "validation.replay_atol", "validation.kkt_node_tol",
               "reference.solver", "reference.methods", "reference.primary", "reference.agree_objective_rtol",
               "reference.agree_state_tol", "multistart.s", "multistart.lateral_thrust",
               "study.solvers", "study.both", "study.methods", "study.objectives", "executor.workers",
@@ -63,7 +63,7 @@ def load_validation(path: str = "study.toml") -> dict:
 def _validation(d: dict) -> dict:
     out = {}
     for key in ("ol_tol", "ref_ol_tol", "optim_basin_objective_rtol", "optim_basin_state_tol",
-                "optim_same_objective_rtol", "optim_same_state_tol"):
+                "optim_same_objective_rtol", "optim_same_state_tol", "kkt_node_tol"):
         out[key] = number(d, f"validation.{key}", 0.0, 1.0, lo_open=True)
     for key in ("replay_rtol", "replay_atol"):
         out[key] = number(d, f"validation.{key}", 0.0, 1e-6, lo_open=True)

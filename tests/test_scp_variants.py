@@ -237,6 +237,12 @@ def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, cap
         shutil.copy(src, dst)
     argv = ["scp", "--variants", "scvx", "--methods", "rk4", "--objectives", "min-fuel", "--out", str(out)]
 
+    def same_cell():  # the 'same as Ipopt' column of the row
+        lines = (out / "scvx" / "variants.md").read_text().splitlines()
+        head = next(l for l in lines if l.startswith("| variant |")).split("|")
+        row = next(l for l in lines if l.startswith("| scvx | rk4 |")).split("|")
+        return row[head.index(" same as Ipopt ")].strip()
+
     def run():
         assert cli.main(argv) == 0
         text = capsys.readouterr().out
@@ -245,8 +251,8 @@ def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, cap
 
     text, rec = run()
     assert rec["same_as_ipopt"] is True and rec["ipopt_case"] is not None
-    row = next(l for l in (out / "scvx" / "variants.md").read_text().splitlines() if l.startswith("| scvx | rk4 |"))
-    assert row.endswith("| ✓ |")
+    assert rec["kkt_node_distance"] is not None and rec["kkt_within"] is not None  # its own KKT point too
+    assert same_cell() == "✓"
 
     moved = json.loads(ip.read_text())
     moved["solution"]["X"] = [[x + (0.5 if j in (1, 2) else 0.0) for j, x in enumerate(node)]
@@ -255,8 +261,7 @@ def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, cap
     text, rec = run()
     assert "'same as Ipopt' judged again against the current Ipopt case: True -> False" in text
     assert rec["same_as_ipopt"] is False and rec["node_distance_to_ipopt"] >= 0.5
-    row = next(l for l in (out / "scvx" / "variants.md").read_text().splitlines() if l.startswith("| scvx | rk4 |"))
-    assert row.endswith("| × |")
+    assert same_cell() == "×"
 
     ip.unlink()
     text, rec = run()
