@@ -129,8 +129,22 @@ def _sha(obj) -> str:
 
 
 def fingerprint(**parts) -> dict:
-    """{"sha256": of all parts, "parts": {name: sha256 of that part}}."""
+    """{"sha256": of all parts, "parts": {name: sha256 of that part}}. An SCvx options dict in the
+    "options" part (itself, or one level down as in the pipeline's) is hashed as
+    `scvx.options.fingerprint_view` shows it."""
+    if "options" in parts:
+        parts = {**parts, "options": _options_view(parts["options"])}
     return {"sha256": _sha(parts), "parts": {k: _sha(v) for k, v in sorted(parts.items())}}
+
+
+def _options_view(options):
+    if not isinstance(options, dict):
+        return options
+    from scvx.options import ALGORITHMS, fingerprint_view
+    if options.get("algorithm") in ALGORITHMS:
+        return fingerprint_view(options)
+    return {k: (fingerprint_view(v) if isinstance(v, dict) and v.get("algorithm") in ALGORITHMS else v)
+            for k, v in options.items()}
 
 
 def case_parts(problem, options, vcfg: dict, method: str, objective: str, solver: str, reference=None) -> dict:

@@ -29,8 +29,17 @@ from .validate import load_validation, relative_gap, same_point, state_distance
 from .provenance import is_failed, write_text
 
 COMMAND = "scp"
-HELP = "the SCP variants (scvx, ptr, second-order, augmented) side by side: converged starts, iterations, time, same point as Ipopt"
-VARIANTS = ("scvx", "ptr", "second-order", "augmented")
+HELP = "the SCP variants (scvx, ptr, second-order, augmented; scvx-aa, second-order-aa accelerated) side by side: converged starts, iterations, time, same point as Ipopt"
+VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa")
+# A variant of the table is an [algorithm] variant, or one with further options pinned ("-aa": Anderson
+# acceleration, scvx/anderson.py).
+PINNED = {"scvx-aa": {"algorithm": "scvx", "acceleration": "anderson"},
+          "second-order-aa": {"algorithm": "second-order", "acceleration": "anderson"}}
+
+
+def variant_options(variant: str, max_iter: int) -> dict:
+    """The SCvx options of a table variant at an iteration cap."""
+    return solvers.get("scvx").load_options(**PINNED.get(variant, {"algorithm": variant}), max_iter=max_iter)
 
 
 def case_file(out: Path, variant: str, method: str, objective: str) -> Path:
@@ -42,7 +51,7 @@ def case_setup(problem, variant, method, objective, max_iter):
     columns are not part of it: the SCP starts do not depend on Ipopt's answer, so a reused case keeps its
     starts and only its comparison columns are judged again, against the Ipopt case stored now
     (`rejudge_against_ipopt`)."""
-    o = solvers.get("scvx").load_options(algorithm=variant, max_iter=max_iter)
+    o = variant_options(variant, max_iter)
     scheme = {"variant": variant, "method": method, "objective": objective, "max_iter": max_iter}
     fp = provenance.fingerprint(problem=problem.to_dict(), options=o, scheme=scheme,
                                 code={"transcription": TRANSCRIPTION_VERSION})
@@ -63,7 +72,7 @@ def run_case(problem, variant, method, objective, max_iter, out, vcfg) -> dict:
 def solve_case(problem, variant, method, objective, max_iter) -> dict:
     """Every start of the multi-start set under one variant (a sweep case: no file is read or written)."""
     S = solvers.get("scvx")
-    o = S.load_options(algorithm=variant, max_iter=max_iter)
+    o = variant_options(variant, max_iter)
     tr = Transcription(problem, method, objective=objective)
     runs = []
     for label, g in starting_set(problem, o["multistart_s"], o["multistart_lateral"]):

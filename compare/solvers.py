@@ -16,6 +16,8 @@ REGISTRY = {
     "scvx": "scvx.solver:SCVX",
     "scvx-so": "scvx.solver:SCVX_SECOND_ORDER",
     "scvx-aug": "scvx.solver:SCVX_AUGMENTED",
+    "scvx-aa": "scvx.solver:SCVX_AA",
+    "scvx-so-aa": "scvx.solver:SCVX_SECOND_ORDER_AA",
     "ptr": "scvx.solver:PTR",
     "fatrop": "nlp.fatrop:FATROP",
     "pipeline": "compare.pipeline:PIPELINE",

@@ -29,6 +29,8 @@ KEYS = {
     "aug_sigma_max": "algorithm.augment_sigma_max",
     "aug_rho_grow": "algorithm.augment_rho_grow",
     "aug_model": "algorithm.augment_model",
+    "acceleration": "algorithm.acceleration",
+    "aa_memory": "algorithm.anderson_memory",
     "vc_tol": "penalty.vc_tol",
     "worse_streak": "penalty.worse_streak",
     "backend": "subproblem.backend",
@@ -72,12 +74,29 @@ TOML_TO_FLAT = {v: k for k, v in KEYS.items()}
 # Options only some variants read (every other option is read by all four). A stored solve of a variant
 # not listed did the same arithmetic whatever their value, so a change to one is no difference for it.
 _CURVATURE = ("second-order", "augmented")
+_STEP_TEST = ("scvx", "second-order", "augmented")  # the variants that accept or reject a step by rho
 VARIANT_ONLY = {
     "ptr_weight": ("ptr",), "ptr_step_tol": ("ptr",), "ptr_radius": ("ptr",),
     "sigma": _CURVATURE, "hessian_repair": _CURVATURE, "sigma_increase": _CURVATURE, "delta0": _CURVATURE,
     "kkt_tol": _CURVATURE, "active_tol": ("augmented",), "aug_increase": ("augmented",),
     "aug_sigma_max": ("augmented",), "aug_rho_grow": ("augmented",), "aug_model": ("augmented",),
+    "acceleration": _STEP_TEST, "aa_memory": _STEP_TEST,
 }
+
+
+# Options added after records were fingerprinted, each with (option, value): while that option has that
+# value the added one leaves the arithmetic as it was before it existed. `fingerprint_view` leaves them out
+# then, so adding an option does not make every stored solve stale.
+ADDED_OPTIONS = {
+    "acceleration": ("acceleration", "none"),
+    "aa_memory": ("acceleration", "none"),
+}
+
+
+def fingerprint_view(o: dict) -> dict:
+    """The options a fingerprint hashes: all but the added options at their neutral setting."""
+    return {k: v for k, v in o.items()
+            if not (k in ADDED_OPTIONS and o.get(ADDED_OPTIONS[k][0], ADDED_OPTIONS[k][1]) == ADDED_OPTIONS[k][1])}
 
 
 def unread_by(algorithm: str) -> set:
@@ -87,6 +106,7 @@ TR_NORMS = ("inf", "2")
 ALGORITHMS = ("scvx", "ptr", "second-order", "augmented")
 BACKENDS = ("direct", "cvxpy")
 AUGMENT_MODELS = ("finsler", "clip", "shift")
+ACCELERATIONS = ("none", "anderson")
 
 
 def _set(data: dict, dotted: str, value) -> None:
@@ -190,6 +210,12 @@ def validate(data: dict) -> dict:
     o["aug_sigma_max"] = number(data, "algorithm.augment_sigma_max", 1.0, 1e16)
     o["aug_rho_grow"] = number(data, "algorithm.augment_rho_grow", 0.0, 1.0, lo_open=True)
     o["aug_model"] = choice(data, "algorithm.augment_model", AUGMENT_MODELS)
+    o["acceleration"] = choice(data, "algorithm.acceleration", ACCELERATIONS)
+    o["aa_memory"] = number(data, "algorithm.anderson_memory", 1, 50, integer=True)
+    if o["acceleration"] != "none" and o["algorithm"] not in _STEP_TEST:
+        raise ConfigError(f"config key 'algorithm.acceleration' must be 'none' for algorithm.variant = "
+                          f"{o['algorithm']!r} (Anderson's point is judged by a step test: "
+                          f"{', '.join(_STEP_TEST)})")
     o["backend"] = choice(data, "subproblem.backend", BACKENDS)
     if o["algorithm"] != "scvx" and o["backend"] != "direct":
         raise ConfigError(f"config key 'subproblem.backend' must be 'direct' for algorithm.variant = "

@@ -21,7 +21,14 @@ The variants (`[algorithm] variant` in configs/scvx.toml) share everything but t
 
 One iteration: `_model` (the parameter values at the reference) -> `_solve_subproblem` -> on failure
 `_after_failure`; else `_evaluate_candidate` -> `_converged`? -> `_accept_or_reject` -> `_update_radius`
--> `_penalty_safeguard`.
+-> `_penalty_safeguard` -> (acceleration "anderson") `_accelerate`.
+
+Anderson acceleration (`[algorithm] acceleration`, the variants with a step test): the accepted steps
+are a fixed-point map z -> F(z); from the last anderson_memory pairs Anderson's point extrapolates along
+the map's slow mode (scvx/anderson.py). It lies off the dynamics and the cones, so it is not taken
+itself: the subproblem is solved once more from it (with the correction step where the model has one),
+and that answer replaces F(z) as the next reference when the merit there is lower and the path
+constraints hold as well. Each try costs one or two convex solves (`stats["solves"]` counts them all).
 
 Exact-penalty safeguard (at most lam_max_increases times, lambda *= lam_increase): when the convex
 model keeps virtual control (linearized defect > vc_tol) on a step well inside the region (it had room to
@@ -59,6 +66,7 @@ from ocp.problem import NU, starting_set, straight_line_guess
 from ocp.solution import Solution, best_of
 from ocp.solver import as_z
 
+from .anderson import AndersonMemory
 from .build import subproblem_for
 from .curvature import psd_clip, thrust_min_curvature
 from .options import as_options
@@ -89,6 +97,7 @@ class IterationRecord:
     sigma: float | None = None            # second-order: augmentation weight (-1: blocks clipped instead)
     delta: float | None = None            # second-order: shift of the Hessian
     correction: bool | None = None        # augmented: the step is the second-order correction
+    accelerated: bool | None = None       # acceleration "anderson": the next reference is Anderson's point
     linearize_ms: float | None = None
     clarabel_ms: float | None = None
     solve_call_ms: float | None = None
@@ -119,10 +128,12 @@ class IterationState:
     outside: bool = False         # the reference is known to violate the convex constraints
     lin_s: float = 0.0            # linearization time not yet attributed to an iteration
     in_clarabel: float = 0.0
+    solves: int = 0               # convex subproblems solved (corrections and Anderson trials included)
     status: str = "max_iterations"
     iteration: int = 0
     sigma: float = 0.0            # quadratic penalty weight in the merit (second-order model)
     delta_last: float = 0.0       # augmented, augment_model "shift": the last shift
+    anderson: AndersonMemory | None = None  # acceleration "anderson": the last accepted (z, F(z)) pairs
 
 
 @dataclass
@@ -193,6 +204,8 @@ def _start(t, L, guess, o):
         desc += f"; thrust raised to T_min on {n_low} interval(s)"
     g = L.lin.residual(z)
     st = IterationState(z=z, g=g, blocks=L.lin.jacobian_blocks(z), lam=L.penalty_rows(o), eta=o["eta0"])
+    if o["acceleration"] == "anderson":
+        st.anderson = AndersonMemory(o["aa_memory"], L.scale_free)
     st.lin_s = time.perf_counter() - t_lin
     st.sigma = o["sigma"] if o["algorithm"] == "second-order" else 0.0
     if o["algorithm"] == "augmented":
@@ -484,6 +497,7 @@ def _model_curvature_times(vals, dzf, L) -> np.ndarray:
 
 def _solve_subproblem(sub, vals, o, st, rec):
     sub.set(vals)
+    st.solves += 1
     try:
         r = sub.solve(o["clarabel"])
     except cp.error.SolverError as exc:
@@ -684,12 +698,17 @@ def _accept_or_reject(L, sub, st, c, o) -> bool:
         accept = bool(np.isfinite(c.J) and st.outside) or bool(np.isfinite(c.rho) and c.rho >= o["rho0"])
     st.outside = st.outside and not accept
     if accept:
-        _move(st, c, o, L)
-        if o["algorithm"] == "second-order":
-            _take_multipliers(L, sub, st, c)
-        elif o["algorithm"] == "augmented":
-            _take_augmented_multipliers(L, sub, st, c, o)
+        _take_step(L, sub, st, c, o)
     return accept
+
+
+def _take_step(L, sub, st, c, o):
+    """The candidate becomes the reference, with the multipliers its subproblem implies."""
+    _move(st, c, o, L)
+    if o["algorithm"] == "second-order":
+        _take_multipliers(L, sub, st, c)
+    elif o["algorithm"] == "augmented":
+        _take_augmented_multipliers(L, sub, st, c, o)
 
 
 def _update_radius(st, c, o, rec=None):
@@ -702,6 +721,60 @@ def _update_radius(st, c, o, rec=None):
     elif c.newton and c.rho >= o["aug_rho_grow"] and rec is not None and rec.step >= 0.99 * rec.radius:
         # a Newton step the region cut short, and a fair model: let the next one be longer
         st.eta = min(st.eta * o["grow"], o["eta_max"])
+
+
+def _path_violation(L, z) -> float:
+    """Largest violation of the path constraint rows at z (the convex cones and T_min)."""
+    t = L.t
+    g = t.function("g")(z).full().ravel()[t.n_dyn:]
+    v = np.concatenate([t.lbg[t.n_dyn:] - g, g - t.ubg[t.n_dyn:]])
+    v = v[np.isfinite(v)]
+    return float(max(0.0, v.max())) if v.size else 0.0
+
+
+def _accelerate(L, sub, st, c, accepted, o, rec):
+    """After an accepted step (the reference is now F(z_ref)), try Anderson's point: it jumps along the
+    slow mode, off the dynamics and the cones, so it is judged by the step taken from it: when the merit
+    at F(z_aa) is below the merit at F(z_ref), that point becomes the reference. A rejected step or a
+    penalty increase changes the map, and the memory starts again."""
+    if not accepted:
+        st.anderson.reset()
+        return
+    st.anderson.push(c.z_ref[L.free], c.z[L.free])
+    zf = st.anderson.extrapolate()
+    rec.accelerated = False
+    if zf is None:
+        return
+    za = L.project(L.full(zf))
+    ga = L.lin.residual(za)
+    if not np.all(np.isfinite(ga)):
+        return
+    trial = dataclasses.replace(st, z=za, g=ga, blocks=L.lin.jacobian_blocks(za))
+    trial.J = _merit(L, trial, za, ga)
+    rec_t = IterationRecord(iteration=rec.iteration, objective=L.objective(za), radius=st.eta,
+                            defect_inf=_inf_norm(ga), lambda_scale=rec.lambda_scale)
+    vals = _model(L, trial, o, rec_t)
+    if not all_finite(vals):
+        return
+    r = _solve_subproblem(sub, vals, o, trial, rec_t)
+    if r is not None and r.ok:
+        ca_ = _evaluate_candidate(L, trial, r, vals, o, rec_t)
+        if o["algorithm"] in CURVATURE_SCP and ca_.rho < o["rho2"]:
+            ca_ = _second_order_correction(L, sub, trial, vals, ca_, o, rec_t)
+    st.in_clarabel, st.solves, st.lin_s = trial.in_clarabel, trial.solves, trial.lin_s
+    if r is None or not r.ok:
+        return
+    noise = o["noise"] * (1.0 + abs(st.J))
+    if not (np.isfinite(ca_.J) and _merit(L, st, ca_.z, ca_.g) < st.J - noise):  # both under st's merit
+        return
+    if _path_violation(L, ca_.z) > max(_path_violation(L, st.z), o["feas_tol"]):
+        return
+    st.anderson.push(za[L.free], ca_.z[L.free])
+    # the trial's model state (the augmented model's sigma, active set, cones) is the one that step used
+    for f in dataclasses.fields(st):
+        setattr(st, f.name, getattr(trial, f.name))
+    _take_step(L, sub, st, ca_, o)
+    rec.accelerated = True
 
 
 def _penalty_safeguard(L, st, c, accept, rec, o):
@@ -781,7 +854,10 @@ def _solve_from(transcription, guess, o) -> Solution:
             break
         accept = _accept_or_reject(L, sub, st, c, o)
         _update_radius(st, c, o, rec)
+        lam_before = st.increases
         _penalty_safeguard(L, st, c, accept, rec, o)
+        if st.anderson is not None:
+            _accelerate(L, sub, st, c, accept and st.increases == lam_before, o, rec)
         rec.accepted, rec.radius_next = accept, st.eta
         rec.lambda_scale = o["lam_increase"] ** st.increases
         if st.eta < o["eta_min"]:
@@ -797,7 +873,7 @@ def _solution(t, L, st, wall, build_s, history, o, guess_desc, backend):
     f = L.objective(st.z) if np.all(np.isfinite(st.z)) else float("nan")
     rows = [dataclasses.asdict(r) for r in history]
     eval_s = min(wall, 1e-3 * sum(r["linearize_ms"] or 0.0 for r in rows))
-    stats = {"status": st.status, "iterations": st.iteration, "wall_s": wall, "build_s": build_s,
+    stats = {"status": st.status, "iterations": st.iteration, "solves": st.solves, "wall_s": wall, "build_s": build_s,
              "eval_s": eval_s, "other_s": wall - eval_s, "max_violation": t.max_violation(st.z),
              "time_in_clarabel_s": st.in_clarabel, "time_outside_clarabel_s": wall - st.in_clarabel,
              "objective": f, "max_dyn_violation": defect, "m_final": float(parts["X"][-1, 0]),
@@ -814,14 +890,18 @@ class ScvxSolver:
     (None: the one configs/scvx.toml names). `warm` changes nothing: the trust region (or PTR's proximal
     term) already keeps a start from a near-minimizer local."""
 
-    def __init__(self, name: str = "scvx", label: str = "SCvx", algorithm: str | None = None):
+    def __init__(self, name: str = "scvx", label: str = "SCvx", algorithm: str | None = None,
+                 pinned: dict | None = None):
         self.name, self.label, self.algorithm = name, label, algorithm
+        self.pinned = dict(pinned or {})  # further options this entry pins (flat names), e.g. the acceleration
 
     def load_options(self, path: str | None = None, **overrides) -> dict:
         from .options import load_options
 
         if self.algorithm is not None:
             overrides.setdefault("algorithm", self.algorithm)
+        for k, v in self.pinned.items():
+            overrides.setdefault(k, v)
         return load_options(path or "scvx.toml", **overrides)
 
     def solve(self, transcription, guess=None, options=None, warm: bool = False) -> Solution:
@@ -831,4 +911,7 @@ class ScvxSolver:
 SCVX = ScvxSolver()
 SCVX_SECOND_ORDER = ScvxSolver("scvx-so", "SCvx (2nd order)", "second-order")
 SCVX_AUGMENTED = ScvxSolver("scvx-aug", "SCvx (augmented)", "augmented")
+SCVX_AA = ScvxSolver("scvx-aa", "SCvx (Anderson)", "scvx", {"acceleration": "anderson"})
+SCVX_SECOND_ORDER_AA = ScvxSolver("scvx-so-aa", "SCvx (2nd order, Anderson)", "second-order",
+                                  {"acceleration": "anderson"})
 PTR = ScvxSolver("ptr", "PTR", "ptr")
