@@ -733,48 +733,63 @@ def _path_violation(L, z) -> float:
 
 
 def _accelerate(L, sub, st, c, accepted, o, rec):
-    """After an accepted step (the reference is now F(z_ref)), try Anderson's point: it jumps along the
+    """After an accepted step (the reference is now F(z_ref)), try Anderson's point. It jumps along the
     slow mode, off the dynamics and the cones, so it is judged by the step taken from it: when the merit
-    at F(z_aa) is below the merit at F(z_ref), that point becomes the reference. A rejected step or a
-    penalty increase changes the map, and the memory starts again."""
+    at F(z_aa) is below the merit at F(z_ref) and the path constraints hold as well, F(z_aa) becomes the
+    reference. A rejected step or a penalty increase changes the map, and the memory starts again."""
     if not accepted:
         st.anderson.reset()
         return
     st.anderson.push(c.z_ref[L.free], c.z[L.free])
-    zf = st.anderson.extrapolate()
     rec.accelerated = False
+    za = _anderson_point(L, st)
+    if za is None:
+        return
+    trial, c_a = _step_from(L, sub, st, za, o, rec)
+    if c_a is None:
+        return
+    noise = o["noise"] * (1.0 + abs(st.J))
+    if not (np.isfinite(c_a.J) and _merit(L, st, c_a.z, c_a.g) < st.J - noise):  # both under st's merit
+        return
+    if _path_violation(L, c_a.z) > max(_path_violation(L, st.z), o["feas_tol"]):
+        return
+    st.anderson.push(za[L.free], c_a.z[L.free])
+    # the trial's model state (the augmented model's sigma, active set, cones) is the one that step used
+    for f in dataclasses.fields(st):
+        setattr(st, f.name, getattr(trial, f.name))
+    _take_step(L, sub, st, c_a, o)
+    rec.accelerated = True
+
+
+def _anderson_point(L, st):
+    """Anderson's point in the variable bounds (fixed entries exact), None when there is none or the
+    dynamics are not finite there."""
+    zf = st.anderson.extrapolate()
     if zf is None:
-        return
+        return None
     za = L.project(L.full(zf))
+    return za if np.all(np.isfinite(L.lin.residual(za))) else None
+
+
+def _step_from(L, sub, st, za, o, rec):
+    """(state at za, the candidate its subproblem gives, corrected where the model has a correction), the
+    candidate None when the solve fails. Solves and times are counted in st."""
     ga = L.lin.residual(za)
-    if not np.all(np.isfinite(ga)):
-        return
     trial = dataclasses.replace(st, z=za, g=ga, blocks=L.lin.jacobian_blocks(za))
     trial.J = _merit(L, trial, za, ga)
     rec_t = IterationRecord(iteration=rec.iteration, objective=L.objective(za), radius=st.eta,
                             defect_inf=_inf_norm(ga), lambda_scale=rec.lambda_scale)
     vals = _model(L, trial, o, rec_t)
     if not all_finite(vals):
-        return
+        return trial, None
     r = _solve_subproblem(sub, vals, o, trial, rec_t)
+    c_a = None
     if r is not None and r.ok:
-        ca_ = _evaluate_candidate(L, trial, r, vals, o, rec_t)
-        if o["algorithm"] in CURVATURE_SCP and ca_.rho < o["rho2"]:
-            ca_ = _second_order_correction(L, sub, trial, vals, ca_, o, rec_t)
+        c_a = _evaluate_candidate(L, trial, r, vals, o, rec_t)
+        if o["algorithm"] in CURVATURE_SCP and c_a.rho < o["rho2"]:
+            c_a = _second_order_correction(L, sub, trial, vals, c_a, o, rec_t)
     st.in_clarabel, st.solves, st.lin_s = trial.in_clarabel, trial.solves, trial.lin_s
-    if r is None or not r.ok:
-        return
-    noise = o["noise"] * (1.0 + abs(st.J))
-    if not (np.isfinite(ca_.J) and _merit(L, st, ca_.z, ca_.g) < st.J - noise):  # both under st's merit
-        return
-    if _path_violation(L, ca_.z) > max(_path_violation(L, st.z), o["feas_tol"]):
-        return
-    st.anderson.push(za[L.free], ca_.z[L.free])
-    # the trial's model state (the augmented model's sigma, active set, cones) is the one that step used
-    for f in dataclasses.fields(st):
-        setattr(st, f.name, getattr(trial, f.name))
-    _take_step(L, sub, st, ca_, o)
-    rec.accelerated = True
+    return trial, c_a
 
 
 def _penalty_safeguard(L, st, c, accept, rec, o):
