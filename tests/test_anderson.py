@@ -86,18 +86,19 @@ def test_accelerated_second_order_model_halves_the_min_fuel_iterations():
 
 
 def test_accelerated_second_order_model_converges_on_max_fuel_to_its_kkt_point():
-    """rk4 max-fuel, 15 nodes, s = 14: the second-order model alone crawls (not converged in 300
-    iterations, its last iterate 0.43 from the KKT point Ipopt finds from there); accelerated it converges
-    in 82 iterations to that KKT point (Ipopt warm-started from the answer moves the nodes < 1e-2 and
-    m_N < 1e-7)."""
-    t = Transcription(load_problem(), "rk4", objective="max-fuel")
+    """rk4 max-fuel on 8 nodes from s = 7: the second-order model alone crawls (not converged in 300
+    iterations, its last iterate 0.49 from the KKT point Ipopt finds from there); accelerated it converges
+    in 89 iterations to that KKT point (Ipopt warm-started from the answer moves the nodes < 1e-4, 1.2e-6
+    measured, and m_N < 1e-8). A fresh transcription: its subproblem, and so Clarabel's equilibration, is
+    built at this start's guess."""
+    t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="max-fuel")
     sol = scvx.solve_from(t, None, scvx.load_options(algorithm="second-order", acceleration="anderson",
-                                                      s_guess=14.0, max_iter=300))
-    assert sol.status == "converged" and sol.stats["iterations"] == 82
+                                                      s_guess=7.0, max_iter=300))
+    assert sol.status == "converged" and sol.stats["iterations"] == 89
     ip = solvers.get("ipopt").solve(t, guess=(sol.X, sol.U, sol.s), warm=True)
     assert ip.success
-    assert abs(ip.objective - sol.objective) < 1e-7
-    assert state_distance(sol.X, sol.U, ip.X, ip.U) < 1e-2
+    assert abs(ip.objective - sol.objective) < 1e-8
+    assert state_distance(sol.X, sol.U, ip.X, ip.U) < 1e-4
 
 
 def test_acceleration_needs_a_step_test():
