@@ -382,12 +382,17 @@ class Transcription:
             self._functions[name] = ca.Function(name, [z], [exprs[name]()])
         return self._functions[name]
 
-    def max_violation(self, z) -> float:
+    def max_violation(self, z, path_only: bool = False) -> float:
         """Largest violation of the constraint rows and variable bounds at z (the one measure every
-        solver family reports as stats["max_violation"])."""
+        solver family reports as stats["max_violation"]); `path_only`: of the path constraint rows alone
+        (no dynamics rows, no bounds)."""
         z = np.asarray(z, float)
         g = self.function("g")(z).full().ravel()
-        v = np.concatenate([self.lbg - g, g - self.ubg, self.lbz - z, z - self.ubz])
+        if path_only:
+            p = slice(self.n_dyn, None)
+            v = np.concatenate([self.lbg[p] - g[p], g[p] - self.ubg[p]])
+        else:
+            v = np.concatenate([self.lbg - g, g - self.ubg, self.lbz - z, z - self.ubz])
         if not np.all(np.isfinite(z)):
             return float("nan")
         v = v[np.isfinite(v)]

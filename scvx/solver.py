@@ -723,15 +723,6 @@ def _update_radius(st, c, o, rec=None):
         st.eta = min(st.eta * o["grow"], o["eta_max"])
 
 
-def _path_violation(L, z) -> float:
-    """Largest violation of the path constraint rows at z (the convex cones and T_min)."""
-    t = L.t
-    g = t.function("g")(z).full().ravel()[t.n_dyn:]
-    v = np.concatenate([t.lbg[t.n_dyn:] - g, g - t.ubg[t.n_dyn:]])
-    v = v[np.isfinite(v)]
-    return float(max(0.0, v.max())) if v.size else 0.0
-
-
 def _accelerate(L, sub, st, c, accepted, o, rec):
     """After an accepted step (the reference is now F(z_ref)), try Anderson's point. It jumps along the
     slow mode, off the dynamics and the cones, so it is judged by the step taken from it: when the merit
@@ -751,7 +742,7 @@ def _accelerate(L, sub, st, c, accepted, o, rec):
     noise = o["noise"] * (1.0 + abs(st.J))
     if not (np.isfinite(c_a.J) and _merit(L, st, c_a.z, c_a.g) < st.J - noise):  # both under st's merit
         return
-    if _path_violation(L, c_a.z) > max(_path_violation(L, st.z), o["feas_tol"]):
+    if L.t.max_violation(c_a.z, path_only=True) > max(L.t.max_violation(st.z, path_only=True), o["feas_tol"]):
         return
     st.anderson.push(za[L.free], c_a.z[L.free])
     # the trial's model state (the augmented model's sigma, active set, cones) is the one that step used
