@@ -31,15 +31,16 @@ from .provenance import is_failed, write_text
 COMMAND = "scp"
 HELP = "the SCP variants (scvx, ptr, second-order, augmented; scvx-aa, second-order-aa accelerated) side by side: converged starts, iterations, time, same point as Ipopt"
 VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa")
-# A variant of the table is an [algorithm] variant, or one with further options pinned ("-aa": Anderson
-# acceleration, scvx/anderson.py).
-PINNED = {"scvx-aa": {"algorithm": "scvx", "acceleration": "anderson"},
-          "second-order-aa": {"algorithm": "second-order", "acceleration": "anderson"}}
+# A variant of the table is an [algorithm] variant, or a registered solver that pins further options
+# ("-aa": Anderson acceleration, scvx/anderson.py): the registry holds what each pins.
+REGISTERED = {"scvx-aa": "scvx-aa", "second-order-aa": "scvx-so-aa"}
 
 
 def variant_options(variant: str, max_iter: int) -> dict:
     """The SCvx options of a table variant at an iteration cap."""
-    return solvers.get("scvx").load_options(**PINNED.get(variant, {"algorithm": variant}), max_iter=max_iter)
+    if variant in REGISTERED:
+        return solvers.get(REGISTERED[variant]).load_options(max_iter=max_iter)
+    return solvers.get("scvx").load_options(algorithm=variant, max_iter=max_iter)
 
 
 def case_file(out: Path, variant: str, method: str, objective: str) -> Path:
