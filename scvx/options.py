@@ -31,6 +31,14 @@ KEYS = {
     "aug_model": "algorithm.augment_model",
     "acceleration": "algorithm.acceleration",
     "aa_memory": "algorithm.anderson_memory",
+    "polish": "polish.method",
+    "polish_trigger": "polish.trigger",
+    "polish_act_tol": "polish.act_tol",
+    "polish_stat_tol": "polish.stat_tol",
+    "polish_mult_tol": "polish.mult_tol",
+    "polish_max_iter": "polish.max_iter",
+    "polish_max_changes": "polish.max_changes",
+    "polish_max_gap": "polish.max_gap",
     "vc_tol": "penalty.vc_tol",
     "worse_streak": "penalty.worse_streak",
     "backend": "subproblem.backend",
@@ -90,6 +98,9 @@ VARIANT_ONLY = {
 ADDED_OPTIONS = {
     "acceleration": ("acceleration", "none"),
     "aa_memory": ("acceleration", "none"),
+    **{k: ("polish", "none") for k in ("polish", "polish_trigger", "polish_act_tol", "polish_stat_tol",
+                                        "polish_mult_tol", "polish_max_iter", "polish_max_changes",
+                                        "polish_max_gap")},
 }
 
 
@@ -107,6 +118,7 @@ ALGORITHMS = ("scvx", "ptr", "second-order", "augmented")
 BACKENDS = ("direct", "cvxpy")
 AUGMENT_MODELS = ("finsler", "clip", "shift")
 ACCELERATIONS = ("none", "anderson")
+POLISHES = ("none", "newton")
 
 
 def _set(data: dict, dotted: str, value) -> None:
@@ -216,6 +228,14 @@ def validate(data: dict) -> dict:
         raise ConfigError(f"config key 'algorithm.acceleration' must be 'none' for algorithm.variant = "
                           f"{o['algorithm']!r} (Anderson's point is judged by a step test: "
                           f"{', '.join(_STEP_TEST)})")
+    o["polish"] = choice(data, "polish.method", POLISHES)
+    o["polish_trigger"] = number(data, "polish.trigger", 0.0)
+    o["polish_act_tol"] = number(data, "polish.act_tol", 0.0, 1.0, lo_open=True)
+    o["polish_stat_tol"] = number(data, "polish.stat_tol", 0.0, 1e-3, lo_open=True)
+    o["polish_mult_tol"] = number(data, "polish.mult_tol", 0.0, 1e-3)
+    o["polish_max_iter"] = number(data, "polish.max_iter", 1, 1000, integer=True)
+    o["polish_max_changes"] = number(data, "polish.max_changes", 0, 1000, integer=True)
+    o["polish_max_gap"] = number(data, "polish.max_gap", 1, 100000, integer=True)
     o["backend"] = choice(data, "subproblem.backend", BACKENDS)
     if o["algorithm"] != "scvx" and o["backend"] != "direct":
         raise ConfigError(f"config key 'subproblem.backend' must be 'direct' for algorithm.variant = "

@@ -70,6 +70,7 @@ from .anderson import AndersonMemory
 from .build import subproblem_for
 from .curvature import psd_clip, thrust_min_curvature
 from .options import as_options
+from .polish import polisher_for
 from .subproblem import all_finite, reference_values
 
 
@@ -98,6 +99,7 @@ class IterationRecord:
     delta: float | None = None            # second-order: shift of the Hessian
     correction: bool | None = None        # augmented: the step is the second-order correction
     accelerated: bool | None = None       # acceleration "anderson": the next reference is Anderson's point
+    polish: str | None = None             # polish "newton": the outcome of a polish tried here (scvx/polish.py)
     linearize_ms: float | None = None
     clarabel_ms: float | None = None
     solve_call_ms: float | None = None
@@ -134,6 +136,13 @@ class IterationState:
     sigma: float = 0.0            # quadratic penalty weight in the merit (second-order model)
     delta_last: float = 0.0       # augmented, augment_model "shift": the last shift
     anderson: AndersonMemory | None = None  # acceleration "anderson": the last accepted (z, F(z)) pairs
+    polish_tries: int = 0         # polish "newton": polishes tried, their time, the last one's summary
+    polish_s: float = 0.0
+    polish_last: dict | None = None
+    polish_log: list = field(default_factory=list)  # (iteration, status, Newton iterations, seconds) per try
+    polished: bool = False        # the answer is a polished KKT point
+    polish_gap: int = 0           # iterations to wait after a failed polish (doubling, at most polish_max_gap)
+    polish_next: int = 0          # the first iteration the next polish may be tried at
 
 
 @dataclass
@@ -829,6 +838,10 @@ def solve_from(transcription, guess=None, options=None) -> Solution:
 def _solve_from(transcription, guess, o) -> Solution:
     t = transcription
     L, sub, build_s = subproblem_for(t, o)
+    if o["polish"] != "none":  # built once per transcription, and counted as build time, not solve time
+        t_b = time.perf_counter()
+        polisher_for(t)
+        build_s += time.perf_counter() - t_b
     t_start = time.perf_counter()
     st, guess_desc = _start(t, L, guess, o)
     history = []
@@ -857,6 +870,8 @@ def _solve_from(transcription, guess, o) -> Solution:
             c = _second_order_correction(L, sub, st, vals, c, o, rec)
         if _converged(st, c, o, rec):
             st.status = "converged"
+            if o["polish"] != "none":
+                _polish(t, L, st, o, rec)
             break
         accept = _accept_or_reject(L, sub, st, c, o)
         _update_radius(st, c, o, rec)
@@ -866,11 +881,62 @@ def _solve_from(transcription, guess, o) -> Solution:
             _accelerate(L, sub, st, c, accept and st.increases == lam_before, o, rec)
         rec.accepted, rec.radius_next = accept, st.eta
         rec.lambda_scale = o["lam_increase"] ** st.increases
+        if accept and o["polish"] != "none" and _polish_due(st, rec, o) and _polish(t, L, st, o, rec):
+            st.status = "converged"
+            break
         if st.eta < o["eta_min"]:
             st.status = "trust_region_collapsed"
             break
     wall = time.perf_counter() - t_start
     return _solution(t, L, st, wall, build_s, history, o, guess_desc, sub.backend)
+
+
+def _polish_due(st, rec, o) -> bool:
+    """A polish is tried after an accepted step whose predicted reduction is small: the SCP is near a
+    stationary point of its model, where the active set has (mostly) settled. After a failure the next
+    try waits 1, 2, 4, ... iterations (at most polish_max_gap): a crawl keeps its active set for many
+    iterations, and a try every iteration would cost as much as the steps."""
+    pred = rec.predicted
+    if st.iteration < st.polish_next:
+        return False
+    return pred is not None and np.isfinite(pred) and pred <= o["polish_trigger"] * (1.0 + abs(st.J))
+
+
+def _polish(t, L, st, o, rec) -> bool:
+    """Try the Newton polish at the reference; on success the polished point becomes the answer."""
+    r = polisher_for(t).polish(st.z, L.free, L.scale, o)
+    st.polish_tries += 1
+    st.polish_s += r.wall_s
+    st.polish_last = r.summary()
+    rec.polish = r.status
+    if not r.success:
+        st.polish_gap = min(max(1, 2 * st.polish_gap), o["polish_max_gap"])
+        st.polish_next = st.iteration + st.polish_gap
+        _polish_progress(L, st, r, o, rec)
+        st.polish_log.append([st.iteration, rec.polish, r.iterations, round(r.wall_s, 4)])
+        return False
+    st.polish_log.append([st.iteration, rec.polish, r.iterations, round(r.wall_s, 4)])
+    st.z, st.g = r.z, L.lin.residual(r.z)
+    st.J = _merit(L, st, st.z, st.g)
+    st.polished = True
+    return True
+
+
+def _polish_progress(L, st, r, o, rec):
+    """A failed polish may still have gone downhill on the active rows' manifold (out of a saddle's
+    neighbourhood, along a valley): its best point becomes the reference when the SCP's merit is lower
+    there, every path row holding (the dynamics hold there to feas_tol, restored)."""
+    if r.z_better is None:
+        return
+    g = L.lin.residual(r.z_better)
+    J = _merit(L, st, r.z_better, g)
+    if not (np.isfinite(J) and J < st.J - o["noise"] * (1.0 + abs(st.J))):
+        return
+    st.z, st.g, st.J = r.z_better, g, J
+    st.blocks = L.lin.jacobian_blocks(st.z)
+    if st.anderson is not None:
+        st.anderson.reset()
+    rec.polish = r.status + ", moved"
 
 
 def _solution(t, L, st, wall, build_s, history, o, guess_desc, backend):
@@ -885,6 +951,9 @@ def _solution(t, L, st, wall, build_s, history, o, guess_desc, backend):
              "objective": f, "max_dyn_violation": defect, "m_final": float(parts["X"][-1, 0]),
              "t_final": float(parts["s"]), "backend": backend, "algorithm": o["algorithm"],
              "penalty_increases": st.increases, "lambda_final": o["lam"] * o["lam_increase"] ** st.increases}
+    if o["polish"] != "none":
+        stats.update(polished=st.polished, polish_tries=st.polish_tries, polish_s=st.polish_s, polish=st.polish_last,
+                     polish_log=st.polish_log)
     return Solution(method=t.method.id, solver="scvx", objective_name=t.objective_name, status=st.status,
                     success=st.status == "converged", X=parts["X"], U=parts["U"], s=parts["s"], Y=parts["Y"],
                     objective=f, stats=stats, history=rows, options=dict(o), transcription=t.describe(),

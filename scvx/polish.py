@@ -1,0 +1,418 @@
+"""Newton polish: the SCP's endgame, Newton's method on the KKT conditions of the transcription's own NLP
+at the active set an SCP iterate identifies.
+
+Why. Where the reduced Hessian of the Lagrangian is nearly singular (max-fuel: smallest eigenvalue
+4.2e-5 on the null space of the active rows at Ipopt's rk4 answer, see README), a convex model that
+keeps the cones exact cannot hold the curvature that makes the answer a minimizer, and the SCP crawls
+along the valley at a linear rate. The active set, however, is found early: the crawl is along the
+manifold of the active rows. On that manifold the KKT conditions are a square nonlinear system, and
+Newton's method on it converges quadratically, as an SQP method's does once its active set settles
+(the EQP phase of active-set SQP; OSQP's "solution polishing" is the same idea for a QP).
+
+The system. With A the predicted-active rows of g (every dynamics row, and the path rows within
+act_tol of a bound), B the free variables within act_tol of a bound (fixed there), F the other free
+variables and b_A the bounds of the active rows:
+
+    grad_F f(z) + J_AF(z)^T y = 0,    g_A(z) - b_A = 0
+
+solved for (z_F, y) by Newton's method with the exact Hessian of f + y^T g_A (CasADi), a backtracking
+line search on the scaled residual norm, from least-squares multipliers. The polish succeeds only at a
+point that is a strict local minimizer of the NLP to tolerance, checked, not assumed:
+
+* the residual is below tolerance (stationarity in scaled units, rows to feas_tol);
+* every row and bound outside A holds to feas_tol (a violated one joins A, and Newton goes on);
+* every active inequality's multiplier has the sign of a minimizer (a wrong one leaves A, and Newton
+  goes on; at most max_changes changes of the active set);
+* the second-order condition: H + rho A^T A has a Cholesky factor for some rho <= 1e8 (scaled), which
+  proves the Hessian positive definite on the null space of the active rows' Jacobian (Finsler), so the
+  point is not a saddle or a maximizer.
+
+Anything else (no convergence within max_iter, a singular system, a non-finite value) is a failed
+polish, and the SCP goes on from its own iterate. Nothing here calls Ipopt: the NLP's functions are the
+transcription's, the one definition every family shares.
+"""
+from __future__ import annotations
+
+import time
+import weakref
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sps
+import scipy.sparse.linalg as spla
+
+# the Finsler weights tried for the second-order test (scaled variables, unit-norm rows)
+FINSLER_RHO = (1e2, 1e4, 1e6, 1e8)
+# dual regularization of the KKT matrix: keeps it nonsingular where active rows are dependent
+DUAL_REG = 1e-12
+# backtracking: step fractions tried before the Newton direction is given up
+BACKTRACK = tuple(0.5 ** i for i in range(6))
+# Newton's basin: in it the steps are full (or nearly), so SHORT_STEPS steps in a row of at most
+# SHORT_STEP end the polish early; the SCP is still far from the answer, and the try should cost little
+SHORT_STEPS, SHORT_STEP = 3, 0.25
+# restoration: Gauss-Newton corrections onto the active rows, to this fraction of feas_tol (cheap: the
+# defects of a trial point are second order in its step)
+RESTORE_ITER, RESTORE_TOL = 12, 1e-2
+# the inertia-free curvature test of the Newton step (`NewtonPolish._curved_step`): its threshold (scaled
+# units) and the regularization's range and factors (Ipopt's: first 1e-4, then x8 up, /3 down)
+CURVATURE_MIN = 1e-10
+DELTA_MIN, DELTA_MAX, DELTA_GROW, DELTA_DROP = 1e-4, 1e6, 8.0, 3.0
+# the longest step along a direction of negative curvature (scaled inf-norm)
+NEG_STEP = 0.5
+
+
+@dataclass
+class PolishResult:
+    success: bool
+    status: str                   # "kkt_point" or why it failed
+    z: np.ndarray | None          # the polished point (None on failure)
+    iterations: int = 0           # Newton iterations over all active sets
+    active_rows: int = 0          # active path rows (dynamics rows not counted)
+    active_bounds: int = 0
+    changes: int = 0              # active-set changes
+    stationarity: float = float("nan")   # ||scale * grad_F L||_inf at the end
+    feasibility: float = float("nan")    # ||g_A - b_A||_inf at the end
+    finsler_rho: float | None = None     # the weight that proved the second-order condition
+    wall_s: float = 0.0
+    y: np.ndarray | None = field(default=None, repr=False)  # multipliers of all rows of g (0 off A)
+    trace: list = field(default_factory=list, repr=False)   # per Newton iteration: stationarity, feasibility,
+                                                            # step fraction, regularization delta
+    events: list = field(default_factory=list)              # the active-set changes, in words
+    z_better: np.ndarray | None = field(default=None, repr=False)  # failed polish: the lowest-objective
+                                                            # Newton point that holds every path row
+
+    def summary(self) -> dict:
+        return {k: getattr(self, k) for k in ("success", "status", "iterations", "active_rows", "active_bounds",
+                                              "changes", "stationarity", "feasibility", "finsler_rho", "wall_s",
+                                              "events")}
+
+
+def _to_scipy(M) -> sps.csc_matrix:
+    sp = M.sparsity()
+    colind, row = sp.get_ccs()
+    return sps.csc_matrix((np.asarray(M.nonzeros(), float), row, colind), shape=(sp.size1(), sp.size2()))
+
+
+class NewtonPolish:
+    """The NLP's KKT functions of one transcription, built once (`polisher_for` caches them)."""
+
+    def __init__(self, transcription):
+        t = self.t = transcription
+        z = t.z
+        y = ca.SX.sym("y", t.g.shape[0])
+        lag = t.f + ca.dot(y, t.g)
+        self.parts = ca.Function("polish_parts", [z], [t.g, ca.jacobian(t.g, z), ca.gradient(t.f, z)])
+        self.hess = ca.Function("polish_hess", [z, y], [ca.hessian(lag, z)[0]])
+        self.n_dyn, self.n_g = t.n_dyn, t.g.shape[0]
+
+    def evaluate(self, z):
+        g, Jg, gf = self.parts(z)
+        return np.asarray(g).ravel(), _to_scipy(Jg), np.asarray(gf).ravel()
+
+    # --- the active set ------------------------------------------------------------------------------
+    def identify(self, z, g, free, act_tol):
+        """(active rows, their bounds, active free variables, their bounds) at z, by distance to a bound."""
+        t = self.t
+        rows, b = list(range(self.n_dyn)), [0.0] * self.n_dyn
+        for i in range(self.n_dyn, self.n_g):
+            lo, hi = t.lbg[i], t.ubg[i]
+            if np.isfinite(hi) and g[i] >= hi - act_tol * max(1.0, abs(hi)):
+                rows.append(i), b.append(hi)
+            elif np.isfinite(lo) and g[i] <= lo + act_tol * max(1.0, abs(lo)):
+                rows.append(i), b.append(lo)
+        zb = z[free]
+        lo, hi = t.lbz[free], t.ubz[free]
+        with np.errstate(invalid="ignore"):  # infinite bounds
+            at_lo = np.isfinite(lo) & (zb <= lo + act_tol * np.maximum(1.0, np.abs(lo)))
+            at_hi = np.isfinite(hi) & (zb >= hi - act_tol * np.maximum(1.0, np.abs(hi)))
+        bnd = free[at_lo | at_hi]
+        bval = np.where(at_lo, lo, hi)[at_lo | at_hi]
+        return np.array(rows, np.int64), np.array(b), bnd, bval
+
+    # --- Newton on one active set ---------------------------------------------------------------------
+    def _factor_rows(self, JA, F, scale):
+        """(J_AF, D^2, factor of J_AF D^2 J_AF^T): the minimum-norm correction onto the active rows; None
+        where the active rows are dependent beyond the regularization."""
+        JF = JA[:, F]
+        D2 = sps.diags(scale[F] ** 2)
+        M = (JF @ D2 @ JF.T + DUAL_REG * sps.eye(JF.shape[0])).tocsc()
+        try:
+            return JF, D2, spla.splu(M)
+        except RuntimeError:
+            return None
+
+    def _restore(self, z, rows, b, F, scale, o, chord=None):
+        """z moved onto g_A = b_A by minimum-norm (scaled) Gauss-Newton corrections, or None. With chord
+        (a `_factor_rows` of a nearby point) the corrections reuse its factor: the trial points of a line
+        search lie within a step of it, and their defects are second order in that step."""
+        prev = np.inf
+        g_fun = self.t.function("g")
+        for _ in range(RESTORE_ITER):
+            c = np.asarray(g_fun(z)).ravel()[rows] - b
+            if not np.all(np.isfinite(c)):
+                return None
+            err = float(np.max(np.abs(c))) if c.size else 0.0
+            if err <= RESTORE_TOL * o["feas_tol"]:
+                return z
+            if err >= prev:
+                return None
+            prev = err
+            if chord is None:
+                _, Jg, _ = self.evaluate(z)
+                fac = self._factor_rows(Jg[rows], F, scale)
+                if fac is None:
+                    return None
+                JF, D2, lu = fac
+            else:
+                JF, D2, lu = chord
+            w = lu.solve(c)
+            z = z.copy()
+            z[F] -= D2 @ (JF.T @ w)
+        return None
+
+    def _newton(self, z, rows, b, F, scale, o, trace):
+        """Newton's method on the manifold g_A = b_A: (z, y, iterations, converged, reason).
+
+        Each step solves the KKT system of the equality-constrained problem at z (exact Hessian of the
+        Lagrangian at the current multipliers), and the trial point z + a d is put back on the manifold
+        by `_restore`, so the merit is the objective itself. Where the Hessian is not positive definite on
+        the active rows' null space the step is regularized (`_curved_step`), so it is always a descent
+        direction and a saddle repels the iterates instead of attracting them.
+        Appends (stationarity, feasibility, step fraction) of each iterate to trace."""
+        z = self._restore(z, rows, b, F, scale, o)
+        if z is None:
+            return None, None, 0, False, "restoration_failed"
+        m, nF = rows.size, F.size
+        g, Jg, gf = self.evaluate(z)
+        y = self._least_squares_multipliers(Jg[rows], gf, F, scale)
+        if y is None:
+            return None, None, 0, False, "dependent_rows"
+        f = float(self.t.function("f")(z))
+        delta = 0.0
+        for its in range(1, o["polish_max_iter"] + 1):
+            JA = Jg[rows]
+            grad = gf + JA.T @ y
+            stat = float(np.max(np.abs(scale[F] * grad[F]))) if nF else 0.0
+            feas = float(np.max(np.abs(g[rows] - b))) if m else 0.0
+            trace.append([stat, feas, None])
+            if stat <= o["polish_stat_tol"]:
+                return z, y, its - 1, True, ""
+            ya = np.zeros(self.n_g)
+            ya[rows] = y
+            H = _to_scipy(self.hess(z, ya))[F][:, F]
+            JF = JA[:, F]
+            rhs = -np.concatenate([gf[F], g[rows] - b])
+            step = self._curved_step(H, JF, rhs, scale[F], delta)
+            if step is None:
+                return z, y, its, False, "singular_kkt"
+            d, y_new, delta, neg = step
+            trace[-1].append(delta)
+            noise = o["noise"] * (1.0 + abs(f))
+            chord = self._factor_rows(JA, F, scale)
+            if neg is not None and chord is not None:
+                zt, ft = self._negative_curvature_step(z, f, neg, H, gf, rows, b, F, scale, o, chord, noise)
+                if zt is not None:  # away from a saddle: new multipliers at the new point
+                    trace[-1][2], trace[-1][3] = 1.0, -1.0
+                    z, f = zt, ft
+                    g, Jg, gf = self.evaluate(z)
+                    y = self._least_squares_multipliers(Jg[rows], gf, F, scale)
+                    if y is None:
+                        return z, None, its, False, "dependent_rows"
+                    continue
+            slope = float(gf[F] @ d)
+            if slope > noise:  # only round-off can do this to a step that passed the curvature test
+                return z, y, its, False, "not_descent"
+            for a in BACKTRACK:
+                zt = z.copy()
+                zt[F] += a * d
+                # where the chord does not converge the step is too long for the rows' linearization
+                zt = None if chord is None else self._restore(zt, rows, b, F, scale, o, chord)
+                if zt is None:
+                    continue
+                ft = float(self.t.function("f")(zt))
+                if np.isfinite(ft) and ft <= f + 1e-4 * a * min(slope, 0.0) + noise:
+                    break
+            else:
+                return z, y, its, False, "no_descent"
+            trace[-1][2] = a
+            if its >= SHORT_STEPS and all(row[2] is not None and row[2] <= SHORT_STEP for row in trace[-SHORT_STEPS:]):
+                return z, y, its, False, "short_steps"
+            z, f = zt, ft
+            g, Jg, gf = self.evaluate(z)
+            y = y_new if a == 1.0 else self._least_squares_multipliers(Jg[rows], gf, F, scale)
+            if y is None:
+                return z, None, its, False, "dependent_rows"
+        return z, y, o["polish_max_iter"], False, "max_iterations"
+
+    @staticmethod
+    def _curved_step(H, JF, rhs, D, delta_prev):
+        """(d, y, delta, neg): the KKT step with H + delta diag(1/D^2), delta the smallest of 0 and
+        delta_prev / DELTA_DROP * DELTA_GROW^j that passes the inertia-free curvature test
+        d^T (H + delta/D^2) d >= CURVATURE_MIN ||d / D||^2 (Chiang & Zavala 2016): where the Hessian is not
+        positive definite on the active rows' null space the step is that of a convexified model, a
+        descent direction for the objective on the manifold, and delta shrinks again as it becomes
+        definite, so near a strict minimizer the step is Newton's. neg: the unregularized step where it has
+        negative curvature (else None). None: no delta up to DELTA_MAX works."""
+        m, nF = JF.shape
+        W = sps.diags(1.0 / D ** 2)
+        neg = None
+        deltas = [0.0] if delta_prev / DELTA_DROP < DELTA_MIN else []
+        d0 = max(DELTA_MIN, delta_prev / DELTA_DROP)
+        while d0 <= DELTA_MAX:
+            deltas.append(d0)
+            d0 *= DELTA_GROW
+        for delta in deltas:
+            Hd = H + delta * W if delta else H
+            K = sps.bmat([[Hd, JF.T], [JF, -DUAL_REG * sps.eye(m)]], format="csc")
+            try:
+                sol = spla.splu(K).solve(rhs)
+            except RuntimeError:
+                continue
+            if not np.all(np.isfinite(sol)):
+                continue
+            d = sol[:nF]
+            dd = CURVATURE_MIN * float(np.sum((d / D) ** 2))
+            if delta == 0.0 and float(d @ (H @ d)) < -dd:
+                neg = d
+            if float(d @ (Hd @ d)) >= dd:
+                return d, sol[nF:], delta, neg
+        return None
+
+    def _negative_curvature_step(self, z, f, d, H, gf, rows, b, F, scale, o, chord, noise):
+        """(z, f) after a step along d, a direction of negative curvature on the manifold (the unregularized
+        Newton step where it failed the curvature test), signed downhill and at most NEG_STEP long (scaled):
+        accepted where the objective falls by a fraction of what its quadratic model along d predicts;
+        (None, None) otherwise. Near a saddle the gradient is small and the regularized step with it, so
+        this is the step that leaves."""
+        slope = float(gf[F] @ d)
+        if slope > 0.0:
+            d, slope = -d, -slope
+        size = float(np.max(np.abs(d / scale[F])))
+        if size > NEG_STEP:
+            d, slope = d * (NEG_STEP / size), slope * (NEG_STEP / size)
+        curv = float(d @ (H @ d))
+        for a in BACKTRACK:
+            zt = z.copy()
+            zt[F] += a * d
+            zt = self._restore(zt, rows, b, F, scale, o, chord)
+            if zt is None:
+                continue
+            ft = float(self.t.function("f")(zt))
+            if np.isfinite(ft) and ft <= f + 1e-4 * (a * slope + 0.5 * a * a * curv) - noise:
+                return zt, ft
+        return None, None
+
+    def _least_squares_multipliers(self, JA, gf, F, scale):
+        """y minimizing ||scale * (grad f + J_A^T y)||_2 over the free columns F (None: dependent rows)."""
+        fac = self._factor_rows(JA, F, scale)
+        if fac is None:
+            return None
+        JF, D2, lu = fac
+        return lu.solve(-(JF @ (D2 @ gf[F])))
+
+    def _second_order(self, z, y, rows, F, scale):
+        """The smallest Finsler weight that proves H positive definite on null(J_AF), or None."""
+        ya = np.zeros(self.n_g)
+        ya[rows] = y
+        D = scale[F]
+        H = _to_scipy(self.hess(z, ya))[F][:, F].toarray() * np.outer(D, D)
+        _, Jg, _ = self.evaluate(z)
+        A = Jg[rows][:, F].toarray() * D
+        nrm = np.linalg.norm(A, axis=1)
+        A = A[nrm > 0] / nrm[nrm > 0, None]
+        G = A.T @ A
+        for rho in FINSLER_RHO:
+            try:
+                sla.cholesky(H + rho * G, lower=True, check_finite=False)
+                return rho
+            except sla.LinAlgError:
+                continue
+        return None
+
+    # --- the polish ---------------------------------------------------------------------------------
+    def polish(self, z, free, scale, o) -> PolishResult:
+        """Polish z (a full vector, boundary values exact) with the SCvx options o (its polish_* keys,
+        feas_tol and noise); free: the free entries of z, scale: their typical magnitudes."""
+        t0 = time.perf_counter()
+        t = self.t
+        z0 = np.asarray(z, float).copy()
+        g, Jg, gf = self.evaluate(z0)
+        if not (np.all(np.isfinite(g)) and np.all(np.isfinite(gf))):
+            return PolishResult(False, "nonfinite", None, wall_s=time.perf_counter() - t0)
+        rows, b, bnd, bval = self.identify(z0, g, free, o["polish_act_tol"])
+        its_total, changes, trace, events = 0, 0, [], []
+        f_better, z_better = float(t.function("f")(z0)), None
+        while True:  # each active set starts from the SCP's iterate, which holds every convex row
+            z = z0.copy()
+            z[bnd] = bval
+            F = np.setdiff1d(free, bnd)
+            zn, y, its, ok, why = self._newton(z, rows, b, F, scale, o, trace)
+            its_total += its
+            if zn is not None and np.all(np.isfinite(zn)) and t.max_violation(zn, path_only=True) <= o["feas_tol"]:
+                fz = float(t.function("f")(zn))
+                if fz < f_better:
+                    f_better, z_better = fz, zn
+            res = PolishResult(False, why, None, its_total, rows.size - self.n_dyn, bnd.size, changes, trace=trace, events=events)
+            if not ok:
+                break
+            z = zn
+            g, Jg, gf = self.evaluate(z)
+            grad = gf + Jg[rows].T @ y
+            res.stationarity = float(np.max(np.abs(scale[F] * grad[F]))) if F.size else 0.0
+            res.feasibility = float(np.max(np.abs(g[rows] - b))) if rows.size else 0.0
+            # the multipliers' signs, each in the units of its row's scaled gradient
+            path = np.arange(self.n_dyn, rows.size)
+            wrong = []
+            for j in path:
+                i = rows[j]
+                sgn = 1.0 if b[j] == t.ubg[i] else -1.0  # g <= ub: y >= 0; g >= lb: y <= 0
+                w = float(np.linalg.norm(Jg[i].toarray().ravel()[F] * scale[F]))
+                if sgn * y[j] * w < -o["polish_mult_tol"]:
+                    wrong.append(j)
+            nb = -grad[bnd] * scale[bnd] * np.where(bval == t.lbz[bnd], -1.0, 1.0)  # >= 0 at a minimizer
+            wrong_b = np.nonzero(nb < -o["polish_mult_tol"])[0]
+            # rows and bounds outside the active set must hold
+            viol_rows = [i for i in range(self.n_dyn, self.n_g) if i not in set(rows.tolist())
+                         and (g[i] > t.ubg[i] + o["feas_tol"] or g[i] < t.lbg[i] - o["feas_tol"])]
+            viol_b = F[(z[F] < t.lbz[F] - o["feas_tol"]) | (z[F] > t.ubz[F] + o["feas_tol"])]
+            if not (wrong or wrong_b.size or viol_rows or viol_b.size):
+                rho = self._second_order(z, y, rows, F, scale)
+                if rho is None:
+                    res.status = "not_a_minimizer"
+                    break
+                ya = np.zeros(self.n_g)
+                ya[rows] = y
+                res.success, res.status, res.z, res.finsler_rho, res.y = True, "kkt_point", z, rho, ya
+                break
+            changes += 1
+            res.changes = changes
+            events.append(f"{len(wrong)} rows and {wrong_b.size} bounds left (multiplier sign), "
+                          f"{len(viol_rows)} rows and {viol_b.size} bounds joined (violated)")
+            if changes > o["polish_max_changes"]:
+                res.status = "active_set_changes"
+                break
+            keep = np.setdiff1d(np.arange(rows.size), wrong)
+            rows, b = rows[keep], b[keep]
+            for i in viol_rows:
+                hi = g[i] > t.ubg[i]
+                rows, b = np.append(rows, i), np.append(b, t.ubg[i] if hi else t.lbg[i])
+            kb = np.setdiff1d(np.arange(bnd.size), wrong_b)
+            bnd, bval = bnd[kb], bval[kb]
+            for i in viol_b:
+                bnd, bval = np.append(bnd, i), np.append(bval, t.lbz[i] if z[i] < t.lbz[i] else t.ubz[i])
+        if not res.success:
+            res.z_better = z_better
+        res.wall_s = time.perf_counter() - t0
+        return res
+
+
+_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def polisher_for(transcription) -> NewtonPolish:
+    """The transcription's NewtonPolish, built on first use (its Hessian is generated once)."""
+    if transcription not in _CACHE:
+        _CACHE[transcription] = NewtonPolish(transcription)
+    return _CACHE[transcription]
