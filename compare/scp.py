@@ -29,11 +29,15 @@ from .validate import load_validation, relative_gap, same_point, state_distance
 from .provenance import is_failed, write_text
 
 COMMAND = "scp"
-HELP = "the SCP variants (scvx, ptr, second-order, augmented; scvx-aa, second-order-aa accelerated) side by side: converged starts, iterations, time, same point as Ipopt"
-VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa")
+HELP = ("the SCP variants (scvx, ptr, second-order, augmented; -aa accelerated, -polish with the Newton polish) "
+        "side by side: converged starts, iterations, time, same point as Ipopt")
+VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa", "scvx-polish",
+            "second-order-aa-polish")
 # A variant of the table is an [algorithm] variant, or a registered solver that pins further options
-# ("-aa": Anderson acceleration, scvx/anderson.py): the registry holds what each pins.
-REGISTERED = {"scvx-aa": "scvx-aa", "second-order-aa": "scvx-so-aa"}
+# ("-aa": Anderson acceleration, scvx/anderson.py; "-polish": the Newton polish, scvx/polish.py): the
+# registry holds what each pins.
+REGISTERED = {"scvx-aa": "scvx-aa", "second-order-aa": "scvx-so-aa", "scvx-polish": "scvx-polish",
+              "second-order-aa-polish": "scvx-so-aa-polish"}
 
 
 def variant_options(variant: str, max_iter: int) -> dict:
@@ -79,7 +83,8 @@ def solve_case(problem, variant, method, objective, max_iter) -> dict:
     for label, g in starting_set(problem, o["multistart_s"], o["multistart_lateral"]):
         sol = S.solve(tr, g, o)
         runs.append({"guess": label, "status": sol.status, "success": sol.success,
-                     "iterations": sol.stats["iterations"], "wall_s": sol.stats["wall_s"],
+                     "iterations": sol.stats["iterations"], "solves": sol.stats["solves"], "wall_s": sol.stats["wall_s"],
+                     **({"polished": sol.stats["polished"], "polish_s": sol.stats["polish_s"]} if "polished" in sol.stats else {}),
                      "objective": sol.objective, "s": float(sol.s), "X": sol.X.tolist(), "U": sol.U.tolist()})
     ok = [r for r in runs if r["success"]]
     best = min(ok, key=lambda r: r["objective"]) if ok else None

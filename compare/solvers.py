@@ -18,6 +18,8 @@ REGISTRY = {
     "scvx-aug": "scvx.solver:SCVX_AUGMENTED",
     "scvx-aa": "scvx.solver:SCVX_AA",
     "scvx-so-aa": "scvx.solver:SCVX_SECOND_ORDER_AA",
+    "scvx-polish": "scvx.solver:SCVX_POLISH",
+    "scvx-so-aa-polish": "scvx.solver:SCVX_SECOND_ORDER_AA_POLISH",
     "ptr": "scvx.solver:PTR",
     "fatrop": "nlp.fatrop:FATROP",
     "pipeline": "compare.pipeline:PIPELINE",

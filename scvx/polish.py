@@ -133,13 +133,13 @@ class NewtonPolish:
 
     # --- Newton on one active set ---------------------------------------------------------------------
     def _factor_rows(self, JA, F, scale):
-        """(J_AF, D^2, factor of J_AF D^2 J_AF^T): the minimum-norm correction onto the active rows; None
-        where the active rows are dependent beyond the regularization."""
+        """(n_F, LU factor of [[D^-2, J_AF^T], [J_AF, -reg]]): solves for the minimum-norm (scaled)
+        correction onto the active rows and for least-squares multipliers; None where the active rows
+        are dependent beyond the regularization."""
         JF = JA[:, F]
-        D2 = sps.diags(scale[F] ** 2)
-        M = (JF @ D2 @ JF.T + DUAL_REG * sps.eye(JF.shape[0])).tocsc()
+        K = sps.bmat([[sps.diags(1.0 / scale[F] ** 2), JF.T], [JF, -DUAL_REG * sps.eye(JF.shape[0])]], format="csc")
         try:
-            return JF, D2, spla.splu(M)
+            return spla.splu(K)
         except RuntimeError:
             return None
 
@@ -159,17 +159,14 @@ class NewtonPolish:
             if err >= prev:
                 return None
             prev = err
-            if chord is None:
+            lu = chord
+            if lu is None:
                 _, Jg, _ = self.evaluate(z)
-                fac = self._factor_rows(Jg[rows], F, scale)
-                if fac is None:
+                lu = self._factor_rows(Jg[rows], F, scale)
+                if lu is None:
                     return None
-                JF, D2, lu = fac
-            else:
-                JF, D2, lu = chord
-            w = lu.solve(c)
             z = z.copy()
-            z[F] -= D2 @ (JF.T @ w)
+            z[F] += lu.solve(np.concatenate([np.zeros(F.size), -c]))[:F.size]
         return None
 
     def _newton(self, z, rows, b, F, scale, o, trace):
@@ -207,11 +204,13 @@ class NewtonPolish:
             step = self._curved_step(H, JF, rhs, scale[F], delta)
             if step is None:
                 return z, y, its, False, "singular_kkt"
-            d, y_new, delta, neg = step
+            d, y_new, delta, neg, _ = step
             trace[-1].append(delta)
-            noise = o["noise"] * (1.0 + abs(f))
             chord = self._factor_rows(JA, F, scale)
-            if neg is not None and chord is not None:
+            if chord is None:
+                return z, y, its, False, "dependent_rows"
+            noise = o["noise"] * (1.0 + abs(f))
+            if neg is not None:
                 zt, ft = self._negative_curvature_step(z, f, neg, H, gf, rows, b, F, scale, o, chord, noise)
                 if zt is not None:  # away from a saddle: new multipliers at the new point
                     trace[-1][2], trace[-1][3] = 1.0, -1.0
@@ -228,7 +227,7 @@ class NewtonPolish:
                 zt = z.copy()
                 zt[F] += a * d
                 # where the chord does not converge the step is too long for the rows' linearization
-                zt = None if chord is None else self._restore(zt, rows, b, F, scale, o, chord)
+                zt = self._restore(zt, rows, b, F, scale, o, chord)
                 if zt is None:
                     continue
                 ft = float(self.t.function("f")(zt))
@@ -248,13 +247,14 @@ class NewtonPolish:
 
     @staticmethod
     def _curved_step(H, JF, rhs, D, delta_prev):
-        """(d, y, delta, neg): the KKT step with H + delta diag(1/D^2), delta the smallest of 0 and
+        """(d, y, delta, neg, lu): the KKT step with H + delta diag(1/D^2), delta the smallest of 0 and
         delta_prev / DELTA_DROP * DELTA_GROW^j that passes the inertia-free curvature test
         d^T (H + delta/D^2) d >= CURVATURE_MIN ||d / D||^2 (Chiang & Zavala 2016): where the Hessian is not
         positive definite on the active rows' null space the step is that of a convexified model, a
         descent direction for the objective on the manifold, and delta shrinks again as it becomes
         definite, so near a strict minimizer the step is Newton's. neg: the unregularized step where it has
-        negative curvature (else None). None: no delta up to DELTA_MAX works."""
+        negative curvature (else None); lu: the factor of the KKT matrix used. None: no delta up to
+        DELTA_MAX works."""
         m, nF = JF.shape
         W = sps.diags(1.0 / D ** 2)
         neg = None
@@ -267,9 +267,10 @@ class NewtonPolish:
             Hd = H + delta * W if delta else H
             K = sps.bmat([[Hd, JF.T], [JF, -DUAL_REG * sps.eye(m)]], format="csc")
             try:
-                sol = spla.splu(K).solve(rhs)
+                lu = spla.splu(K)
             except RuntimeError:
                 continue
+            sol = lu.solve(rhs)
             if not np.all(np.isfinite(sol)):
                 continue
             d = sol[:nF]
@@ -277,7 +278,7 @@ class NewtonPolish:
             if delta == 0.0 and float(d @ (H @ d)) < -dd:
                 neg = d
             if float(d @ (Hd @ d)) >= dd:
-                return d, sol[nF:], delta, neg
+                return d, sol[nF:], delta, neg, lu
         return None
 
     def _negative_curvature_step(self, z, f, d, H, gf, rows, b, F, scale, o, chord, noise):
@@ -304,13 +305,13 @@ class NewtonPolish:
                 return zt, ft
         return None, None
 
-    def _least_squares_multipliers(self, JA, gf, F, scale):
-        """y minimizing ||scale * (grad f + J_A^T y)||_2 over the free columns F (None: dependent rows)."""
-        fac = self._factor_rows(JA, F, scale)
-        if fac is None:
+    def _least_squares_multipliers(self, JA, gf, F, scale, lu=None):
+        """y minimizing ||scale * (grad f + J_A^T y)||_2 over the free columns F (None: dependent rows):
+        the multiplier part of [[D^-2, J^T], [J, 0]] [w; y] = [-grad f; 0]."""
+        lu = lu or self._factor_rows(JA, F, scale)
+        if lu is None:
             return None
-        JF, D2, lu = fac
-        return lu.solve(-(JF @ (D2 @ gf[F])))
+        return lu.solve(np.concatenate([-gf[F], np.zeros(JA.shape[0])]))[F.size:]
 
     def _second_order(self, z, y, rows, F, scale):
         """The smallest Finsler weight that proves H positive definite on null(J_AF), or None."""

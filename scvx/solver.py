@@ -989,4 +989,7 @@ SCVX_AUGMENTED = ScvxSolver("scvx-aug", "SCvx (augmented)", "augmented")
 SCVX_AA = ScvxSolver("scvx-aa", "SCvx (Anderson)", "scvx", {"acceleration": "anderson"})
 SCVX_SECOND_ORDER_AA = ScvxSolver("scvx-so-aa", "SCvx (2nd order, Anderson)", "second-order",
                                   {"acceleration": "anderson"})
+SCVX_POLISH = ScvxSolver("scvx-polish", "SCvx (Newton polish)", "scvx", {"polish": "newton"})
+SCVX_SECOND_ORDER_AA_POLISH = ScvxSolver("scvx-so-aa-polish", "SCvx (2nd order, Anderson, Newton polish)",
+                                         "second-order", {"acceleration": "anderson", "polish": "newton"})
 PTR = ScvxSolver("ptr", "PTR", "ptr")
