@@ -19,6 +19,24 @@ def problem():
 @pytest.fixture(scope="module")
 def small_options():
     """Ipopt options with one symmetry-breaking start instead of the full multi-start set."""
+    return _small_options()
+
+
+def _small_options():
     import nlp
 
     return nlp.load_options(**{"multistart.s": [5.0], "multistart.lateral_thrust": [0.1]})
+
+
+@pytest.fixture(scope="session")
+def min_fuel_refs(tmp_path_factory):
+    """(folder, references) of the min-fuel best-known minimizer of configs/rocket.toml under Ipopt with
+    `small_options`, solved once a test run (gl3 and dop853, the costly part of every reduced study); the
+    folder holds `reference/min-fuel.json`, for tests to copy into their own `--out`."""
+    from compare.cli import _ensure_references
+    from ocp import load_problem
+
+    out = tmp_path_factory.mktemp("min_fuel_refs")
+    refs = _ensure_references(load_problem(), "ipopt", out, ("min-fuel",), options=_small_options(),
+                              progress=lambda *_: None)
+    return out, refs

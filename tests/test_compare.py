@@ -1,6 +1,7 @@
 """The study pipeline end to end on a reduced case: references, a resumable study, reports, the CLI."""
 import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -9,15 +10,18 @@ import numpy as np
 import pytest
 
 from compare import report, validate
-from compare.cli import _ensure_references, main
+from compare.cli import main
 from compare.study import case_path, run_study
 from ocp.solution import Solution
 
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory, problem, small_options):
+def study(tmp_path_factory, problem, small_options, min_fuel_refs):
+    """The reference (solved once a test run, conftest.py) copied into a fresh results folder, and a serial
+    study of rk4 and trapezoidal there."""
     out = tmp_path_factory.mktemp("results")
-    refs = _ensure_references(problem, "ipopt", out, ("min-fuel",), options=small_options, progress=lambda *_: None)
+    shutil.copytree(min_fuel_refs[0] / "reference", out / "reference")
+    refs = min_fuel_refs[1]
     vcfg = validate.load_validation()
     lines = []
     records = run_study(problem, "ipopt", ["rk4", "trapezoidal"], ["min-fuel"], out, refs, vcfg,

@@ -15,20 +15,19 @@ import psutil
 import pytest
 
 from compare import executor, validate
-from compare.cli import _ensure_references
 from compare.study import case_path, run_study
 from ocp.config import CONFIG_DIR, ConfigError
 
 
 ROOT = Path(__file__).resolve().parent.parent
-METHODS = ["rk4", "trapezoidal", "rk38", "gl1"]
+# four of the cheapest min-fuel cases (about a second each): what is tested is where they run, not how
+METHODS = ["trapezoidal", "gl1", "gl2", "trbdf2"]
 
 
 @pytest.fixture(scope="module")
-def refs(tmp_path_factory, problem, small_options):
-    out = tmp_path_factory.mktemp("refs")
-    return out, _ensure_references(problem, "ipopt", out, ("min-fuel",), options=small_options,
-                                   progress=lambda *_: None)
+def refs(min_fuel_refs):
+    """The min-fuel reference of the small options (solved once a test run, conftest.py)."""
+    return min_fuel_refs
 
 
 def _fresh(tmp_path, refs):
@@ -92,9 +91,9 @@ def test_dask_sweep_with_a_killed_worker_has_every_case_once(tmp_path, problem, 
     killed = []
 
     def killer():
-        first = case_path(out, "ipopt", METHODS[0], "min-fuel").parent
+        cases = case_path(out, "ipopt", METHODS[0], "min-fuel").parent
         deadline = time.time() + 120
-        while time.time() < deadline and not (first.is_dir() and any(first.glob("*.json"))):
+        while time.time() < deadline and not (cases.is_dir() and any(cases.glob("*.json"))):
             time.sleep(0.05)
         for p in me.children(recursive=True):  # the worker processes the nannies spawned
             try:
@@ -145,7 +144,7 @@ def test_driver_stopped_mid_sweep_resumes(tmp_path, refs):
     (exit 130, one line saying how to resume), keeps what finished, and the rerun reuses those cases and
     solves only the rest."""
     configs = _reduced_configs(tmp_path / "configs")
-    out = tmp_path / "out"
+    out = _fresh(tmp_path, refs)  # the stored reference is current for these configs: only cases are solved
     cmd = [sys.executable, "-m", "compare", "--configs", str(configs), "--methods", ",".join(METHODS),
            "--objectives", "min-fuel", "--out", str(out), "--workers", "1"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -160,6 +159,7 @@ def test_driver_stopped_mid_sweep_resumes(tmp_path, refs):
     assert proc.returncode == 130, stderr[-2000:]
     assert "run the same command again to resume" in stderr
     assert "Traceback" not in stderr, stderr[-2000:]
+    assert "solving with" not in stdout  # the copied reference was reused
     done = sorted(p.stem for p in cases.glob("*.json"))
     assert 1 <= len(done) < len(METHODS)
     for p in cases.glob("*.json"):
