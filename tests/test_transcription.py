@@ -331,12 +331,17 @@ def test_objectives(p):
 
 # --- (f) footprint -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def footprints(trans):
+def footprints(p, trans):
+    """Transcription(p, mid).footprint(), for Table I's schemes through compare.report's per-process cache
+    (the Hessian structure is the costly part, and in a full run the `methods` command's test has filled
+    it); dop853, which that table leaves out, from this module's own transcription."""
+    from compare.report import footprint
+
     cache = {}
 
     def get(mid):
-        if mid not in cache:
-            cache[mid] = trans(mid).footprint()
+        if mid not in cache:  # report.footprint's lru_cache keys by the arguments as given: "paper" as `methods` passes it
+            cache[mid] = footprint(p, mid, "paper") if mid in M.TABLE_ORDER else trans(mid).footprint()
         return cache[mid]
 
     return get
