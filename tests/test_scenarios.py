@@ -1,10 +1,16 @@
-"""The stale-case, failed-case, corrupt-file and split-table scenarios of the robustness rules, each as real
-`python -m compare` processes on a reduced case (8 nodes, one start of the multi-start set, rk4 min-fuel).
+"""The stale-case, failed-case, corrupt-file and split-table scenarios of the robustness rules, as the
+`python -m compare` command line runs them, on a reduced case (8 nodes, one start of the multi-start set, rk4
+min-fuel, a gl3 + rk6 reference).
 
-One finished reduced study (module fixture) is copied into each scenario's own `--out`; the configs are a
-copy of `configs/` passed with `--configs DIR`. Every run but one is serial (`--workers 0`); the failed-case
-scenario runs on a one-worker Dask cluster (`--workers 1`) to show the same rule through the executor.
+One finished reduced study (module fixture, a real `python -m compare` process) is copied into each
+scenario's own `--out`; the configs are a copy of `configs/` passed with `--configs DIR`. The scenarios run
+the command line's `main` in this process (a process start costs more than a reduced case; the command
+line as a process is what the fixture, tests/test_fuzz.py and tests/test_executor.py run). Every run but one
+is serial (`--workers 0`); the failed-case scenario runs on a one-worker Dask cluster (`--workers 1`) to show
+the same rule through the executor.
 """
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -14,15 +20,20 @@ from pathlib import Path
 
 import pytest
 
-from compare import provenance
+from compare import cli, provenance
 from test_fuzz import REDUCED, _configs
 
 ROOT = Path(__file__).resolve().parent.parent
 ARGS = ["--solver", "ipopt", "--objectives", "min-fuel"]
 CASE = Path("ipopt") / "cases" / "rk4_min-fuel.json"
+# rk6 for dop853 as the second (and stored) reference method: on 8 nodes it agrees with gl3 too (state
+# distance 3e-4, tolerance 1e-3), and the three scenarios that solve a reference save most of dop853's
+# build and solve, the costliest of every scheme's
+SCENARIO = REDUCED + [("study.toml", "reference", "methods", '["gl3", "rk6"]'),
+                      ("study.toml", "reference", "primary", '"rk6"')]
 
 
-def _compare(*argv, workers="0", timeout=300):
+def _process(*argv, workers="0", timeout=300):
     """One `python -m compare` process: (exit code, stdout, stderr). The timeout is a hang guard only."""
     env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
     proc = subprocess.run([sys.executable, "-m", "compare", *map(str, argv), "--workers", workers],
@@ -30,16 +41,24 @@ def _compare(*argv, workers="0", timeout=300):
     return proc.returncode, proc.stdout, proc.stderr
 
 
+def _compare(*argv, workers="0"):
+    """The same command line run by its `main` in this process: (exit code, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main([*map(str, argv), "--workers", workers])
+    return rc, out.getvalue(), err.getvalue()
+
+
 @pytest.fixture(scope="module")
 def reduced(tmp_path_factory):
     """(configs folder, results folder) of one finished reduced study with both rk4 and trapezoidal:
     the min-fuel reference and two min-fuel cases."""
     base = tmp_path_factory.mktemp("reduced")
-    cfg = _configs(base / "cfg", REDUCED)
+    cfg = _configs(base / "cfg", SCENARIO)
     out = base / "out"
-    rc, text, err = _compare("--configs", cfg, *ARGS, "--methods", "rk4,trapezoidal", "--out", out)
+    rc, text, err = _process("--configs", cfg, *ARGS, "--methods", "rk4,trapezoidal", "--out", out)
     assert rc == 0, err
-    assert "solving with gl3, dop853" in text and "2 cases solved" in text
+    assert "solving with gl3, rk6" in text and "(agreed: True)" in text and "2 cases solved" in text
     return cfg, out
 
 
@@ -83,7 +102,7 @@ def test_stale_case_and_reference_are_recomputed_naming_what_changed(reduced, tm
     """The problem changes (T_max): the reference and the case say 'problem changed' and are solved
     again, and the new table and files record the new problem."""
     _, out = _copy(reduced, tmp_path)
-    cfg = _configs(tmp_path / "cfg2", REDUCED + [("rocket.toml", "constraints", "T_max", "6.0")])
+    cfg = _configs(tmp_path / "cfg2", SCENARIO + [("rocket.toml", "constraints", "T_max", "6.0")])
     rc, text, err = _compare("--configs", cfg, *ARGS, "--methods", "rk4", "--out", out)
     assert rc == 0, err
     ref = out / "reference" / "min-fuel.json"  # the study needs the references of its objectives only
