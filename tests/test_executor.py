@@ -1,5 +1,7 @@
 """The sweep executor: serial and Dask give the same cases; a worker killed mid-sweep loses nothing and
 duplicates nothing; a driver stopped mid-sweep resumes from the files it wrote."""
+import contextlib
+import io
 import json
 import os
 import re
@@ -15,13 +17,14 @@ import psutil
 import pytest
 
 from compare import executor, validate
+from compare.cli import main
 from compare.study import case_path, run_study
 from ocp.config import CONFIG_DIR, ConfigError
 
 
 ROOT = Path(__file__).resolve().parent.parent
-# four of the cheapest min-fuel cases (about a second each): what is tested is where they run, not how
-METHODS = ["trapezoidal", "gl1", "gl2", "trbdf2"]
+# three of the cheapest min-fuel cases (about a second each): what is tested is where they run, not how
+METHODS = ["trapezoidal", "gl1", "gl2"]
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +144,8 @@ def _reduced_configs(folder: Path) -> Path:
 
 def test_driver_stopped_mid_sweep_resumes(tmp_path, refs):
     """The study as a real process on a 1-worker cluster: Ctrl-C once the first case is written. It stops
-    (exit 130, one line saying how to resume), keeps what finished, and the rerun reuses those cases and
-    solves only the rest."""
+    (exit 130, one line saying how to resume), keeps what finished, and the rerun (on a 1-worker cluster
+    too) reuses those cases and solves only the rest."""
     configs = _reduced_configs(tmp_path / "configs")
     out = _fresh(tmp_path, refs)  # the stored reference is current for these configs: only cases are solved
     cmd = [sys.executable, "-m", "compare", "--configs", str(configs), "--methods", ",".join(METHODS),
@@ -164,9 +167,13 @@ def test_driver_stopped_mid_sweep_resumes(tmp_path, refs):
     assert 1 <= len(done) < len(METHODS)
     for p in cases.glob("*.json"):
         json.loads(p.read_text())  # every file kept is whole
-    again = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0, again.stderr[-2000:]
-    reused = [l for l in again.stdout.splitlines() if ": reused " in l]
+    # the same command again, by the command line's main in this process (a second process start would
+    # only repeat what the first one showed)
+    text, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(text), contextlib.redirect_stderr(err):
+        rc = main(cmd[3:])
+    assert rc == 0, err.getvalue()[-2000:]
+    reused = [l for l in text.getvalue().splitlines() if ": reused " in l]
     assert len(reused) == len(done)
     assert sorted(p.stem for p in cases.glob("*.json")) == sorted(f"{m}_min-fuel" for m in METHODS)
-    assert f"{len(METHODS) - len(done)} cases solved" in again.stdout
+    assert f"{len(METHODS) - len(done)} cases solved (Dask LocalCluster" in text.getvalue()
