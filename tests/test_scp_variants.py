@@ -268,13 +268,28 @@ def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, cap
     assert rec["same_as_ipopt"] is None and rec["ipopt_case"] is None
 
 
+KKT_CASE = dict(algorithm="augmented", aug_model="shift", s_guess=5.0)  # rk4 max-fuel, 15 nodes
+
+
+def test_a_small_prediction_far_from_a_kkt_point_does_not_stop_the_iteration():
+    """The default run's half of the next test (one solve of 126 iterations instead of two): at iteration
+    125 the model predicts a reduction below zero for a step whose first-order KKT residual is above 1e-3,
+    and under the default KKT test the iteration goes on."""
+    t = Transcription(load_problem(), "rk4", objective="max-fuel")
+    strict = scvx.solve_from(t, None, scvx.load_options(max_iter=126, **KKT_CASE))
+    assert strict.status == "max_iterations" and strict.stats["iterations"] == 126
+    at = strict.history[124]
+    assert at["iteration"] == 125 and at["predicted"] < 0.0 and at["stationarity"] > 1e-3
+
+
+@pytest.mark.slow
 def test_a_small_prediction_far_from_a_kkt_point_is_not_convergence():
     """rk4 max-fuel (15 nodes) from s = 5 under the tangent-shift augmented model: at iteration 125 the
     model predicts a reduction below the tolerance (here, below zero) for a step whose first-order KKT
     residual is 7e-3, at m_N = 1.108 where Ipopt, warm from there, goes on to 1.041. Without the KKT test
     (kkt_tol = 1) that is "converged"; with it the iteration goes on."""
     t = Transcription(load_problem(), "rk4", objective="max-fuel")
-    base = dict(algorithm="augmented", aug_model="shift", s_guess=5.0)
+    base = KKT_CASE
     loose = scvx.solve_from(t, None, scvx.load_options(kkt_tol=1.0, max_iter=200, **base))
     assert loose.status == "converged" and loose.stats["iterations"] == 125
     assert loose.history[-1]["predicted"] < 0.0 and loose.history[-1]["stationarity"] > 1e-3
