@@ -5,6 +5,7 @@ import json
 import pytest
 
 from compare import cli, mesh, reference, study
+from test_fuzz import _configs
 
 MESH_TOML = """
 [mesh]
@@ -23,11 +24,16 @@ workers = 0
 """
 
 
+# Each N's max-fuel reference from gl3 and gl2 instead of gl3 and dop853: the two disagree on 5 and 7 nodes
+# either way (what is tested is the study's files and marks, not the references), and this pair costs a
+# quarter of the time
+REFERENCE = [("study.toml", "reference", "methods", '["gl3", "gl2"]'), ("study.toml", "reference", "primary", '"gl3"')]
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     root = tmp_path_factory.mktemp("mesh")
-    configs = root / "configs"
-    configs.mkdir()
+    configs = _configs(root / "configs", REFERENCE)
     (configs / "mesh.toml").write_text(MESH_TOML)
     out = root / "out"
     argv = ["--configs", str(configs), "mesh", "--workers", "0", "--quiet", "--out", str(out)]
