@@ -10,26 +10,33 @@ Newton's method on it converges quadratically, as an SQP method's does once its 
 (the EQP phase of active-set SQP; OSQP's "solution polishing" is the same idea for a QP).
 
 The system. With A the predicted-active rows of g (every dynamics row, and the path rows within
-act_tol of a bound), B the free variables within act_tol of a bound (fixed there), F the other free
-variables and b_A the bounds of the active rows:
+act_tol of a bound, relative to max(1, |bound|)), B the free variables within act_tol of a bound
+(fixed there), F the other free variables and b_A the bounds of the active rows:
 
     grad_F f(z) + J_AF(z)^T y = 0,    g_A(z) - b_A = 0
 
-solved for (z_F, y) by Newton's method with the exact Hessian of f + y^T g_A (CasADi), a backtracking
-line search on the scaled residual norm, from least-squares multipliers. The polish succeeds only at a
-point that is a strict local minimizer of the NLP to tolerance, checked, not assumed:
+Newton's method on the manifold g_A = b_A (`NewtonPolish._newton`): each step solves the KKT system
+with the exact Hessian of f + y^T g_A (CasADi), regularized where the inertia-free curvature test
+(Chiang & Zavala 2016) says it is not positive definite on the rows' null space; a direction of negative
+curvature, where the unregularized step has one, is tried first (the way out of a saddle). Each trial
+point is put back on the manifold by minimum-norm Gauss-Newton corrections, so the line search's merit
+is the objective itself. The polish succeeds only at a point that is a strict local minimizer of the
+NLP to tolerance, checked, not assumed:
 
-* the residual is below tolerance (stationarity in scaled units, rows to feas_tol);
-* every row and bound outside A holds to feas_tol (a violated one joins A, and Newton goes on);
-* every active inequality's multiplier has the sign of a minimizer (a wrong one leaves A, and Newton
-  goes on; at most max_changes changes of the active set);
-* the second-order condition: H + rho A^T A has a Cholesky factor for some rho <= 1e8 (scaled), which
-  proves the Hessian positive definite on the null space of the active rows' Jacobian (Finsler), so the
-  point is not a saddle or a maximizer.
+* stationarity ||scale * grad_F L||_inf <= stat_tol, the active rows to 1e-2 feas_tol;
+* every row and bound outside A holds to feas_tol (a violated one joins A);
+* every active inequality's multiplier has the sign of a minimizer, to mult_tol in the units of its
+  row's scaled gradient (a wrong one leaves A); after a change Newton starts again from the SCP's
+  iterate, at most max_changes times;
+* the second-order condition: H + rho A^T A has a Cholesky factor for some rho <= 1e8 (scaled, unit
+  rows), which proves the Hessian positive definite on the null space of the active rows' Jacobian
+  (Finsler), so the point is not a saddle or a maximizer.
 
-Anything else (no convergence within max_iter, a singular system, a non-finite value) is a failed
-polish, and the SCP goes on from its own iterate. Nothing here calls Ipopt: the NLP's functions are the
-transcription's, the one definition every family shares.
+Anything else (no convergence within max_iter Newton iterations, SHORT_STEPS short steps in a row, a
+failed restoration, a singular system) is a failed polish: the SCP goes on, from the polish's lowest
+point when that holds every path row and the SCP's merit is lower there (`z_better`), else from its own
+iterate. Nothing here calls Ipopt: the NLP's functions are the transcription's, the one definition every
+family shares.
 """
 from __future__ import annotations
 
@@ -47,7 +54,7 @@ import scipy.sparse.linalg as spla
 FINSLER_RHO = (1e2, 1e4, 1e6, 1e8)
 # dual regularization of the KKT matrix: keeps it nonsingular where active rows are dependent
 DUAL_REG = 1e-12
-# backtracking: step fractions tried before the Newton direction is given up
+# backtracking: the step fractions tried before a direction is given up
 BACKTRACK = tuple(0.5 ** i for i in range(6))
 # Newton's basin: in it the steps are full (or nearly), so SHORT_STEPS steps in a row of at most
 # SHORT_STEP end the polish early; the SCP is still far from the answer, and the try should cost little
@@ -133,7 +140,7 @@ class NewtonPolish:
 
     # --- Newton on one active set ---------------------------------------------------------------------
     def _factor_rows(self, JA, F, scale):
-        """(n_F, LU factor of [[D^-2, J_AF^T], [J_AF, -reg]]): solves for the minimum-norm (scaled)
+        """The LU factor of [[D^-2, J_AF^T], [J_AF, -reg]]: it solves for the minimum-norm (scaled)
         correction onto the active rows and for least-squares multipliers; None where the active rows
         are dependent beyond the regularization."""
         JF = JA[:, F]
