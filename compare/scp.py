@@ -206,6 +206,13 @@ def _kkt_cell(r: dict) -> tuple[str, str]:
     return f"{d:.1e}", "✓" if r.get("kkt_within") else "×"
 
 
+def _polished_cell(r: dict) -> str:
+    """Starts the polish certified, of the starts; '-' for a variant without it (older records)."""
+    if not any("polished" in x for x in r["runs"]):
+        return "-"
+    return f"{sum(1 for x in r['runs'] if x.get('polished'))}/{r['starts']}"
+
+
 def markdown(records: list, max_iter: int, kkt_tol: float) -> str:
     out = ["# SCP variants side by side", "",
            f"Every start of the study's multi-start set, at most {max_iter} iterations each. Median iterations "
@@ -213,10 +220,12 @@ def markdown(records: list, max_iter: int, kkt_tol: float) -> str:
            "the lowest converged objective; 'same as Ipopt' applies the study's same-point rule to that answer "
            "and Ipopt's stored answer of the case. 'Dist. to own KKT point' is the node distance from that "
            "answer to the KKT point Ipopt reaches warm-started from it on the same transcription (the study's "
-           f"basin solve); ✓ when at most {kkt_tol:g} ([validation] kkt_node_tol).", "",
-           "| variant | method | objective | converged | median iterations | median wall s | best objective "
+           f"basin solve); ✓ when at most {kkt_tol:g} ([validation] kkt_node_tol). 'Polished' counts the "
+           "starts whose answer the Newton polish certified a strict local minimizer (-polish variants; "
+           "scvx/polish.py).", "",
+           "| variant | method | objective | converged | polished | median iterations | median wall s | best objective "
            f"| Ipopt objective | node dist. to Ipopt | same as Ipopt | dist. to own KKT point | within {kkt_tol:g} |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     order = {v: i for i, v in enumerate(VARIANTS)}
     for r in sorted(records, key=lambda r: (r["objective"], M.ALL_IDS.index(r["method"]), order.get(r["variant"], 9))):
         best = "-" if r["best_objective"] is None else f"{r['best_objective']:.7f}"
@@ -225,7 +234,7 @@ def markdown(records: list, max_iter: int, kkt_tol: float) -> str:
         same = "-" if r.get("same_as_ipopt") is None else ("✓" if r["same_as_ipopt"] else "×")
         kdist, kin = _kkt_cell(r)
         out.append(f"| {r['variant']} | {r['method']} | {r['objective']} | {r['converged']}/{r['starts']} "
-                   f"| {r['median_iterations']:g} | {r['median_wall_s']:.2f} | {best} | {ipo} | {dist} | {same} "
+                   f"| {_polished_cell(r)} | {r['median_iterations']:g} | {r['median_wall_s']:.2f} | {best} | {ipo} | {dist} | {same} "
                    f"| {kdist} | {kin} |")
     out += ["", "Totals per variant (all cases present; 'at own KKT point': of the cases with a converged answer):", "",
             f"| variant | converged starts | cases same as Ipopt | at own KKT point (≤ {kkt_tol:g}) | summed wall s |",
