@@ -230,18 +230,11 @@ class NewtonPolish:
             slope = float(gf[F] @ d)
             if slope > noise:  # only round-off can do this to a step that passed the curvature test
                 return z, y, its, False, "not_descent"
-            for a in BACKTRACK:
-                zt = z.copy()
-                zt[F] += a * d
-                # where the chord does not converge the step is too long for the rows' linearization
-                zt = self._restore(zt, rows, b, F, scale, o, chord)
-                if zt is None:
-                    continue
-                ft = float(self.t.function("f")(zt))
-                if np.isfinite(ft) and ft <= f + 1e-4 * a * min(slope, 0.0) + noise:
-                    break
-            else:
+            found = self._line_search(z, d, rows, b, F, scale, o, chord,
+                                      lambda a: f + 1e-4 * a * min(slope, 0.0) + noise)
+            if found is None:
                 return z, y, its, False, "no_descent"
+            a, zt, ft = found
             trace[-1][2] = a
             if its >= SHORT_STEPS and all(row[2] is not None and row[2] <= SHORT_STEP for row in trace[-SHORT_STEPS:]):
                 return z, y, its, False, "short_steps"
@@ -301,6 +294,14 @@ class NewtonPolish:
         if size > NEG_STEP:
             d, slope = d * (NEG_STEP / size), slope * (NEG_STEP / size)
         curv = float(d @ (H @ d))
+        found = self._line_search(z, d, rows, b, F, scale, o, chord,
+                                  lambda a: f + 1e-4 * (a * slope + 0.5 * a * a * curv) - noise)
+        return (None, None) if found is None else found[1:]
+
+    def _line_search(self, z, d, rows, b, F, scale, o, chord, bound):
+        """(a, z_a, f(z_a)) for the first fraction a of BACKTRACK whose trial point z + a d, restored onto
+        the active rows, has an objective at most bound(a); None when none has. Where the chord does not
+        converge the step is too long for the rows' linearization, and a shorter one is tried."""
         for a in BACKTRACK:
             zt = z.copy()
             zt[F] += a * d
@@ -308,9 +309,9 @@ class NewtonPolish:
             if zt is None:
                 continue
             ft = float(self.t.function("f")(zt))
-            if np.isfinite(ft) and ft <= f + 1e-4 * (a * slope + 0.5 * a * a * curv) - noise:
-                return zt, ft
-        return None, None
+            if np.isfinite(ft) and ft <= bound(a):
+                return a, zt, ft
+        return None
 
     def _least_squares_multipliers(self, JA, gf, F, scale, lu=None):
         """y minimizing ||scale * (grad f + J_A^T y)||_2 over the free columns F (None: dependent rows):
