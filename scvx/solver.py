@@ -870,8 +870,8 @@ def _solve_from(transcription, guess, o) -> Solution:
             c = _second_order_correction(L, sub, st, vals, c, o, rec)
         if _converged(st, c, o, rec):
             st.status = "converged"
-            if o["polish"] != "none":
-                _polish(t, L, st, o, rec)
+            if o["polish"] != "none":  # the SCP's answer stands unless the polish certifies a better one
+                _polish(t, L, st, o, rec, move=False)
             break
         accept = _accept_or_reject(L, sub, st, c, o)
         _update_radius(st, c, o, rec)
@@ -902,8 +902,10 @@ def _polish_due(st, rec, o) -> bool:
     return pred is not None and np.isfinite(pred) and pred <= o["polish_trigger"] * (1.0 + abs(st.J))
 
 
-def _polish(t, L, st, o, rec) -> bool:
-    """Try the Newton polish at the reference; on success the polished point becomes the answer."""
+def _polish(t, L, st, o, rec, move: bool = True) -> bool:
+    """Try the Newton polish at the reference; on success the polished point becomes the answer. move:
+    a failed polish may hand the SCP a better reference (`_polish_progress`); not once the SCP has
+    converged, where that point would be returned as an answer nothing certified."""
     r = polisher_for(t).polish(st.z, L.free, L.scale, o)
     st.polish_tries += 1
     st.polish_s += r.wall_s
@@ -912,7 +914,8 @@ def _polish(t, L, st, o, rec) -> bool:
     if not r.success:
         st.polish_gap = min(max(1, 2 * st.polish_gap), o["polish_max_gap"])
         st.polish_next = st.iteration + st.polish_gap
-        _polish_progress(L, st, r, o, rec)
+        if move:
+            _polish_progress(L, st, r, o, rec)
         st.polish_log.append([st.iteration, rec.polish, r.iterations, round(r.wall_s, 4)])
         return False
     st.polish_log.append([st.iteration, rec.polish, r.iterations, round(r.wall_s, 4)])

@@ -132,3 +132,18 @@ def test_polish_options_are_checked_and_neutral_in_fingerprints():
     plain, pol = scvx.load_options(), scvx.load_options(polish="newton")
     assert not any(k.startswith("polish") for k in fingerprint_view(plain))
     assert fingerprint_view(pol)["polish"] == "newton" and "polish_act_tol" in fingerprint_view(pol)
+
+
+def test_a_failed_polish_at_convergence_leaves_the_scp_answer():
+    """rk4 min-fuel, 15 nodes, from s = 10 (lateral thrust 0.1): the SCP converges in 29 iterations and
+    the polish there finds a saddle of its active set ('not_a_minimizer'). The answer stays the SCP's
+    converged point: the lower point the failed polish reached is not handed on (before this was fixed
+    the last try read 'not_a_minimizer, moved' and that uncertified point was returned)."""
+    t = Transcription(load_problem(), "rk4", objective="min-fuel")
+    guess = straight_line_guess(t.problem, 10.0, lateral_thrust=0.1)
+    sol = scvx.solve_from(t, guess, scvx.load_options(max_iter=300, polish="newton"))
+    assert sol.status == "converged" and not sol.stats["polished"]
+    assert sol.stats["iterations"] == 29
+    assert sol.stats["polish_log"][-1][:2] == [29, "not_a_minimizer"]
+    assert sol.history[-1]["polish"] == "not_a_minimizer"
+    assert sol.stats["max_dyn_violation"] <= 1e-8
