@@ -21,7 +21,7 @@ The variants (`[algorithm] variant` in configs/scvx.toml) share everything but t
 
 One iteration: `_model` (the parameter values at the reference) -> `_solve_subproblem` -> on failure
 `_after_failure`; else `_evaluate_candidate` -> `_converged`? -> `_accept_or_reject` -> `_update_radius`
--> `_penalty_safeguard` -> (acceleration "anderson") `_accelerate`.
+-> `_penalty_safeguard` -> (acceleration "anderson") `_accelerate` -> (polish "newton") `_polish`.
 
 Anderson acceleration (`[algorithm] acceleration`, the variants with a step test): the accepted steps
 are a fixed-point map z -> F(z); from the last anderson_memory pairs Anderson's point extrapolates along
@@ -29,6 +29,13 @@ the map's slow mode (scvx/anderson.py). It lies off the dynamics and the cones, 
 itself: the subproblem is solved once more from it (with the correction step where the model has one),
 and that answer replaces F(z) as the next reference when the merit there is lower and the path
 constraints hold as well. Each try costs one or two convex solves (`stats["solves"]` counts them all).
+
+Newton polish (`[polish] method = "newton"`, every variant; scvx/polish.py): after an accepted step whose
+predicted reduction is below polish_trigger (1 + |J|) (waiting 1, 2, 4, ... iterations after a failed
+try), and once at convergence, Newton's method on the KKT conditions of the transcription's NLP at the
+active set the reference identifies. A certified strict local minimizer ends the solve as "converged"
+(stats["polished"]); a failed try may hand on a lower point as the next reference, except at
+convergence, where the SCP's own answer stands.
 
 Exact-penalty safeguard (at most lam_max_increases times, lambda *= lam_increase): when the convex
 model keeps virtual control (linearized defect > vc_tol) on a step well inside the region (it had room to
