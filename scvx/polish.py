@@ -184,7 +184,8 @@ class NewtonPolish:
         by `_restore`, so the merit is the objective itself. Where the Hessian is not positive definite on
         the active rows' null space the step is regularized (`_curved_step`), so it is always a descent
         direction and a saddle repels the iterates instead of attracting them.
-        Appends (stationarity, feasibility, step fraction) of each iterate to trace."""
+        Appends [stationarity, feasibility, step fraction, delta] of each iterate to trace (delta -1: the
+        step went along negative curvature)."""
         z = self._restore(z, rows, b, F, scale, o)
         if z is None:
             return None, None, 0, False, "restoration_failed"
@@ -211,7 +212,7 @@ class NewtonPolish:
             step = self._curved_step(H, JF, rhs, scale[F], delta)
             if step is None:
                 return z, y, its, False, "singular_kkt"
-            d, y_new, delta, neg, _ = step
+            d, y_new, delta, neg = step
             trace[-1].append(delta)
             chord = self._factor_rows(JA, F, scale)
             if chord is None:
@@ -247,14 +248,13 @@ class NewtonPolish:
 
     @staticmethod
     def _curved_step(H, JF, rhs, D, delta_prev):
-        """(d, y, delta, neg, lu): the KKT step with H + delta diag(1/D^2), delta the smallest of 0 and
+        """(d, y, delta, neg): the KKT step with H + delta diag(1/D^2), delta the smallest of 0 and
         delta_prev / DELTA_DROP * DELTA_GROW^j that passes the inertia-free curvature test
         d^T (H + delta/D^2) d >= CURVATURE_MIN ||d / D||^2 (Chiang & Zavala 2016): where the Hessian is not
         positive definite on the active rows' null space the step is that of a convexified model, a
         descent direction for the objective on the manifold, and delta shrinks again as it becomes
         definite, so near a strict minimizer the step is Newton's. neg: the unregularized step where it has
-        negative curvature (else None); lu: the factor of the KKT matrix used. None: no delta up to
-        DELTA_MAX works."""
+        negative curvature (else None). None: no delta up to DELTA_MAX works."""
         m, nF = JF.shape
         W = sps.diags(1.0 / D ** 2)
         neg = None
@@ -267,10 +267,9 @@ class NewtonPolish:
             Hd = H + delta * W if delta else H
             K = sps.bmat([[Hd, JF.T], [JF, -DUAL_REG * sps.eye(m)]], format="csc")
             try:
-                lu = spla.splu(K)
+                sol = spla.splu(K).solve(rhs)
             except RuntimeError:
                 continue
-            sol = lu.solve(rhs)
             if not np.all(np.isfinite(sol)):
                 continue
             d = sol[:nF]
@@ -278,7 +277,7 @@ class NewtonPolish:
             if delta == 0.0 and float(d @ (H @ d)) < -dd:
                 neg = d
             if float(d @ (Hd @ d)) >= dd:
-                return d, sol[nF:], delta, neg, lu
+                return d, sol[nF:], delta, neg
         return None
 
     def _negative_curvature_step(self, z, f, d, H, gf, rows, b, F, scale, o, chord, noise):
@@ -313,21 +312,21 @@ class NewtonPolish:
                 return a, zt, ft
         return None
 
-    def _least_squares_multipliers(self, JA, gf, F, scale, lu=None):
+    def _least_squares_multipliers(self, JA, gf, F, scale):
         """y minimizing ||scale * (grad f + J_A^T y)||_2 over the free columns F (None: dependent rows):
         the multiplier part of [[D^-2, J^T], [J, 0]] [w; y] = [-grad f; 0]."""
-        lu = lu or self._factor_rows(JA, F, scale)
+        lu = self._factor_rows(JA, F, scale)
         if lu is None:
             return None
         return lu.solve(np.concatenate([-gf[F], np.zeros(JA.shape[0])]))[F.size:]
 
-    def _second_order(self, z, y, rows, F, scale):
-        """The smallest Finsler weight that proves H positive definite on null(J_AF), or None."""
+    def _second_order(self, z, y, rows, F, scale, Jg):
+        """The smallest Finsler weight that proves H positive definite on null(J_AF), or None (Jg: the
+        constraint Jacobian at z)."""
         ya = np.zeros(self.n_g)
         ya[rows] = y
         D = scale[F]
         H = _to_scipy(self.hess(z, ya))[F][:, F].toarray() * np.outer(D, D)
-        _, Jg, _ = self.evaluate(z)
         A = Jg[rows][:, F].toarray() * D
         nrm = np.linalg.norm(A, axis=1)
         A = A[nrm > 0] / nrm[nrm > 0, None]
@@ -383,11 +382,12 @@ class NewtonPolish:
             nb = -grad[bnd] * scale[bnd] * np.where(bval == t.lbz[bnd], -1.0, 1.0)  # >= 0 at a minimizer
             wrong_b = np.nonzero(nb < -o["polish_mult_tol"])[0]
             # rows and bounds outside the active set must hold
-            viol_rows = [i for i in range(self.n_dyn, self.n_g) if i not in set(rows.tolist())
+            in_set = set(rows.tolist())
+            viol_rows = [i for i in range(self.n_dyn, self.n_g) if i not in in_set
                          and (g[i] > t.ubg[i] + o["feas_tol"] or g[i] < t.lbg[i] - o["feas_tol"])]
             viol_b = F[(z[F] < t.lbz[F] - o["feas_tol"]) | (z[F] > t.ubz[F] + o["feas_tol"])]
             if not (wrong or wrong_b.size or viol_rows or viol_b.size):
-                rho = self._second_order(z, y, rows, F, scale)
+                rho = self._second_order(z, y, rows, F, scale, Jg)
                 if rho is None:
                     res.status = "not_a_minimizer"
                     break
