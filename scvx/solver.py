@@ -923,9 +923,9 @@ def _polish(t, L, st, o, rec, move: bool = True) -> bool:
         st.polish_next = st.iteration + st.polish_gap
         if move:
             _polish_progress(L, st, r, o, rec)
-        st.polish_log.append([st.iteration, rec.polish, r.iterations, round(r.wall_s, 4)])
-        return False
     st.polish_log.append([st.iteration, rec.polish, r.iterations, round(r.wall_s, 4)])
+    if not r.success:
+        return False
     st.z, st.g = r.z, L.lin.residual(r.z)
     st.J = _merit(L, st, st.z, st.g)
     st.polished = True
