@@ -48,6 +48,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sps
+import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
 # the Finsler weights tried for the second-order test (scaled variables, unit-norm rows)
@@ -68,6 +69,8 @@ CURVATURE_MIN = 1e-10
 DELTA_MIN, DELTA_MAX, DELTA_GROW, DELTA_DROP = 1e-4, 1e6, 8.0, 3.0
 # the longest step along a direction of negative curvature (scaled inf-norm)
 NEG_STEP = 0.5
+# a KKT column with more entries than both of these is dense (`_kkt_order`)
+DENSE_MIN, DENSE_FACTOR = 50, 10.0
 
 
 @dataclass
@@ -102,6 +105,142 @@ def _to_scipy(M) -> sps.csc_matrix:
     return sps.csc_matrix((np.asarray(M.nonzeros(), float), row, colind), shape=(sp.size1(), sp.size2()))
 
 
+def _pattern(M):
+    """(row, column) of each structural nonzero of the CasADi matrix M, in its nonzero order."""
+    colind, row = M.sparsity().get_ccs()
+    return np.asarray(row, np.int64), np.repeat(np.arange(M.shape[1], dtype=np.int64), np.diff(colind))
+
+
+def _nonzeros(M):
+    """M's structural nonzeros as a dense column (a CasADi output read straight into numpy)."""
+    return ca.vertcat(*M.nonzeros()) if M.nnz() else ca.SX(0, 1)
+
+
+class _Buffered:
+    """A CasADi Function called through its buffer: numpy arrays in and out, no DM built. On gl3 the
+    constraint Jacobian costs 0.46 ms this way, 4.7 ms as a DM turned into a scipy matrix (one-off timing)."""
+
+    def __init__(self, fn):
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.buf, self.call = fn.buffer()
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args):
+        for a, v in zip(self.args, args):
+            a[:] = v
+        self.call()
+        return [r.copy() for r in self.res]
+
+
+def _kkt_order(K) -> np.ndarray:
+    """A fill-reducing symmetric order for this problem's KKT matrices: reverse Cuthill-McKee on all but
+    the dense columns, which go last. The dilation s enters every dynamics row, so its column is dense;
+    left to SuperLU's COLAMD, or inside RCM, it spreads the fill over the whole band (gl3, 1,620 rows:
+    401k factor entries and 48 ms; ordered so, 165k and 12 ms, measured on one max-fuel iterate)."""
+    count = np.diff(K.indptr)
+    dense = count > max(DENSE_MIN, DENSE_FACTOR * np.median(count))
+    keep = np.nonzero(~dense)[0]
+    inner = csgraph.reverse_cuthill_mckee(K[keep][:, keep].tocsr(), symmetric_mode=True)
+    return np.concatenate([keep[inner], np.nonzero(dense)[0]])
+
+
+class _Factor:
+    """SuperLU's factor of a KKT matrix stored in `_kkt_order` (kept, diagonal pivots preferred)."""
+
+    def __init__(self, lu, p):
+        self.lu, self.p = lu, p
+
+    def solve(self, rhs):
+        x = np.empty_like(rhs)
+        x[self.p] = self.lu.solve(rhs[self.p])
+        return x
+
+
+class KKTPattern:
+    """The fixed sparsity of one active set's KKT matrices, [[H_FF + delta W, J_AF^T], [J_AF, -reg]] for
+    the Newton step and [[W, J_AF^T], [J_AF, -reg]] (W = diag(1 / scale_F^2)) for the minimum-norm
+    corrections and least-squares multipliers. Built once per active set: the order, the matrix
+    pattern and where each Hessian and Jacobian nonzero goes in it, so each factorization only scatters
+    values (the scipy matrices were rebuilt and sliced at every step before, most of a step's cost).
+
+    jrow, jcol / hrow, hcol: the patterns of the full Jacobian and Hessian (`_pattern`); rows, F: the
+    active rows and free columns. Values are passed as the full nonzero vectors."""
+
+    def __init__(self, jrow, jcol, hrow, hcol, rows, F, n_g, n_z, W):
+        m, nF = rows.size, F.size
+        rpos = np.full(n_g, -1, np.int64)
+        rpos[rows] = np.arange(m)
+        cpos = np.full(n_z, -1, np.int64)
+        cpos[F] = np.arange(nF)
+        self.js = np.nonzero((rpos[jrow] >= 0) & (cpos[jcol] >= 0))[0]
+        self.jr, self.jc = rpos[jrow[self.js]], cpos[jcol[self.js]]
+        self.hs = np.nonzero((cpos[hrow] >= 0) & (cpos[hcol] >= 0))[0]
+        self.hr, self.hc = cpos[hrow[self.hs]], cpos[hcol[self.hs]]
+        self.m, self.nF, self.W = m, nF, W
+        n = nF + m
+        diag_F, diag_A = np.arange(nF), nF + np.arange(m)
+        # entries in this order: H_FF, the diagonal of the (1,1) block, J_AF, J_AF^T, -reg
+        I = np.concatenate([self.hr, diag_F, nF + self.jr, self.jc, diag_A])
+        J = np.concatenate([self.hc, diag_F, self.jc, nF + self.jr, diag_A])
+        pattern = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(n, n))
+        self.p = _kkt_order(pattern)
+        ip = np.empty(n, np.int64)
+        ip[self.p] = np.arange(n)
+        I, J = ip[I], ip[J]
+        ordered = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(n, n))
+        ordered.sum_duplicates()
+        ordered.sort_indices()
+        self.indptr, self.indices, self.n, self.nnz = ordered.indptr, ordered.indices, n, ordered.nnz
+        keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(ordered.indptr)) * n + ordered.indices
+        self.pos = np.searchsorted(keys, J * n + I)
+        self.reg = np.full(m, -DUAL_REG)
+        self.zero_h = np.zeros(self.hs.size)
+
+    @classmethod
+    def of(cls, H, J, D):
+        """(pattern, H values, J values) of scipy matrices H (n x n) and J (m x n), every row and column
+        active, W = diag(1 / D^2)."""
+        Hc, Jc = sps.coo_matrix(H), sps.coo_matrix(J)
+        m, n = Jc.shape
+        pat = cls(Jc.row.astype(np.int64), Jc.col.astype(np.int64), Hc.row.astype(np.int64),
+                  Hc.col.astype(np.int64), np.arange(m), np.arange(n), m, n, 1.0 / np.asarray(D, float) ** 2)
+        return pat, Hc.data.astype(float), Jc.data.astype(float)
+
+    def _factor(self, h, diag, j):
+        data = np.bincount(self.pos, weights=np.concatenate([h, diag, j, j, self.reg]), minlength=self.nnz)
+        K = sps.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+        try:
+            return _Factor(spla.splu(K, permc_spec="NATURAL", options={"SymmetricMode": True}), self.p)
+        except RuntimeError:  # SuperLU: "Factor is exactly singular"
+            return None
+
+    def newton(self, hn, jn, delta):
+        """The factor of the Newton KKT matrix with H + delta W (None: singular)."""
+        return self._factor(hn[self.hs], delta * self.W, jn[self.js])
+
+    def rows(self, jn):
+        """The factor of [[W, J^T], [J, -reg]] (None: the active rows are dependent)."""
+        return self._factor(self.zero_h, self.W, jn[self.js])
+
+    def quad(self, hn, d):
+        """d^T H_FF d."""
+        return float(np.dot(hn[self.hs], d[self.hr] * d[self.hc]))
+
+    def hess_dense(self, hn):
+        H = np.zeros((self.nF, self.nF))
+        np.add.at(H, (self.hr, self.hc), hn[self.hs])
+        return H
+
+    def jac_dense(self, jn):
+        A = np.zeros((self.m, self.nF))
+        np.add.at(A, (self.jr, self.jc), jn[self.js])
+        return A
+
+
 class NewtonPolish:
     """The NLP's KKT functions of one transcription, built once (`polisher_for` caches them)."""
 
@@ -109,14 +248,45 @@ class NewtonPolish:
         t = self.t = transcription
         z = t.z
         y = ca.SX.sym("y", t.g.shape[0])
-        lag = t.f + ca.dot(y, t.g)
-        self.parts = ca.Function("polish_parts", [z], [t.g, ca.jacobian(t.g, z), ca.gradient(t.f, z)])
-        self.hess = ca.Function("polish_hess", [z, y], [ca.hessian(lag, z)[0]])
-        self.n_dyn, self.n_g = t.n_dyn, t.g.shape[0]
+        jac, hess = ca.jacobian(t.g, z), ca.hessian(t.f + ca.dot(y, t.g), z)[0]
+        self.jrow, self.jcol = _pattern(jac)
+        self.hrow, self.hcol = _pattern(hess)
+        self._parts = _Buffered(ca.Function("polish_parts", [z], [t.g, _nonzeros(jac), ca.gradient(t.f, z), t.f]))
+        self._hess = _Buffered(ca.Function("polish_hess", [z, y], [_nonzeros(hess)]))
+        self._g = _Buffered(ca.Function("polish_g", [z], [t.g]))
+        self._f = _Buffered(ca.Function("polish_f", [z], [t.f]))
+        self.n_dyn, self.n_g, self.n_z = t.n_dyn, t.g.shape[0], t.z.shape[0]
+
+    def parts(self, z):
+        """(g, the Jacobian's nonzeros, grad f, f) at z."""
+        g, jn, gf, f = self._parts(z)
+        return g, jn, gf, float(f[0])
+
+    def hess_nz(self, z, y):
+        """The nonzeros of the Hessian of f + y^T g at z (y: one multiplier per row of g)."""
+        return self._hess(z, y)[0]
+
+    def g(self, z):
+        return self._g(z)[0]
+
+    def f(self, z) -> float:
+        return float(self._f(z)[0][0])
+
+    def jacobian(self, jn) -> sps.csr_matrix:
+        """The constraint Jacobian as a scipy matrix, from its nonzeros."""
+        return sps.csr_matrix((jn, (self.jrow, self.jcol)), shape=(self.n_g, self.n_z))
+
+    def jt_dot(self, jn, y):
+        """J^T y over all of z, from the Jacobian's nonzeros (y: one entry per row of g)."""
+        return np.bincount(self.jcol, weights=jn * y[self.jrow], minlength=self.n_z)
 
     def evaluate(self, z):
-        g, Jg, gf = self.parts(z)
-        return np.asarray(g).ravel(), _to_scipy(Jg), np.asarray(gf).ravel()
+        """(g, the constraint Jacobian as a scipy matrix, grad f) at z."""
+        g, jn, gf, _ = self.parts(z)
+        return g, self.jacobian(jn), gf
+
+    def pattern(self, rows, F, scale) -> KKTPattern:
+        return KKTPattern(self.jrow, self.jcol, self.hrow, self.hcol, rows, F, self.n_g, self.n_z, 1.0 / scale[F] ** 2)
 
     # --- the active set ------------------------------------------------------------------------------
     def identify(self, z, g, free, act_tol):
@@ -139,25 +309,13 @@ class NewtonPolish:
         return np.array(rows, np.int64), np.array(b), bnd, bval
 
     # --- Newton on one active set ---------------------------------------------------------------------
-    def _factor_rows(self, JA, F, scale):
-        """The LU factor of [[D^-2, J_AF^T], [J_AF, -reg]]: it solves for the minimum-norm (scaled)
-        correction onto the active rows and for least-squares multipliers; None where the active rows
-        are dependent beyond the regularization."""
-        JF = JA[:, F]
-        K = sps.bmat([[sps.diags(1.0 / scale[F] ** 2), JF.T], [JF, -DUAL_REG * sps.eye(JF.shape[0])]], format="csc")
-        try:
-            return spla.splu(K)
-        except RuntimeError:
-            return None
-
-    def _restore(self, z, rows, b, F, scale, o, chord=None):
+    def _restore(self, z, S, rows, b, F, o, chord=None):
         """z moved onto g_A = b_A by minimum-norm (scaled) Gauss-Newton corrections, or None. With chord
-        (a `_factor_rows` of a nearby point) the corrections reuse its factor: the trial points of a line
+        (the rows factor of a nearby point) the corrections reuse its factor: the trial points of a line
         search lie within a step of it, and their defects are second order in that step."""
         prev = np.inf
-        g_fun = self.t.function("g")
         for _ in range(RESTORE_ITER):
-            c = np.asarray(g_fun(z)).ravel()[rows] - b
+            c = self.g(z)[rows] - b
             if not np.all(np.isfinite(c)):
                 return None
             err = float(np.max(np.abs(c))) if c.size else 0.0
@@ -168,8 +326,7 @@ class NewtonPolish:
             prev = err
             lu = chord
             if lu is None:
-                _, Jg, _ = self.evaluate(z)
-                lu = self._factor_rows(Jg[rows], F, scale)
+                lu = S.rows(self.parts(z)[1])
                 if lu is None:
                     return None
             z = z.copy()
@@ -183,55 +340,54 @@ class NewtonPolish:
         Lagrangian at the current multipliers), and the trial point z + a d is put back on the manifold
         by `_restore`, so the merit is the objective itself. Where the Hessian is not positive definite on
         the active rows' null space the step is regularized (`_curved_step`), so it is always a descent
-        direction and a saddle repels the iterates instead of attracting them.
+        direction and a saddle repels the iterates instead of attracting them. The rows factor of each
+        iterate serves its multipliers and, as the chord, its line search.
         Appends [stationarity, feasibility, step fraction, delta] of each iterate to trace (delta -1: the
         step went along negative curvature)."""
-        z = self._restore(z, rows, b, F, scale, o)
+        S = self.pattern(rows, F, scale)
+        z = self._restore(z, S, rows, b, F, o)
         if z is None:
             return None, None, 0, False, "restoration_failed"
         m, nF = rows.size, F.size
-        g, Jg, gf = self.evaluate(z)
-        y = self._least_squares_multipliers(Jg[rows], gf, F, scale)
-        if y is None:
+        g, jn, gf, f = self.parts(z)
+        chord = S.rows(jn)
+        if chord is None:
             return None, None, 0, False, "dependent_rows"
-        f = float(self.t.function("f")(z))
+        y = self._least_squares_multipliers(chord, gf, F, m)
         delta = 0.0
+        ya = np.zeros(self.n_g)
         for its in range(1, o["polish_max_iter"] + 1):
-            JA = Jg[rows]
-            grad = gf + JA.T @ y
+            ya[:] = 0.0
+            ya[rows] = y
+            grad = gf + self.jt_dot(jn, ya)
             stat = float(np.max(np.abs(scale[F] * grad[F]))) if nF else 0.0
             feas = float(np.max(np.abs(g[rows] - b))) if m else 0.0
             trace.append([stat, feas, None])
             if stat <= o["polish_stat_tol"]:
                 return z, y, its - 1, True, ""
-            ya = np.zeros(self.n_g)
-            ya[rows] = y
-            H = _to_scipy(self.hess(z, ya))[F][:, F]
-            JF = JA[:, F]
+            hn = self.hess_nz(z, ya)
             rhs = -np.concatenate([gf[F], g[rows] - b])
-            step = self._curved_step(H, JF, rhs, scale[F], delta)
+            step = self._curved_step(S, hn, jn, rhs, scale[F], delta)
             if step is None:
                 return z, y, its, False, "singular_kkt"
             d, y_new, delta, neg = step
             trace[-1].append(delta)
-            chord = self._factor_rows(JA, F, scale)
-            if chord is None:
-                return z, y, its, False, "dependent_rows"
             noise = o["noise"] * (1.0 + abs(f))
             if neg is not None:
-                zt, ft = self._negative_curvature_step(z, f, neg, H, gf, rows, b, F, scale, o, chord, noise)
+                zt, ft = self._negative_curvature_step(z, f, neg, S, hn, gf, rows, b, F, scale, o, chord, noise)
                 if zt is not None:  # away from a saddle: new multipliers at the new point
                     trace[-1][2], trace[-1][3] = 1.0, -1.0
                     z, f = zt, ft
-                    g, Jg, gf = self.evaluate(z)
-                    y = self._least_squares_multipliers(Jg[rows], gf, F, scale)
-                    if y is None:
+                    g, jn, gf, _ = self.parts(z)
+                    chord = S.rows(jn)
+                    if chord is None:
                         return z, None, its, False, "dependent_rows"
+                    y = self._least_squares_multipliers(chord, gf, F, m)
                     continue
             slope = float(gf[F] @ d)
             if slope > noise:  # only round-off can do this to a step that passed the curvature test
                 return z, y, its, False, "not_descent"
-            found = self._line_search(z, d, rows, b, F, scale, o, chord,
+            found = self._line_search(z, d, S, rows, b, F, o, chord,
                                       lambda a: f + 1e-4 * a * min(slope, 0.0) + noise)
             if found is None:
                 return z, y, its, False, "no_descent"
@@ -240,23 +396,24 @@ class NewtonPolish:
             if its >= SHORT_STEPS and all(row[2] is not None and row[2] <= SHORT_STEP for row in trace[-SHORT_STEPS:]):
                 return z, y, its, False, "short_steps"
             z, f = zt, ft
-            g, Jg, gf = self.evaluate(z)
-            y = y_new if a == 1.0 else self._least_squares_multipliers(Jg[rows], gf, F, scale)
-            if y is None:
+            g, jn, gf, _ = self.parts(z)
+            chord = S.rows(jn)
+            if chord is None:
                 return z, None, its, False, "dependent_rows"
+            y = y_new if a == 1.0 else self._least_squares_multipliers(chord, gf, F, m)
         return z, y, o["polish_max_iter"], False, "max_iterations"
 
     @staticmethod
-    def _curved_step(H, JF, rhs, D, delta_prev):
+    def _curved_step(S, hn, jn, rhs, D, delta_prev):
         """(d, y, delta, neg): the KKT step with H + delta diag(1/D^2), delta the smallest of 0 and
         delta_prev / DELTA_DROP * DELTA_GROW^j that passes the inertia-free curvature test
         d^T (H + delta/D^2) d >= CURVATURE_MIN ||d / D||^2 (Chiang & Zavala 2016): where the Hessian is not
         positive definite on the active rows' null space the step is that of a convexified model, a
         descent direction for the objective on the manifold, and delta shrinks again as it becomes
         definite, so near a strict minimizer the step is Newton's. neg: the unregularized step where it has
-        negative curvature (else None). None: no delta up to DELTA_MAX works."""
-        m, nF = JF.shape
-        W = sps.diags(1.0 / D ** 2)
+        negative curvature (else None). None: no delta up to DELTA_MAX works. S: the active set's
+        `KKTPattern`, hn and jn the Hessian's and Jacobian's nonzeros."""
+        nF = S.nF
         neg = None
         deltas = [0.0] if delta_prev / DELTA_DROP < DELTA_MIN else []
         d0 = max(DELTA_MIN, delta_prev / DELTA_DROP)
@@ -264,23 +421,22 @@ class NewtonPolish:
             deltas.append(d0)
             d0 *= DELTA_GROW
         for delta in deltas:
-            Hd = H + delta * W if delta else H
-            K = sps.bmat([[Hd, JF.T], [JF, -DUAL_REG * sps.eye(m)]], format="csc")
-            try:
-                sol = spla.splu(K).solve(rhs)
-            except RuntimeError:
+            lu = S.newton(hn, jn, delta)
+            if lu is None:
                 continue
+            sol = lu.solve(rhs)
             if not np.all(np.isfinite(sol)):
                 continue
             d = sol[:nF]
             dd = CURVATURE_MIN * float(np.sum((d / D) ** 2))
-            if delta == 0.0 and float(d @ (H @ d)) < -dd:
+            curv = S.quad(hn, d)
+            if delta == 0.0 and curv < -dd:
                 neg = d
-            if float(d @ (Hd @ d)) >= dd:
+            if curv + delta * float(np.sum(S.W * d * d)) >= dd:
                 return d, sol[nF:], delta, neg
         return None
 
-    def _negative_curvature_step(self, z, f, d, H, gf, rows, b, F, scale, o, chord, noise):
+    def _negative_curvature_step(self, z, f, d, S, hn, gf, rows, b, F, scale, o, chord, noise):
         """(z, f) after a step along d, a direction of negative curvature on the manifold (the unregularized
         Newton step where it failed the curvature test), signed downhill and at most NEG_STEP long (scaled):
         accepted where the objective falls by a fraction of what its quadratic model along d predicts;
@@ -292,42 +448,41 @@ class NewtonPolish:
         size = float(np.max(np.abs(d / scale[F])))
         if size > NEG_STEP:
             d, slope = d * (NEG_STEP / size), slope * (NEG_STEP / size)
-        curv = float(d @ (H @ d))
-        found = self._line_search(z, d, rows, b, F, scale, o, chord,
+        curv = S.quad(hn, d)
+        found = self._line_search(z, d, S, rows, b, F, o, chord,
                                   lambda a: f + 1e-4 * (a * slope + 0.5 * a * a * curv) - noise)
         return (None, None) if found is None else found[1:]
 
-    def _line_search(self, z, d, rows, b, F, scale, o, chord, bound):
+    def _line_search(self, z, d, S, rows, b, F, o, chord, bound):
         """(a, z_a, f(z_a)) for the first fraction a of BACKTRACK whose trial point z + a d, restored onto
         the active rows, has an objective at most bound(a); None when none has. Where the chord does not
         converge the step is too long for the rows' linearization, and a shorter one is tried."""
         for a in BACKTRACK:
             zt = z.copy()
             zt[F] += a * d
-            zt = self._restore(zt, rows, b, F, scale, o, chord)
+            zt = self._restore(zt, S, rows, b, F, o, chord)
             if zt is None:
                 continue
-            ft = float(self.t.function("f")(zt))
+            ft = self.f(zt)
             if np.isfinite(ft) and ft <= bound(a):
                 return a, zt, ft
         return None
 
-    def _least_squares_multipliers(self, JA, gf, F, scale):
-        """y minimizing ||scale * (grad f + J_A^T y)||_2 over the free columns F (None: dependent rows):
-        the multiplier part of [[D^-2, J^T], [J, 0]] [w; y] = [-grad f; 0]."""
-        lu = self._factor_rows(JA, F, scale)
-        if lu is None:
-            return None
-        return lu.solve(np.concatenate([-gf[F], np.zeros(JA.shape[0])]))[F.size:]
+    @staticmethod
+    def _least_squares_multipliers(lu, gf, F, m):
+        """y minimizing ||scale * (grad f + J_A^T y)||_2 over the free columns F, lu the rows factor: the
+        multiplier part of [[D^-2, J^T], [J, 0]] [w; y] = [-grad f; 0]."""
+        return lu.solve(np.concatenate([-gf[F], np.zeros(m)]))[F.size:]
 
-    def _second_order(self, z, y, rows, F, scale, Jg):
-        """The smallest Finsler weight that proves H positive definite on null(J_AF), or None (Jg: the
-        constraint Jacobian at z)."""
+    def _second_order(self, z, y, rows, F, scale, jn):
+        """The smallest Finsler weight that proves H positive definite on null(J_AF), or None (jn: the
+        constraint Jacobian's nonzeros at z)."""
         ya = np.zeros(self.n_g)
         ya[rows] = y
         D = scale[F]
-        H = _to_scipy(self.hess(z, ya))[F][:, F].toarray() * np.outer(D, D)
-        A = Jg[rows][:, F].toarray() * D
+        S = self.pattern(rows, F, scale)
+        H = S.hess_dense(self.hess_nz(z, ya)) * np.outer(D, D)
+        A = S.jac_dense(jn) * D
         nrm = np.linalg.norm(A, axis=1)
         A = A[nrm > 0] / nrm[nrm > 0, None]
         G = A.T @ A
@@ -351,7 +506,7 @@ class NewtonPolish:
             return PolishResult(False, "nonfinite", None, wall_s=time.perf_counter() - t0)
         rows, b, bnd, bval = self.identify(z0, g, free, o["polish_act_tol"])
         its_total, changes, trace, events = 0, 0, [], []
-        f_better, z_better = float(t.function("f")(z0)), None
+        f_better, z_better = self.f(z0), None
         while True:  # each active set starts from the SCP's iterate, which holds every convex row
             z = z0.copy()
             z[bnd] = bval
@@ -359,14 +514,15 @@ class NewtonPolish:
             zn, y, its, ok, why = self._newton(z, rows, b, F, scale, o, trace)
             its_total += its
             if zn is not None and np.all(np.isfinite(zn)) and t.max_violation(zn, path_only=True) <= o["feas_tol"]:
-                fz = float(t.function("f")(zn))
+                fz = self.f(zn)
                 if fz < f_better:
                     f_better, z_better = fz, zn
             res = PolishResult(False, why, None, its_total, rows.size - self.n_dyn, bnd.size, changes, trace=trace, events=events)
             if not ok:
                 break
             z = zn
-            g, Jg, gf = self.evaluate(z)
+            g, jn, gf, _ = self.parts(z)
+            Jg = self.jacobian(jn)
             grad = gf + Jg[rows].T @ y
             res.stationarity = float(np.max(np.abs(scale[F] * grad[F]))) if F.size else 0.0
             res.feasibility = float(np.max(np.abs(g[rows] - b))) if rows.size else 0.0
@@ -387,7 +543,7 @@ class NewtonPolish:
                          and (g[i] > t.ubg[i] + o["feas_tol"] or g[i] < t.lbg[i] - o["feas_tol"])]
             viol_b = F[(z[F] < t.lbz[F] - o["feas_tol"]) | (z[F] > t.ubz[F] + o["feas_tol"])]
             if not (wrong or wrong_b.size or viol_rows or viol_b.size):
-                rho = self._second_order(z, y, rows, F, scale, Jg)
+                rho = self._second_order(z, y, rows, F, scale, jn)
                 if rho is None:
                     res.status = "not_a_minimizer"
                     break

@@ -14,7 +14,7 @@ from ocp.problem import load_problem, straight_line_guess
 from ocp.transcription import Transcription
 from scvx.build import subproblem_for
 from scvx.options import fingerprint_view
-from scvx.polish import NewtonPolish, polisher_for
+from scvx.polish import KKTPattern, NewtonPolish, polisher_for
 
 
 def _rk4(nodes, objective):
@@ -35,7 +35,7 @@ def test_step_on_a_convex_model_is_newtons():
     H = sps.csc_matrix(np.diag([2.0, 1.0, 3.0]))
     J = sps.csc_matrix(np.array([[0.0, 0.0, 1.0]]))
     rhs = -np.array([1.0, -2.0, 0.5, 0.2])
-    d, y, delta, neg = NewtonPolish._curved_step(H, J, rhs, np.ones(3), 0.0)
+    d, y, delta, neg = NewtonPolish._curved_step(*KKTPattern.of(H, J, np.ones(3)), rhs, np.ones(3), 0.0)
     K = np.block([[H.toarray(), J.T.toarray()], [J.toarray(), np.zeros((1, 1))]])
     np.testing.assert_allclose(np.concatenate([d, y]), np.linalg.solve(K, rhs), atol=1e-9)
     assert delta == 0.0 and neg is None
@@ -48,7 +48,7 @@ def test_step_on_a_saddle_is_regularized_and_goes_downhill():
     H = sps.csc_matrix(np.diag([1.0, -1.0, 2.0]))
     J = sps.csc_matrix(np.array([[0.0, 0.0, 1.0]]))
     grad, c = np.array([0.3, 0.4, 0.0]), np.array([0.0])
-    d, y, delta, neg = NewtonPolish._curved_step(H, J, -np.concatenate([grad, c]), np.ones(3), 0.0)
+    d, y, delta, neg = NewtonPolish._curved_step(*KKTPattern.of(H, J, np.ones(3)), -np.concatenate([grad, c]), np.ones(3), 0.0)
     assert delta > 1.0                      # more than the negative eigenvalue
     assert grad @ d < 0.0                   # downhill
     assert abs(J.toarray() @ d)[0] < 1e-12  # on the linearized row
