@@ -32,12 +32,12 @@ COMMAND = "scp"
 HELP = ("the SCP variants (scvx, ptr, second-order, augmented; -aa accelerated, -polish with the Newton polish) "
         "side by side: converged starts, iterations, time, same point as Ipopt")
 VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa", "scvx-polish",
-            "second-order-aa-polish")
+            "second-order-aa-polish", "second-order-aa-polish-cs")
 # A variant of the table is an [algorithm] variant, or a registered solver that pins further options
-# ("-aa": Anderson acceleration, scvx/anderson.py; "-polish": the Newton polish, scvx/polish.py): the
-# registry holds what each pins.
+# ("-aa": Anderson acceleration, scvx/anderson.py; "-polish": the Newton polish, scvx/polish.py; "-cs": the
+# adaptive curvature scale, curvature_scaling in configs/scvx.toml): the registry holds what each pins.
 REGISTERED = {"scvx-aa": "scvx-aa", "second-order-aa": "scvx-so-aa", "scvx-polish": "scvx-polish",
-              "second-order-aa-polish": "scvx-so-aa-polish"}
+              "second-order-aa-polish": "scvx-so-aa-polish", "second-order-aa-polish-cs": "scvx-so-aa-polish-cs"}
 
 
 def variant_options(variant: str, max_iter: int) -> dict:

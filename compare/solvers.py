@@ -20,6 +20,7 @@ REGISTRY = {
     "scvx-so-aa": "scvx.solver:SCVX_SECOND_ORDER_AA",
     "scvx-polish": "scvx.solver:SCVX_POLISH",
     "scvx-so-aa-polish": "scvx.solver:SCVX_SECOND_ORDER_AA_POLISH",
+    "scvx-so-aa-polish-cs": "scvx.solver:SCVX_SECOND_ORDER_AA_POLISH_CS",
     "ptr": "scvx.solver:PTR",
     "fatrop": "nlp.fatrop:FATROP",
     "pipeline": "compare.pipeline:PIPELINE",

@@ -31,6 +31,10 @@ KEYS = {
     "aug_model": "algorithm.augment_model",
     "acceleration": "algorithm.acceleration",
     "aa_memory": "algorithm.anderson_memory",
+    "curvature_scaling": "algorithm.curvature_scaling",
+    "curv_over": "algorithm.curvature_over",
+    "curv_down": "algorithm.curvature_down",
+    "curv_min": "algorithm.curvature_min",
     "polish": "polish.method",
     "polish_trigger": "polish.trigger",
     "polish_act_tol": "polish.act_tol",
@@ -89,6 +93,8 @@ VARIANT_ONLY = {
     "kkt_tol": _CURVATURE, "active_tol": ("augmented",), "aug_increase": ("augmented",),
     "aug_sigma_max": ("augmented",), "aug_rho_grow": ("augmented",), "aug_model": ("augmented",),
     "acceleration": _STEP_TEST, "aa_memory": _STEP_TEST,
+    "curvature_scaling": ("second-order",), "curv_over": ("second-order",), "curv_down": ("second-order",),
+    "curv_min": ("second-order",),
 }
 
 
@@ -98,6 +104,7 @@ VARIANT_ONLY = {
 ADDED_OPTIONS = {
     "acceleration": ("acceleration", "none"),
     "aa_memory": ("acceleration", "none"),
+    **{k: ("curvature_scaling", "none") for k in ("curvature_scaling", "curv_over", "curv_down", "curv_min")},
     **{k: ("polish", "none") for k in ("polish", "polish_trigger", "polish_act_tol", "polish_stat_tol",
                                         "polish_mult_tol", "polish_max_iter", "polish_max_changes",
                                         "polish_max_gap")},
@@ -119,6 +126,7 @@ BACKENDS = ("direct", "cvxpy")
 AUGMENT_MODELS = ("finsler", "clip", "shift")
 ACCELERATIONS = ("none", "anderson")
 POLISHES = ("none", "newton")
+CURVATURE_SCALINGS = ("none", "adaptive")
 
 
 def _set(data: dict, dotted: str, value) -> None:
@@ -228,6 +236,13 @@ def validate(data: dict) -> dict:
         raise ConfigError(f"config key 'algorithm.acceleration' must be 'none' for algorithm.variant = "
                           f"{o['algorithm']!r} (Anderson's point is judged by a step test: "
                           f"{', '.join(_STEP_TEST)})")
+    o["curvature_scaling"] = choice(data, "algorithm.curvature_scaling", CURVATURE_SCALINGS)
+    o["curv_over"] = number(data, "algorithm.curvature_over", 1.0, lo_open=True)
+    o["curv_down"] = number(data, "algorithm.curvature_down", 0.0, 1.0, lo_open=True, hi_open=True)
+    o["curv_min"] = number(data, "algorithm.curvature_min", 0.0, 1.0, lo_open=True)
+    if o["curvature_scaling"] != "none" and o["algorithm"] != "second-order":
+        raise ConfigError(f"config key 'algorithm.curvature_scaling' must be 'none' for algorithm.variant = "
+                          f"{o['algorithm']!r} (it scales the second-order model's Lagrangian blocks)")
     o["polish"] = choice(data, "polish.method", POLISHES)
     o["polish_trigger"] = number(data, "polish.trigger", 0.0)
     o["polish_act_tol"] = number(data, "polish.act_tol", 0.0, 1.0, lo_open=True)

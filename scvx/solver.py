@@ -104,6 +104,7 @@ class IterationRecord:
     stationarity: float | None = None     # ||scale * W dz||_inf: the step's first-order KKT residual
     sigma: float | None = None            # second-order: augmentation weight (-1: blocks clipped instead)
     delta: float | None = None            # second-order: shift of the Hessian
+    curvature_scale: float | None = None  # second-order: theta, the scale of the Lagrangian blocks in P
     correction: bool | None = None        # augmented: the step is the second-order correction
     accelerated: bool | None = None       # acceleration "anderson": the next reference is Anderson's point
     polish: str | None = None             # polish "newton": the outcome of a polish tried here (scvx/polish.py)
@@ -150,6 +151,7 @@ class IterationState:
     polished: bool = False        # the answer is a polished KKT point
     polish_gap: int = 0           # iterations to wait after a failed polish (doubling, at most polish_max_gap)
     polish_next: int = 0          # the first iteration the next polish may be tried at
+    theta: float = 1.0            # second-order: the scale of the Lagrangian blocks in P (curvature_scaling)
 
 
 @dataclass
@@ -282,6 +284,11 @@ def _convexified_hessian(L, st, vals, o, rec, H=None):
     if H is None:  # (the augmented model hands in the blocks it already has)
         H = _lagrangian_blocks(st, L)
     Hf = L.hessian.objective_at(z)
+    theta = st.theta
+    if theta != 1.0:  # curvature_scaling: the Lagrangian part scaled, the sigma part (in the merit) kept
+        H = [theta * Hk for Hk in H]
+        Hf = theta * Hf if Hf is not None else None
+    rec.curvature_scale = theta
     B = [Hk + sigma * (J.T @ J) for Hk, J in zip(H, vals["J"])]
     nf = L.n_free
     delta = 0.0
@@ -739,6 +746,20 @@ def _update_radius(st, c, o, rec=None):
         st.eta = min(st.eta * o["grow"], o["eta_max"])
 
 
+def _update_curvature_scale(st, c, accepted, o, rec):
+    """curvature_scaling "adaptive": an accepted step inside the region whose merit fell curv_over times
+    (or more) what the model predicted was cut short by the model's curvature, not by the region, so the
+    next model has less (theta *= curv_down, at least curv_min); a poor step (rho < rho1) gets it back
+    (theta /= curv_down, at most 1). A new theta is a new model: Anderson's memory starts again."""
+    before = st.theta
+    if accepted and c.rho >= o["curv_over"] and rec.step is not None and rec.step < 0.99 * rec.radius:
+        st.theta = max(st.theta * o["curv_down"], o["curv_min"])
+    elif c.rho < o["rho1"]:
+        st.theta = min(st.theta / o["curv_down"], 1.0)
+    if st.theta != before and st.anderson is not None:
+        st.anderson.reset()
+
+
 def _accelerate(L, sub, st, c, accepted, o, rec):
     """After an accepted step (the reference is now F(z_ref)), try Anderson's point. It jumps along the
     slow mode, off the dynamics and the cones, so it is judged by the step taken from it: when the merit
@@ -882,6 +903,8 @@ def _solve_from(transcription, guess, o) -> Solution:
             break
         accept = _accept_or_reject(L, sub, st, c, o)
         _update_radius(st, c, o, rec)
+        if o["curvature_scaling"] != "none":
+            _update_curvature_scale(st, c, accept, o, rec)
         lam_before = st.increases
         _penalty_safeguard(L, st, c, accept, rec, o)
         if st.anderson is not None:
@@ -1002,4 +1025,10 @@ SCVX_SECOND_ORDER_AA = ScvxSolver("scvx-so-aa", "SCvx (2nd order, Anderson)", "s
 SCVX_POLISH = ScvxSolver("scvx-polish", "SCvx (Newton polish)", "scvx", {"polish": "newton"})
 SCVX_SECOND_ORDER_AA_POLISH = ScvxSolver("scvx-so-aa-polish", "SCvx (2nd order, Anderson, Newton polish)",
                                          "second-order", {"acceleration": "anderson", "polish": "newton"})
+# The second-order model with its curvature scale adapted (configs/scvx.toml, curvature_scaling), Anderson
+# and the polish; capped at 300 iterations, the issue's bar for a converged start (1,500 in the file is
+# first-order SCvx's: its gl3 max-fuel starts need about 600).
+SCVX_SECOND_ORDER_AA_POLISH_CS = ScvxSolver(
+    "scvx-so-aa-polish-cs", "SCvx (2nd order, curvature scale, Anderson, Newton polish)", "second-order",
+    {"acceleration": "anderson", "polish": "newton", "curvature_scaling": "adaptive", "max_iter": 300})
 PTR = ScvxSolver("ptr", "PTR", "ptr")
