@@ -103,3 +103,24 @@ def test_curvature_scaling_options_are_checked_and_neutral_in_fingerprints():
     assert not {"curvature_scaling", "curv_over", "curv_down", "curv_min"} & set(plain)
     on = fingerprint_view(scvx.load_options(algorithm="second-order", curvature_scaling="adaptive"))
     assert on["curvature_scaling"] == "adaptive" and "curv_min" in on
+
+
+# Deterministic (fresh transcription, one BLAS thread, fixed start): measured once, asserted exactly.
+GL2_MAX_FUEL_ITERATIONS = {"adaptive": 18, "none": 41}
+
+
+def test_the_scale_shortens_a_max_fuel_crawl_to_the_same_answer():
+    """gl2 max-fuel on 8 nodes from s = 14, second-order + Anderson + polish: the adaptive scale ends in 18
+    iterations where the fixed model takes 41, at the same polished KKT point; theta fell below 1."""
+    runs = {}
+    for cs in ("adaptive", "none"):
+        t = Transcription(dataclasses.replace(load_problem(), nodes=8), "gl2", objective="max-fuel")
+        o = scvx.load_options(algorithm="second-order", acceleration="anderson", polish="newton", max_iter=300,
+                              curvature_scaling=cs, s_guess=14.0)
+        runs[cs] = sol = scvx.solve_from(t, None, o)
+        assert sol.status == "converged" and sol.stats["polished"], cs
+        assert sol.stats["iterations"] == GL2_MAX_FUEL_ITERATIONS[cs], cs
+    scales = [h["curvature_scale"] for h in runs["adaptive"].history]
+    assert min(scales) < 1.0 and all(s == 1.0 for s in (h["curvature_scale"] for h in runs["none"].history))
+    assert runs["adaptive"].objective == pytest.approx(runs["none"].objective, abs=1e-9)
+    assert np.max(np.abs(runs["adaptive"].X - runs["none"].X)) < 1e-6
