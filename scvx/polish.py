@@ -99,12 +99,6 @@ class PolishResult:
                                               "events")}
 
 
-def _to_scipy(M) -> sps.csc_matrix:
-    sp = M.sparsity()
-    colind, row = sp.get_ccs()
-    return sps.csc_matrix((np.asarray(M.nonzeros(), float), row, colind), shape=(sp.size1(), sp.size2()))
-
-
 def _pattern(M):
     """(row, column) of each structural nonzero of the CasADi matrix M, in its nonzero order."""
     colind, row = M.sparsity().get_ccs()
