@@ -29,7 +29,8 @@ from .validate import load_validation, relative_gap, same_point, state_distance
 from .provenance import is_failed, write_text
 
 COMMAND = "scp"
-HELP = ("the SCP variants (scvx, ptr, second-order, augmented; -aa accelerated, -polish with the Newton polish) "
+HELP = ("the SCP variants (scvx, ptr, second-order, augmented; -aa accelerated, -polish with the Newton polish, "
+        "-cs with the adaptive curvature scale) "
         "side by side: converged starts, iterations, time, same point as Ipopt")
 VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa", "scvx-polish",
             "second-order-aa-polish", "second-order-aa-polish-cs")

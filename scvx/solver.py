@@ -13,7 +13,10 @@ The variants (`[algorithm] variant` in configs/scvx.toml) share everything but t
 * "scvx": no H; box trust region of radius eta; accept when rho >= rho0; radius by rho.
 * "second-order": H = block-wise PSD-clipped Hessian of the Lagrangian of the nonconvex rows, with the
   multipliers of the last accepted subproblem (scvx/curvature.py); a step rated below rho2 gets one
-  second-order correction (`_second_order_correction`); otherwise as "scvx".
+  second-order correction (`_second_order_correction`); otherwise as "scvx". With curvature_scaling
+  "adaptive" the Lagrangian part of P is scaled by theta, lowered where accepted interior steps beat
+  their prediction by curv_over or more (the model is more curved than the function along them) and
+  raised where a step is poor (`_update_curvature_scale`).
 * "augmented": the second-order model in Newton mode where it can be made definite (`_augmented_hessian`).
 * "ptr": no trust-region radius (a wide safety box only); the proximal term w_tr ||dz / scale||^2 in the
   model; every solved step is taken; converged when the scaled step is below ptr_step_tol and the
@@ -21,7 +24,7 @@ The variants (`[algorithm] variant` in configs/scvx.toml) share everything but t
 
 One iteration: `_model` (the parameter values at the reference) -> `_solve_subproblem` -> on failure
 `_after_failure`; else `_evaluate_candidate` -> `_converged`? -> `_accept_or_reject` -> `_update_radius`
--> `_penalty_safeguard` -> (acceleration "anderson") `_accelerate` -> (polish "newton") `_polish`.
+-> (curvature_scaling "adaptive") `_update_curvature_scale` -> `_penalty_safeguard` -> (acceleration "anderson") `_accelerate` -> (polish "newton") `_polish`.
 
 Anderson acceleration (`[algorithm] acceleration`, the variants with a step test): the accepted steps
 are a fixed-point map z -> F(z); from the last anderson_memory pairs Anderson's point extrapolates along
