@@ -225,11 +225,13 @@ class KKTPattern:
         return float(np.dot(hn[self.hs], d[self.hr] * d[self.hc]))
 
     def hess_dense(self, hn):
+        """H_FF as a dense matrix (the second-order test's Cholesky factor is dense)."""
         H = np.zeros((self.nF, self.nF))
         np.add.at(H, (self.hr, self.hc), hn[self.hs])
         return H
 
     def jac_dense(self, jn):
+        """J_AF as a dense matrix."""
         A = np.zeros((self.m, self.nF))
         np.add.at(A, (self.jr, self.jc), jn[self.js])
         return A
