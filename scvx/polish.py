@@ -252,6 +252,7 @@ class NewtonPolish:
         self._g = _Buffered(ca.Function("polish_g", [z], [t.g]))
         self._f = _Buffered(ca.Function("polish_f", [z], [t.f]))
         self.n_dyn, self.n_g, self.n_z = t.n_dyn, t.g.shape[0], t.z.shape[0]
+        self._pattern = None  # (key, KKTPattern) of the last active set
 
     def parts(self, z):
         """(g, the Jacobian's nonzeros, grad f, f) at z."""
@@ -282,7 +283,13 @@ class NewtonPolish:
         return g, self.jacobian(jn), gf
 
     def pattern(self, rows, F, scale) -> KKTPattern:
-        return KKTPattern(self.jrow, self.jcol, self.hrow, self.hcol, rows, F, self.n_g, self.n_z, 1.0 / scale[F] ** 2)
+        """The active set's KKTPattern; the last one is kept, for the second-order test after Newton on the
+        same set and for the next try when the SCP's iterate identifies the same set again."""
+        key = (rows.tobytes(), F.tobytes(), scale[F].tobytes())
+        if self._pattern is None or self._pattern[0] != key:
+            self._pattern = (key, KKTPattern(self.jrow, self.jcol, self.hrow, self.hcol, rows, F, self.n_g,
+                                             self.n_z, 1.0 / scale[F] ** 2))
+        return self._pattern[1]
 
     # --- the active set ------------------------------------------------------------------------------
     def identify(self, z, g, free, act_tol):
