@@ -269,18 +269,17 @@ class NewtonPolish:
     def f(self, z) -> float:
         return float(self._f(z)[0][0])
 
-    def jacobian(self, jn) -> sps.csr_matrix:
-        """The constraint Jacobian as a scipy matrix, from its nonzeros."""
-        return sps.csr_matrix((jn, (self.jrow, self.jcol)), shape=(self.n_g, self.n_z))
-
     def jt_dot(self, jn, y):
         """J^T y over all of z, from the Jacobian's nonzeros (y: one entry per row of g)."""
         return np.bincount(self.jcol, weights=jn * y[self.jrow], minlength=self.n_z)
 
-    def evaluate(self, z):
-        """(g, the constraint Jacobian as a scipy matrix, grad f) at z."""
-        g, jn, gf, _ = self.parts(z)
-        return g, self.jacobian(jn), gf
+    def row_norms(self, jn, F, scale):
+        """||J_i,F * scale_F||_2 of every row i of g, from the Jacobian's nonzeros."""
+        inF = np.zeros(self.n_z, bool)
+        inF[F] = True
+        sel = inF[self.jcol]
+        w = (jn[sel] * scale[self.jcol[sel]]) ** 2
+        return np.sqrt(np.bincount(self.jrow[sel], weights=w, minlength=self.n_g))
 
     def pattern(self, rows, F, scale) -> KKTPattern:
         """The active set's KKTPattern; the last one is kept, for the second-order test after Newton on the
@@ -477,11 +476,9 @@ class NewtonPolish:
         multiplier part of [[D^-2, J^T], [J, 0]] [w; y] = [-grad f; 0]."""
         return lu.solve(np.concatenate([-gf[F], np.zeros(m)]))[F.size:]
 
-    def _second_order(self, z, y, rows, F, scale, jn):
-        """The smallest Finsler weight that proves H positive definite on null(J_AF), or None (jn: the
-        constraint Jacobian's nonzeros at z)."""
-        ya = np.zeros(self.n_g)
-        ya[rows] = y
+    def _second_order(self, z, ya, rows, F, scale, jn):
+        """The smallest Finsler weight that proves H positive definite on null(J_AF), or None (ya: the
+        multipliers of every row of g, jn: the constraint Jacobian's nonzeros at z)."""
         D = scale[F]
         S = self.pattern(rows, F, scale)
         H = S.hess_dense(self.hess_nz(z, ya)) * np.outer(D, D)
@@ -504,7 +501,7 @@ class NewtonPolish:
         t0 = time.perf_counter()
         t = self.t
         z0 = np.asarray(z, float).copy()
-        g, Jg, gf = self.evaluate(z0)
+        g, _, gf, _ = self.parts(z0)
         if not (np.all(np.isfinite(g)) and np.all(np.isfinite(gf))):
             return PolishResult(False, "nonfinite", None, wall_s=time.perf_counter() - t0)
         rows, b, bnd, bval = self.identify(z0, g, free, o["polish_act_tol"])
@@ -525,18 +522,18 @@ class NewtonPolish:
                 break
             z = zn
             g, jn, gf, _ = self.parts(z)
-            Jg = self.jacobian(jn)
-            grad = gf + Jg[rows].T @ y
+            ya = np.zeros(self.n_g)
+            ya[rows] = y
+            grad = gf + self.jt_dot(jn, ya)
             res.stationarity = float(np.max(np.abs(scale[F] * grad[F]))) if F.size else 0.0
             res.feasibility = float(np.max(np.abs(g[rows] - b))) if rows.size else 0.0
             # the multipliers' signs, each in the units of its row's scaled gradient
-            path = np.arange(self.n_dyn, rows.size)
+            w = self.row_norms(jn, F, scale)
             wrong = []
-            for j in path:
+            for j in range(self.n_dyn, rows.size):
                 i = rows[j]
                 sgn = 1.0 if b[j] == t.ubg[i] else -1.0  # g <= ub: y >= 0; g >= lb: y <= 0
-                w = float(np.linalg.norm(Jg[i].toarray().ravel()[F] * scale[F]))
-                if sgn * y[j] * w < -o["polish_mult_tol"]:
+                if sgn * y[j] * w[i] < -o["polish_mult_tol"]:
                     wrong.append(j)
             nb = -grad[bnd] * scale[bnd] * np.where(bval == t.lbz[bnd], -1.0, 1.0)  # >= 0 at a minimizer
             wrong_b = np.nonzero(nb < -o["polish_mult_tol"])[0]
@@ -546,12 +543,10 @@ class NewtonPolish:
                          and (g[i] > t.ubg[i] + o["feas_tol"] or g[i] < t.lbg[i] - o["feas_tol"])]
             viol_b = F[(z[F] < t.lbz[F] - o["feas_tol"]) | (z[F] > t.ubz[F] + o["feas_tol"])]
             if not (wrong or wrong_b.size or viol_rows or viol_b.size):
-                rho = self._second_order(z, y, rows, F, scale, jn)
+                rho = self._second_order(z, ya, rows, F, scale, jn)
                 if rho is None:
                     res.status = "not_a_minimizer"
                     break
-                ya = np.zeros(self.n_g)
-                ya[rows] = y
                 res.success, res.status, res.z, res.finsler_rho, res.y = True, "kkt_point", z, rho, ya
                 break
             changes += 1

@@ -17,7 +17,7 @@ from scvx.solver import IterationRecord, _convexified_hessian, _start, _update_c
 
 
 @dataclasses.dataclass
-class _Step:  # the two fields _update_curvature_scale reads of a Candidate
+class _Step:  # the one field _update_curvature_scale reads of a Candidate
     rho: float
 
 
