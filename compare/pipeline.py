@@ -42,7 +42,7 @@ class PipelineSolver:
         if bad:
             raise ConfigError(f"unknown pipeline option '{bad[0]}' (use 'scvx.<name>' or 'ipopt.<dotted key>')")
         try:
-            scvx_options = solvers.get("scvx").load_options(**scvx_over)
+            scvx_options = solvers.get("scvx-fo").load_options(**scvx_over)
         except ConfigError as exc:  # SCvx names its own key (convergence.max_iter for [scvx] max_iter)
             raise ConfigError(f"{config_path(path)}: [scvx] holds overrides of scvx.toml: {exc}") from None
         return {"scvx": scvx_options, "ipopt": solvers.get("ipopt").load_options(**ipopt_over)}
@@ -58,7 +58,7 @@ class PipelineSolver:
         return best_of(runs, "max_violation")
 
     def _solve_from(self, tr, guess, o, label) -> Solution:
-        first = solvers.get("scvx").solve(tr, guess, o["scvx"])
+        first = solvers.get("scvx-fo").solve(tr, guess, o["scvx"])
         stage1 = {k: first.stats.get(k) for k in (*STAT_KEYS, "status")}
         if not (np.all(np.isfinite(first.X)) and np.all(np.isfinite(first.U)) and np.isfinite(first.s)):
             first.stats["stages"] = {"scvx": stage1}

@@ -45,7 +45,7 @@ def variant_options(variant: str, max_iter: int) -> dict:
     """The SCvx options of a table variant at an iteration cap."""
     if variant in REGISTERED:
         return solvers.get(REGISTERED[variant]).load_options(max_iter=max_iter)
-    return solvers.get("scvx").load_options(algorithm=variant, max_iter=max_iter)
+    return solvers.get("scvx-fo").load_options(algorithm=variant, max_iter=max_iter)
 
 
 def case_file(out: Path, variant: str, method: str, objective: str) -> Path:

@@ -14,6 +14,7 @@ from ocp.solver import Solver
 REGISTRY = {
     "ipopt": "nlp.solver:IPOPT",
     "scvx": "scvx.solver:SCVX",
+    "scvx-fo": "scvx.solver:SCVX_FIRST_ORDER",
     "scvx-so": "scvx.solver:SCVX_SECOND_ORDER",
     "scvx-aug": "scvx.solver:SCVX_AUGMENTED",
     "scvx-aa": "scvx.solver:SCVX_AA",

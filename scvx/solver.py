@@ -1019,19 +1019,34 @@ class ScvxSolver:
         return solve(transcription, guess=guess, options=options if options is not None else self.load_options())
 
 
-SCVX = ScvxSolver()
-SCVX_SECOND_ORDER = ScvxSolver("scvx-so", "SCvx (2nd order)", "second-order")
-SCVX_AUGMENTED = ScvxSolver("scvx-aug", "SCvx (augmented)", "augmented")
-SCVX_AA = ScvxSolver("scvx-aa", "SCvx (Anderson)", "scvx", {"acceleration": "anderson"})
+# The first-order SCvx of the paper's setup, the baseline every other entry departs from: each entry pins
+# every option its recipe depends on, so a change of the file's defaults changes only the "scvx" entry
+# (the default) and never what a named variant computes (or its stored results' fingerprints).
+FIRST_ORDER = {"algorithm": "scvx", "acceleration": "none", "curvature_scaling": "none", "polish": "none",
+               "max_iter": 1500}
+
+
+def _pinned(**recipe) -> dict:
+    return {**FIRST_ORDER, **recipe}
+
+
+SCVX = ScvxSolver()  # configs/scvx.toml as it stands: the default SCP (README, "Default")
+SCVX_FIRST_ORDER = ScvxSolver("scvx-fo", "SCvx (first order)", "scvx", _pinned())
+SCVX_SECOND_ORDER = ScvxSolver("scvx-so", "SCvx (2nd order)", "second-order", _pinned(algorithm="second-order"))
+SCVX_AUGMENTED = ScvxSolver("scvx-aug", "SCvx (augmented)", "augmented", _pinned(algorithm="augmented"))
+SCVX_AA = ScvxSolver("scvx-aa", "SCvx (Anderson)", "scvx", _pinned(acceleration="anderson"))
 SCVX_SECOND_ORDER_AA = ScvxSolver("scvx-so-aa", "SCvx (2nd order, Anderson)", "second-order",
-                                  {"acceleration": "anderson"})
-SCVX_POLISH = ScvxSolver("scvx-polish", "SCvx (Newton polish)", "scvx", {"polish": "newton"})
+                                  _pinned(algorithm="second-order", acceleration="anderson"))
+SCVX_POLISH = ScvxSolver("scvx-polish", "SCvx (Newton polish)", "scvx", _pinned(polish="newton"))
 SCVX_SECOND_ORDER_AA_POLISH = ScvxSolver("scvx-so-aa-polish", "SCvx (2nd order, Anderson, Newton polish)",
-                                         "second-order", {"acceleration": "anderson", "polish": "newton"})
+                                         "second-order", _pinned(algorithm="second-order", acceleration="anderson",
+                                                                 polish="newton"))
 # The second-order model with its curvature scale adapted (configs/scvx.toml, curvature_scaling), Anderson
-# and the polish; capped at 300 iterations, the issue's bar for a converged start (1,500 in the file is
-# first-order SCvx's: its gl3 max-fuel starts need about 600).
+# and the polish; capped at 300 iterations, the issue's bar for a converged start (1,500 is first-order
+# SCvx's: its gl3 max-fuel starts need about 600). The same recipe as the file's default now, kept under
+# its own name for the results computed under it.
 SCVX_SECOND_ORDER_AA_POLISH_CS = ScvxSolver(
     "scvx-so-aa-polish-cs", "SCvx (2nd order, curvature scale, Anderson, Newton polish)", "second-order",
-    {"acceleration": "anderson", "polish": "newton", "curvature_scaling": "adaptive", "max_iter": 300})
-PTR = ScvxSolver("ptr", "PTR", "ptr")
+    _pinned(algorithm="second-order", acceleration="anderson", polish="newton", curvature_scaling="adaptive",
+            max_iter=300))
+PTR = ScvxSolver("ptr", "PTR", "ptr", _pinned(algorithm="ptr"))
