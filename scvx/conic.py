@@ -466,6 +466,13 @@ class ClarabelSubproblem:
             setattr(s, key, val)
         return s
 
+    def fresh(self) -> None:
+        """Set Clarabel up anew at the next solve. Clarabel equilibrates the data it is set up with and
+        applies that scaling to every later update, so a solve that reused the solver of an earlier one
+        depended on where that one started (rk4 max-fuel, 8 nodes, s = 10: 67 iterations on a fresh
+        transcription, 90 after a solve from s = 14). Called at the start of every SCP solve."""
+        self._solver = None
+
     def solve(self, settings: dict) -> SubResult:
         t0 = time.perf_counter()
         key = tuple(sorted(settings.items()))

@@ -575,7 +575,11 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def polisher_for(transcription) -> NewtonPolish:
-    """The transcription's NewtonPolish, built on first use (its Hessian is generated once)."""
+    """The transcription's NewtonPolish, built on first use (its Hessian is generated once; `build_s` says
+    how long that took, so every solve on the transcription reports the same build time)."""
     if transcription not in _CACHE:
-        _CACHE[transcription] = NewtonPolish(transcription)
+        t0 = time.perf_counter()
+        pol = NewtonPolish(transcription)
+        pol.build_s = time.perf_counter() - t0
+        _CACHE[transcription] = pol
     return _CACHE[transcription]

@@ -475,7 +475,7 @@ def _curvature_values(L, st, vals, o, rec) -> dict:
 def _model(L, st, o, rec) -> dict:
     vals = reference_values(L, st.z, st.g, st.eta, st.lam, st.blocks)
     vals["q_free"] = L.gradient(st.z)[L.free]
-    if L.curvature:
+    if L.curvature and all_finite(vals):  # a NaN Jacobian never reaches eigh (it raises) nor Clarabel
         vals.update(_curvature_values(L, st, vals, o, rec))
     return vals
 
@@ -870,9 +870,8 @@ def _solve_from(transcription, guess, o) -> Solution:
     t = transcription
     L, sub, build_s = subproblem_for(t, o)
     if o["polish"] != "none":  # built once per transcription, and counted as build time, not solve time
-        t_b = time.perf_counter()
-        polisher_for(t)
-        build_s += time.perf_counter() - t_b
+        build_s += polisher_for(t).build_s
+    sub.fresh()  # Clarabel set up at this solve's own first subproblem: a solve depends on its inputs only
     t_start = time.perf_counter()
     st, guess_desc = _start(t, L, guess, o)
     history = []

@@ -173,9 +173,12 @@ def reference_values(L: Layout, z, g, eta: float, lam: np.ndarray, blocks=None) 
 
 
 def all_finite(values: dict) -> bool:
-    """True when every parameter value (every entry of every array) is finite."""
+    """True when every parameter value (every entry of every array) is finite: the linearization and, where
+    the model has them, its gradient and quadratic part (a Hessian can be NaN where the Jacobian is not)."""
     arrays = [*values["J"], *values["c"], *values["thrust_dir"].values(), values["lam"], values["lo"], values["hi"],
               values["zbar"], np.array([values["eta"]])]
+    arrays += [values[k] for k in ("q_free", "H_diag", "H_objective") if values.get(k) is not None]
+    arrays += [B for B in values.get("H_blocks") or () if B is not None]
     return bool(np.isfinite(np.concatenate([np.ravel(a) for a in arrays])).all())
 
 
@@ -296,6 +299,9 @@ class CvxpySubproblem:
             self.lo.value, self.hi.value = v["lo"], v["hi"]
         else:
             self.zbar.value, self.eta.value = v["zbar"], v["eta"]
+
+    def fresh(self) -> None:
+        """Nothing to drop: problem.solve sets Clarabel up anew at every call."""
 
     def solve(self, settings: dict) -> SubResult:
         opts = {"presolve_enable": False, "verbose": False, **settings}

@@ -158,10 +158,11 @@ def test_clarabel_failure_shrinks_the_radius_and_recovers(rk4_8, rk4_8_solution,
 
 @pytest.mark.parametrize("tr_norm", ["inf", "2"])
 def test_direct_backend_matches_the_cvxpy_dpp_problem(tr_norm):
+    # the cvxpy back-end takes first-order SCvx only (its model has no quadratic part)
     t = Transcription(dataclasses.replace(load_problem(), nodes=5), "rk4")
-    direct = scvx.solve_from(t, options={"tr_norm": tr_norm})
-    via_cvxpy = scvx.solve_from(t, options={"backend": "cvxpy", "tr_norm": tr_norm})
-    _, sub, _ = subproblem_for(t, scvx.load_options(backend="cvxpy", tr_norm=tr_norm))
+    direct = scvx.solve_from(t, options={**scvx.FIRST_ORDER, "tr_norm": tr_norm})
+    via_cvxpy = scvx.solve_from(t, options={**scvx.FIRST_ORDER, "backend": "cvxpy", "tr_norm": tr_norm})
+    _, sub, _ = subproblem_for(t, scvx.load_options(**scvx.FIRST_ORDER, backend="cvxpy", tr_norm=tr_norm))
     assert isinstance(sub, CvxpySubproblem) and sub.problem.is_dcp(dpp=True)
     assert direct.status == via_cvxpy.status == "converged"
     assert direct.m_final == pytest.approx(via_cvxpy.m_final, abs=1e-6)
