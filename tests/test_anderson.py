@@ -13,6 +13,11 @@ from ocp.transcription import Transcription
 from scvx.anderson import AndersonMemory
 
 
+def _fo(**overrides) -> dict:
+    """SCvx options on the first-order recipe (scvx.FIRST_ORDER), the base these tests were measured on."""
+    return scvx.load_options(**{**scvx.FIRST_ORDER, **overrides})
+
+
 def _linear_map(n, seed=0):
     rng = np.random.default_rng(seed)
     Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
@@ -76,7 +81,7 @@ def test_accelerated_second_order_model_halves_the_min_fuel_iterations():
     """rk4 min-fuel on 8 nodes from the default guess: 19 iterations (37 convex solves) without,
     10 iterations (26 solves, 4 of them from Anderson's point) with; the same m_N."""
     t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="min-fuel")
-    o = scvx.load_options(algorithm="second-order", acceleration="anderson")
+    o = _fo(algorithm="second-order", acceleration="anderson")
     sol, again = scvx.solve_from(t, None, o), scvx.solve_from(t, None, o)
     assert sol.status == "converged"
     assert (sol.stats["iterations"], sol.stats["solves"]) == (10, 26)
@@ -88,13 +93,13 @@ def test_accelerated_second_order_model_halves_the_min_fuel_iterations():
 def test_accelerated_second_order_model_converges_on_max_fuel_to_its_kkt_point():
     """rk4 max-fuel on 8 nodes from s = 7: the second-order model alone crawls (not converged in 300
     iterations, its last iterate 0.49 from the KKT point Ipopt finds from there); accelerated it converges
-    in 89 iterations to that KKT point (Ipopt warm-started from the answer moves the nodes < 1e-4, 1.2e-6
-    measured, and m_N < 1e-8). A fresh transcription: its subproblem, and so Clarabel's equilibration, is
-    built at this start's guess."""
+    in 65 iterations to that KKT point (Ipopt warm-started from the answer moves the nodes < 1e-4, and m_N
+    < 1e-8). Clarabel is set up at the solve's own first subproblem, so its equilibration is this start's
+    (89 iterations when it was set up at the transcription's build guess, the same s without lateral thrust)."""
     t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="max-fuel")
-    sol = scvx.solve_from(t, None, scvx.load_options(algorithm="second-order", acceleration="anderson",
-                                                      s_guess=7.0, max_iter=300))
-    assert sol.status == "converged" and sol.stats["iterations"] == 89
+    sol = scvx.solve_from(t, None, _fo(algorithm="second-order", acceleration="anderson", s_guess=7.0,
+                                       max_iter=300))
+    assert sol.status == "converged" and sol.stats["iterations"] == 65
     ip = solvers.get("ipopt").solve(t, guess=(sol.X, sol.U, sol.s), warm=True)
     assert ip.success
     assert abs(ip.objective - sol.objective) < 1e-8
@@ -103,4 +108,4 @@ def test_accelerated_second_order_model_converges_on_max_fuel_to_its_kkt_point()
 
 def test_acceleration_needs_a_step_test():
     with pytest.raises(ConfigError, match="algorithm.acceleration"):
-        scvx.load_options(algorithm="ptr", acceleration="anderson")
+        _fo(algorithm="ptr", acceleration="anderson")

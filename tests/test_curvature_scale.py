@@ -16,6 +16,11 @@ from scvx.options import fingerprint_view
 from scvx.solver import IterationRecord, _convexified_hessian, _start, _update_curvature_scale, reference_values
 
 
+def _fo(**overrides) -> dict:
+    """SCvx options on the first-order recipe (scvx.FIRST_ORDER), the base these tests were measured on."""
+    return scvx.load_options(**{**scvx.FIRST_ORDER, **overrides})
+
+
 @dataclasses.dataclass
 class _Step:  # the one field _update_curvature_scale reads of a Candidate
     rho: float
@@ -27,8 +32,8 @@ def _rec(step, radius=1.0):
 
 @pytest.fixture
 def opts():
-    return scvx.load_options(algorithm="second-order", curvature_scaling="adaptive", curv_over=1.5,
-                             curv_down=0.3, curv_min=1e-3)
+    return _fo(algorithm="second-order", curvature_scaling="adaptive", curv_over=1.5, curv_down=0.3,
+               curv_min=1e-3)
 
 
 class _State:
@@ -78,7 +83,7 @@ def test_theta_scales_the_lagrangian_blocks_not_the_penalty_part():
     the blocks and only adds a shift where the assembled matrix is not definite; rk4 min-fuel, 8 nodes,
     at the default guess with unit multipliers)."""
     t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="min-fuel")
-    o = scvx.load_options(algorithm="second-order", hessian_repair="shift")
+    o = _fo(algorithm="second-order", hessian_repair="shift")
     L, _sub, _ = subproblem_for(t, o)
     st, _ = _start(t, L, None, o)
     st.y = np.ones(L.n_dyn)
@@ -96,12 +101,12 @@ def test_theta_scales_the_lagrangian_blocks_not_the_penalty_part():
 
 def test_curvature_scaling_options_are_checked_and_neutral_in_fingerprints():
     with pytest.raises(ConfigError, match="algorithm.curvature_scaling"):
-        scvx.load_options(curvature_scaling="adaptive")  # first-order SCvx has no curvature to scale
+        _fo(curvature_scaling="adaptive")  # first-order SCvx has no curvature to scale
     with pytest.raises(ConfigError, match="algorithm.curvature_down"):
-        scvx.load_options(algorithm="second-order", curv_down=1.0)
-    plain = fingerprint_view(scvx.load_options(algorithm="second-order"))
+        _fo(algorithm="second-order", curv_down=1.0)
+    plain = fingerprint_view(_fo(algorithm="second-order"))
     assert not {"curvature_scaling", "curv_over", "curv_down", "curv_min"} & set(plain)
-    on = fingerprint_view(scvx.load_options(algorithm="second-order", curvature_scaling="adaptive"))
+    on = fingerprint_view(_fo(algorithm="second-order", curvature_scaling="adaptive"))
     assert on["curvature_scaling"] == "adaptive" and "curv_min" in on
 
 
@@ -115,8 +120,8 @@ def test_the_scale_shortens_a_max_fuel_crawl_to_the_same_answer():
     runs = {}
     for cs in ("adaptive", "none"):
         t = Transcription(dataclasses.replace(load_problem(), nodes=8), "gl2", objective="max-fuel")
-        o = scvx.load_options(algorithm="second-order", acceleration="anderson", polish="newton", max_iter=300,
-                              curvature_scaling=cs, s_guess=14.0)
+        o = _fo(algorithm="second-order", acceleration="anderson", polish="newton", max_iter=300,
+                curvature_scaling=cs, s_guess=14.0)
         runs[cs] = sol = scvx.solve_from(t, None, o)
         assert sol.status == "converged" and sol.stats["polished"], cs
         assert sol.stats["iterations"] == GL2_MAX_FUEL_ITERATIONS[cs], cs

@@ -17,6 +17,11 @@ from scvx.options import fingerprint_view
 from scvx.polish import KKTPattern, NewtonPolish, polisher_for
 
 
+def _fo(**overrides) -> dict:
+    """First-order SCvx (the counts below were measured on it), with overrides."""
+    return scvx.load_options(**{**scvx.FIRST_ORDER, **overrides})
+
+
 def _rk4(nodes, objective):
     return Transcription(dataclasses.replace(load_problem(), nodes=nodes), "rk4", objective=objective)
 
@@ -59,7 +64,7 @@ def test_polish_from_a_perturbed_kkt_point_converges_quadratically_to_it(max_fue
     """Ipopt's max-fuel KKT point, perturbed by 1e-3 (scaled): the polish returns to it, a checked strict
     minimizer (multiplier signs, second-order condition), the stationarity falling quadratically."""
     t, ip = max_fuel_kkt
-    o = scvx.load_options(polish="newton")
+    o = _fo(polish="newton")
     L, _, _ = subproblem_for(t, o)
     zs = t.pack(ip.X, ip.U, ip.s, ip.Y)
     z0 = zs.copy()
@@ -78,7 +83,7 @@ def test_polish_refuses_a_point_far_from_an_answer(max_fuel_kkt):
     """From the straight-line guess (no KKT point nearby on its active set) the polish fails with a
     status and no point: a failed polish never replaces the SCP's iterate by a worse one."""
     t, _ = max_fuel_kkt
-    o = scvx.load_options(polish="newton")
+    o = _fo(polish="newton")
     L, _, _ = subproblem_for(t, o)
     X, U, s = straight_line_guess(t.problem, 7.0, lateral_thrust=0.1)
     r = polisher_for(t).polish(L.project(t.pack(X, U, s)), L.free, L.scale, o)
@@ -99,7 +104,7 @@ def test_scp_with_polish_ends_at_the_kkt_point(variant):
     there confirms (it moves the nodes by less than its own tolerance)."""
     t = _rk4(8, "max-fuel")
     extra = {"algorithm": "second-order", "acceleration": "anderson"} if variant == "second-order-aa" else {}
-    sol = scvx.solve_from(t, None, scvx.load_options(s_guess=7.0, max_iter=300, polish="newton", **extra))
+    sol = scvx.solve_from(t, None, _fo(s_guess=7.0, max_iter=300, polish="newton", **extra))
     assert sol.status == "converged" and sol.stats["polished"]
     assert sol.stats["iterations"] == MAX_FUEL_ITERATIONS[variant]
     assert sol.stats["polish"]["status"] == "kkt_point"
@@ -115,8 +120,8 @@ def test_polish_only_at_convergence_keeps_the_scp_iterates():
     """trigger = 0: the polish runs only once the SCP has converged, so the iterations are the plain
     run's; the answer then moves onto the KKT point (rk4 min-fuel, 8 nodes, default guess)."""
     t = _rk4(8, "min-fuel")
-    plain = scvx.solve_from(t, None, scvx.load_options())
-    pol = scvx.solve_from(t, None, scvx.load_options(polish="newton", polish_trigger=0.0))
+    plain = scvx.solve_from(t, None, _fo())
+    pol = scvx.solve_from(t, None, _fo(polish="newton", polish_trigger=0.0))
     assert plain.status == pol.status == "converged"
     assert pol.stats["iterations"] == plain.stats["iterations"]
     assert pol.stats["polish_tries"] == 1 and pol.stats["polished"]
@@ -129,7 +134,7 @@ def test_polish_options_are_checked_and_neutral_in_fingerprints():
         scvx.load_options(polish="newtn")
     with pytest.raises(ConfigError, match="polish.act_tol"):
         scvx.load_options(polish_act_tol=2.0)
-    plain, pol = scvx.load_options(), scvx.load_options(polish="newton")
+    plain, pol = _fo(), _fo(polish="newton")
     assert not any(k.startswith("polish") for k in fingerprint_view(plain))
     assert fingerprint_view(pol)["polish"] == "newton" and "polish_act_tol" in fingerprint_view(pol)
 
@@ -141,7 +146,7 @@ def test_a_failed_polish_at_convergence_leaves_the_scp_answer():
     the last try read 'not_a_minimizer, moved' and that uncertified point was returned)."""
     t = Transcription(load_problem(), "rk4", objective="min-fuel")
     guess = straight_line_guess(t.problem, 10.0, lateral_thrust=0.1)
-    sol = scvx.solve_from(t, guess, scvx.load_options(max_iter=300, polish="newton"))
+    sol = scvx.solve_from(t, guess, _fo(max_iter=300, polish="newton"))
     assert sol.status == "converged" and not sol.stats["polished"]
     assert sol.stats["iterations"] == 29
     assert sol.stats["polish_log"][-1][:2] == [29, "not_a_minimizer"]

@@ -17,6 +17,11 @@ from scvx.curvature import psd_clip
 from scvx.solver import IterationRecord, _model, _start
 
 
+def _fo(**overrides) -> dict:
+    """SCvx options on the first-order recipe (scvx.FIRST_ORDER), the base these tests were measured on."""
+    return scvx.load_options(**{**scvx.FIRST_ORDER, **overrides})
+
+
 # --- PSD repair -------------------------------------------------------------------------------------
 def test_psd_clip_makes_a_block_psd_and_is_the_nearest():
     rng = np.random.default_rng(0)
@@ -71,7 +76,7 @@ def test_second_order_step_equals_newtons_step_for_a_quadratic_objective(variant
         return 0.5 * ca.sum1(ca.DM(w) * d * d)
 
     t = Transcription(p, "rk4", objective=quadratic)
-    o = scvx.load_options(algorithm=variant, lam=1e3, eta0=1e3, eta_max=1e3)
+    o = _fo(algorithm=variant, lam=1e3, eta0=1e3, eta_max=1e3)
     L, sub, _ = subproblem_for(t, o)
     st, _ = _start(t, L, z_ref_holder["z0"], o)
     rec = IterationRecord(iteration=1, objective=0.0, radius=st.eta, defect_inf=0.0, lambda_scale=1.0)
@@ -95,7 +100,7 @@ def test_second_order_step_equals_newtons_step_for_a_quadratic_objective(variant
     assert np.max(np.abs(sol[n:])) < 0.1 * L.penalty_rows(o).min()  # the l1 penalty is exact there
     assert np.max(np.abs(d_model - d_newton)) <= 1e-6 * max(1.0, np.max(np.abs(d_newton)))
     # the first-order model takes a trust-region vertex instead
-    o1 = scvx.load_options(lam=1e3)
+    o1 = _fo(lam=1e3)
     L1, sub1, _ = subproblem_for(t, o1)
     st1, _ = _start(t, L1, z_ref_holder["z0"], o1)
     vals1 = _model(L1, st1, o1, rec)
@@ -122,8 +127,8 @@ EXPECTED_ITERATIONS = {"scvx": 42, "second-order": 19, "ptr": 57, "augmented": A
 
 @pytest.mark.parametrize("variant", ["scvx", "second-order", "ptr", "augmented"])
 def test_variants_converge_in_a_bounded_number_of_iterations(rk4_8, variant):
-    sol = scvx.solve_from(rk4_8, None, scvx.load_options(algorithm=variant))
-    again = scvx.solve_from(rk4_8, None, scvx.load_options(algorithm=variant))
+    sol = scvx.solve_from(rk4_8, None, _fo(algorithm=variant))
+    again = scvx.solve_from(rk4_8, None, _fo(algorithm=variant))
     assert sol.status == "converged", (variant, sol.status)
     assert sol.stats["iterations"] == again.stats["iterations"]  # deterministic
     assert np.array_equal(sol.X, again.X)
@@ -146,8 +151,8 @@ def test_augmented_converges_like_newton_near_the_answer(objective, s_guess, exp
     zs = t.pack(ip.X, ip.U, ip.s, ip.Y)
     free = np.nonzero(t.lbz != t.ubz)[0]
     z0 = zs.copy()
-    z0[free] += 1e-3 * scale_vector(t, scvx.load_options())[free] * np.random.default_rng(0).standard_normal(free.size)
-    sol = scvx.solve_from(t, z0, scvx.load_options(algorithm="augmented"))
+    z0[free] += 1e-3 * scale_vector(t, _fo())[free] * np.random.default_rng(0).standard_normal(free.size)
+    sol = scvx.solve_from(t, z0, _fo(algorithm="augmented"))
     assert sol.status == "converged" and sol.stats["iterations"] == expected
     assert np.max(np.abs(t.pack(sol.X, sol.U, sol.s, sol.Y) - zs)) <= 1e-4
     steps = [h["step"] for h in sol.history if h["accepted"]][-3:]  # (a step refused on rounding noise repeats)
@@ -162,7 +167,7 @@ def test_cone_site_is_the_constraint():
     from ocp.constraints import Placement
 
     t = Transcription(dataclasses.replace(load_problem(), nodes=6), "rk4", objective="min-fuel")
-    L, sub, _ = subproblem_for(t, scvx.load_options(algorithm="augmented"))
+    L, sub, _ = subproblem_for(t, _fo(algorithm="augmented"))
     assert {c.name for c in sub.cone_sites} == {"glide_slope", "tilt", "angular_rate", "thrust_max", "gimbal", "speed"}
     rng = np.random.default_rng(3)
     X, U, s = straight_line_guess(t.problem, 5.0, lateral_thrust=0.1)
@@ -203,7 +208,7 @@ def test_clarabel_duals_are_the_nlp_multipliers(rk4_8):
                   {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10})
     r = S(x0=t.pack(sol.X, sol.U, sol.s, sol.Y), lbx=t.lbz, ubx=t.ubz, lbg=t.lbg, ubg=t.ubg)
     z, lam = r["x"].full().ravel(), r["lam_g"].full().ravel()[: t.n_dyn]
-    o = scvx.load_options(algorithm="second-order")
+    o = _fo(algorithm="second-order")
     L, sub, _ = subproblem_for(t, o)
     st, _ = _start(t, L, z, o)
     rec = IterationRecord(iteration=1, objective=0.0, radius=1e-3, defect_inf=0.0, lambda_scale=1.0)
@@ -276,7 +281,7 @@ def test_a_small_prediction_far_from_a_kkt_point_does_not_stop_the_iteration():
     125 the model predicts a reduction below zero for a step whose first-order KKT residual is above 1e-3,
     and under the default KKT test the iteration goes on."""
     t = Transcription(load_problem(), "rk4", objective="max-fuel")
-    strict = scvx.solve_from(t, None, scvx.load_options(max_iter=126, **KKT_CASE))
+    strict = scvx.solve_from(t, None, _fo(max_iter=126, **KKT_CASE))
     assert strict.status == "max_iterations" and strict.stats["iterations"] == 126
     at = strict.history[124]
     assert at["iteration"] == 125 and at["predicted"] < 0.0 and at["stationarity"] > 1e-3
@@ -290,8 +295,8 @@ def test_a_small_prediction_far_from_a_kkt_point_is_not_convergence():
     (kkt_tol = 1) that is "converged"; with it the iteration goes on."""
     t = Transcription(load_problem(), "rk4", objective="max-fuel")
     base = KKT_CASE
-    loose = scvx.solve_from(t, None, scvx.load_options(kkt_tol=1.0, max_iter=200, **base))
+    loose = scvx.solve_from(t, None, _fo(kkt_tol=1.0, max_iter=200, **base))
     assert loose.status == "converged" and loose.stats["iterations"] == 125
     assert loose.history[-1]["predicted"] < 0.0 and loose.history[-1]["stationarity"] > 1e-3
-    strict = scvx.solve_from(t, None, scvx.load_options(max_iter=126, **base))
+    strict = scvx.solve_from(t, None, _fo(max_iter=126, **base))
     assert strict.status == "max_iterations" and strict.stats["iterations"] == 126

@@ -16,7 +16,7 @@ from ocp.transcription import OBJECTIVES, Transcription
 from scvx.conic import ClarabelSubproblem
 from scvx.build import cached_subproblems, subproblem_for
 from scvx.solver import HISTORY_KEYS
-from scvx.subproblem import CvxpySubproblem
+from scvx.subproblem import CvxpySubproblem, all_finite
 
 STATS_KEYS = ("status", "iterations", "wall_s", "build_s", "time_in_clarabel_s", "time_outside_clarabel_s",
               "objective", "max_dyn_violation", "m_final", "t_final")
@@ -100,6 +100,29 @@ def test_nan_guess_is_a_failed_solution_not_an_exception(rk4_8, problem8):
     z[rk4_8.ix_s] = np.nan
     sol = scvx.solve_from(rk4_8, guess=z)
     assert sol.status == "nonfinite_linearization"
+
+
+def test_a_nonfinite_curvature_block_is_caught_before_clarabel(rk4_8):
+    """The finite check covers the model's quadratic part and gradient, not only the linearization: a
+    Hessian can be NaN where the Jacobian is finite."""
+    from scvx.solver import IterationRecord, _model, _start
+
+    o = scvx.load_options()  # the default: second-order
+    L, _, _ = subproblem_for(rk4_8, o)
+    st, _ = _start(rk4_8, L, None, o)
+    vals = _model(L, st, o, IterationRecord(iteration=1, objective=0.0, radius=st.eta, defect_inf=0.0,
+                                            lambda_scale=1.0))
+    assert all_finite(vals) and any(B is not None for B in vals["H_blocks"])
+    for key in ("H_blocks", "q_free"):
+        bad = dict(vals)
+        if key == "H_blocks":
+            k = next(i for i, B in enumerate(vals["H_blocks"]) if B is not None)
+            bad[key] = [B.copy() if B is not None else None for B in vals["H_blocks"]]
+            bad[key][k][0, 0] = np.nan
+        else:
+            bad[key] = vals[key].copy()
+            bad[key][0] = np.inf
+        assert not all_finite(bad), key
 
 
 def test_zero_thrust_guess_is_lifted_to_t_min(rk4_8, problem8, rk4_8_solution):
