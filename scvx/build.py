@@ -39,9 +39,7 @@ def subproblem_for(transcription, options: dict):
         t0 = time.perf_counter()
         layout = Layout(transcription, options)
         sub = BACKENDS[options["backend"]](layout)
-        X, U, s = straight_line_guess(transcription.problem, options["s_guess"])
-        z = layout.project(transcription.pack(X, U, s))
-        vals = reference_values(layout, z, layout.lin.residual(z), options["eta0"], layout.penalty_rows(options))
+        vals = setup_values(layout, options)
         if all_finite(vals):
             sub.set(vals)
             try:
@@ -55,3 +53,13 @@ def subproblem_for(transcription, options: dict):
 def cached_subproblems(transcription) -> dict:
     """The built subproblems of a transcription, by structure key (empty before the first solve)."""
     return dict(_CACHE.get(transcription, {}))
+
+
+def setup_values(layout, options: dict) -> dict:
+    """The subproblem's values at the set-up point: the planar straight-line guess at options' s_guess,
+    linear model (no curvature). The build's warm-up solve and every solve's Clarabel set-up
+    (`ClarabelSubproblem.fresh`) use it, so Clarabel's equilibration depends on the options only."""
+    t = layout.t
+    X, U, s = straight_line_guess(t.problem, options["s_guess"])
+    z = layout.project(t.pack(X, U, s))
+    return reference_values(layout, z, layout.lin.residual(z), options["eta0"], layout.penalty_rows(options))

@@ -466,12 +466,20 @@ class ClarabelSubproblem:
             setattr(s, key, val)
         return s
 
-    def fresh(self) -> None:
-        """Set Clarabel up anew at the next solve. Clarabel equilibrates the data it is set up with and
-        applies that scaling to every later update, so a solve that reused the solver of an earlier one
-        depended on where that one started (rk4 max-fuel, 8 nodes, s = 10: 67 iterations on a fresh
-        transcription, 90 after a solve from s = 14). Called at the start of every SCP solve."""
-        self._solver = None
+    def fresh(self, setup: dict, settings: dict) -> None:
+        """Set Clarabel up anew, at the values `setup` (`build.setup_values`: a fixed point of the options),
+        before a solve's first subproblem is written over them. Clarabel equilibrates the data it is set
+        up with and applies that scaling to every later update, so a solve that reused the solver of an
+        earlier one depended on where that one started (rk4 max-fuel, 8 nodes, s = 10: 67 iterations on
+        a fresh transcription, 90 after a solve from s = 14). Set up at each solve's own first
+        subproblem instead, the augmented model failed its subproblems (rk4, 8 nodes, from Ipopt's point
+        perturbed: 'subproblem_failed' where it converges in 8 and 16 iterations): equilibrated on a
+        P carrying sigma A^T A, later updates are badly scaled. Called at the start of every SCP solve."""
+        self.P.data[:] = 0.0  # the linear model, as at build: nothing left over from an earlier solve
+        self.q[:self.L.n_free] = self.L.grad_free
+        self.set(setup)
+        self._solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones, self._new_settings(settings))
+        self._settings_key = tuple(sorted(settings.items()))
 
     def solve(self, settings: dict) -> SubResult:
         t0 = time.perf_counter()

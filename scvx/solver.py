@@ -77,7 +77,7 @@ from ocp.solution import Solution, best_of
 from ocp.solver import as_z
 
 from .anderson import AndersonMemory
-from .build import subproblem_for
+from .build import setup_values, subproblem_for
 from .curvature import psd_clip, thrust_min_curvature
 from .options import as_options
 from .polish import polisher_for
@@ -871,7 +871,9 @@ def _solve_from(transcription, guess, o) -> Solution:
     L, sub, build_s = subproblem_for(t, o)
     if o["polish"] != "none":  # built once per transcription, and counted as build time, not solve time
         build_s += polisher_for(t).build_s
-    sub.fresh()  # Clarabel set up at this solve's own first subproblem: a solve depends on its inputs only
+    vals0 = setup_values(L, o)  # Clarabel set up anew at a point of the options alone: a solve depends on
+    if all_finite(vals0):         # its inputs only, not on the transcription's earlier solves
+        sub.fresh(vals0, o["clarabel"])
     t_start = time.perf_counter()
     st, guess_desc = _start(t, L, guess, o)
     history = []

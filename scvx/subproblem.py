@@ -300,8 +300,8 @@ class CvxpySubproblem:
         else:
             self.zbar.value, self.eta.value = v["zbar"], v["eta"]
 
-    def fresh(self) -> None:
-        """Nothing to drop: problem.solve sets Clarabel up anew at every call."""
+    def fresh(self, setup: dict, settings: dict) -> None:
+        """Nothing to set up: problem.solve sets Clarabel up anew at every call."""
 
     def solve(self, settings: dict) -> SubResult:
         opts = {"presolve_enable": False, "verbose": False, **settings}

@@ -93,13 +93,13 @@ def test_accelerated_second_order_model_halves_the_min_fuel_iterations():
 def test_accelerated_second_order_model_converges_on_max_fuel_to_its_kkt_point():
     """rk4 max-fuel on 8 nodes from s = 7: the second-order model alone crawls (not converged in 300
     iterations, its last iterate 0.49 from the KKT point Ipopt finds from there); accelerated it converges
-    in 65 iterations to that KKT point (Ipopt warm-started from the answer moves the nodes < 1e-4, and m_N
-    < 1e-8). Clarabel is set up at the solve's own first subproblem, so its equilibration is this start's
-    (89 iterations when it was set up at the transcription's build guess, the same s without lateral thrust)."""
+    in 89 iterations to that KKT point (Ipopt warm-started from the answer moves the nodes < 1e-4, and m_N
+    < 1e-8). Clarabel is set up at the planar straight-line guess of the options' s_guess at every solve
+    (scvx.build.setup_values), so the count holds on any transcription, not only a fresh one."""
     t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="max-fuel")
     sol = scvx.solve_from(t, None, _fo(algorithm="second-order", acceleration="anderson", s_guess=7.0,
                                        max_iter=300))
-    assert sol.status == "converged" and sol.stats["iterations"] == 65
+    assert sol.status == "converged" and sol.stats["iterations"] == 89
     ip = solvers.get("ipopt").solve(t, guess=(sol.X, sol.U, sol.s), warm=True)
     assert ip.success
     assert abs(ip.objective - sol.objective) < 1e-8
