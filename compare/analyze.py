@@ -83,6 +83,20 @@ def _load(path: Path) -> dict:
     return read_json(path)
 
 
+def _answer_sources(results: Path) -> dict:
+    """'solver/method/objective' -> a hash of the answer (X, U, s) of each stored study case the stiffness
+    part reads, so the parts are measured again when a study's answers change."""
+    out = {}
+    for solver in ("ipopt", "scvx"):
+        for mid in M.TABLE_ORDER:
+            for obj in ("min-fuel", "max-fuel"):
+                rec = _stored_case(results, solver, mid, obj)
+                if rec is not None and "solution" in rec:
+                    sol = rec["solution"]
+                    out[f"{solver}/{mid}/{obj}"] = provenance.fingerprint(X=sol["X"], U=sol["U"], s=sol["s"])["sha256"]
+    return out
+
+
 def _stored_case(results: Path, solver: str, method: str, objective: str) -> dict | None:
     p = case_path(results, solver, method, objective)
     if not p.is_file():
@@ -131,12 +145,15 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
     """The four solver-independent parts, each reused from parts_dir unless force; the per-scheme work
     (`measure_scheme`) on the executor."""
     have = {p: parts_dir / f"{p}.json" for p in PARTS}
+    sources = _answer_sources(results)
     if not force and all(f.is_file() for f in have.values()):
         out = {p: _load(f) for p, f in have.items()}
-        if all(out[p].get("config") == cfg and out[p].get("format") == PARTS_FORMAT for p in PARTS):
+        if (all(out[p].get("config") == cfg and out[p].get("format") == PARTS_FORMAT for p in PARTS)
+                and out["stiffness"].get("sources") == sources):
             progress(f"analysis parts: reused {parts_dir}")
             return out
-        progress("analysis parts: stored under other settings or an older layout, measuring again")
+        progress("analysis parts: stored under other settings, an older layout or other study answers, "
+                 "measuring again")
     t0 = time.perf_counter()
     refs = {o: load_reference(results, o) for o in ("min-fuel", "max-fuel")}
     if any(r is None for r in refs.values()):
@@ -204,6 +221,7 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
                       "max_h_lambda": float(max([bk["max_h_lambda"]] + [a["max_h_lambda"] for a in answers.values()])),
                       "max_real_part": float(max([bk["max_real"]] + [a["max_real"] for a in answers.values()])),
                       "step": ra["s"] * h, "best_known": bk, "answers": answers}
+    stiff["sources"] = sources  # the study cases whose answers it read: a regenerated study makes it stale
     out["stiffness"] = stiff
     progress(f"  stiffness ({time.perf_counter() - t0:.1f} s)")
     for p, f in have.items():

@@ -154,3 +154,20 @@ def test_rk_step_is_the_transcription_map(mid):
     for k in range(p.intervals):
         g, dg = field.held(U[k], s)
         np.testing.assert_allclose(rk_step(M.get(mid), g, X[k], p.h, dg), X[k + 1], rtol=0, atol=1e-11)
+
+
+def test_analysis_parts_key_on_the_study_answers_they_read(tmp_path):
+    """The stiffness part reads the stored study answers: a regenerated study must make the parts stale."""
+    import json
+
+    from compare.analyze import _answer_sources
+    from compare.study import case_path
+
+    p = case_path(tmp_path, "scvx", "rk4", "max-fuel")
+    p.parent.mkdir(parents=True)
+    p.write_text(json.dumps({"solution": {"X": [[1.0, 2.0]], "U": [[0.5]], "s": 13.7}}))
+    before = _answer_sources(tmp_path)
+    assert list(before) == ["scvx/rk4/max-fuel"]
+    assert _answer_sources(tmp_path) == before  # the same answer, the same key
+    p.write_text(json.dumps({"solution": {"X": [[1.0, 2.0]], "U": [[0.5]], "s": 13.8}}))
+    assert _answer_sources(tmp_path) != before
