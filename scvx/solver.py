@@ -871,10 +871,10 @@ def _solve_from(transcription, guess, o) -> Solution:
     L, sub, build_s = subproblem_for(t, o)
     if o["polish"] != "none":  # built once per transcription, and counted as build time, not solve time
         build_s += polisher_for(t).build_s
-    vals0 = setup_values(L, o)  # Clarabel set up anew at a point of the options alone: a solve depends on
-    if all_finite(vals0):         # its inputs only, not on the transcription's earlier solves
-        sub.fresh(vals0, o["clarabel"])
     t_start = time.perf_counter()
+    vals0 = setup_values(L, o)  # Clarabel set up anew at a point of the options alone (part of the solve's
+    if all_finite(vals0):         # time): a solve depends on its inputs, not on the transcription's earlier solves
+        sub.fresh(vals0, o["clarabel"])
     st, guess_desc = _start(t, L, guess, o)
     history = []
     for it in range(1, o["max_iter"] + 1):
