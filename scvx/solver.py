@@ -998,20 +998,18 @@ def _solution(t, L, st, wall, build_s, history, o, guess_desc, backend):
 
 
 class ScvxSolver:
-    """The SCvx family behind the `ocp.solver.Solver` interface; `algorithm` pins an [algorithm] variant
-    (None: the one configs/scvx.toml names). `warm` changes nothing: the trust region (or PTR's proximal
-    term) already keeps a start from a near-minimizer local."""
+    """The SCvx family behind the `ocp.solver.Solver` interface; `pinned` holds the options (flat names)
+    this entry fixes over configs/scvx.toml, its [algorithm] variant among them (nothing pinned: the
+    file's default). `warm` changes nothing: the trust region (or PTR's proximal term) already keeps a
+    start from a near-minimizer local."""
 
-    def __init__(self, name: str = "scvx", label: str = "SCvx", algorithm: str | None = None,
-                 pinned: dict | None = None):
-        self.name, self.label, self.algorithm = name, label, algorithm
-        self.pinned = dict(pinned or {})  # further options this entry pins (flat names), e.g. the acceleration
+    def __init__(self, name: str = "scvx", label: str = "SCvx", pinned: dict | None = None):
+        self.name, self.label = name, label
+        self.pinned = dict(pinned or {})
 
     def load_options(self, path: str | None = None, **overrides) -> dict:
         from .options import load_options
 
-        if self.algorithm is not None:
-            overrides.setdefault("algorithm", self.algorithm)
         for k, v in self.pinned.items():
             overrides.setdefault(k, v)
         return load_options(path or "scvx.toml", **overrides)
@@ -1032,22 +1030,21 @@ def _pinned(**recipe) -> dict:
 
 
 SCVX = ScvxSolver()  # configs/scvx.toml as it stands: the default SCP (README, "Default")
-SCVX_FIRST_ORDER = ScvxSolver("scvx-fo", "SCvx (first order)", "scvx", _pinned())
-SCVX_SECOND_ORDER = ScvxSolver("scvx-so", "SCvx (2nd order)", "second-order", _pinned(algorithm="second-order"))
-SCVX_AUGMENTED = ScvxSolver("scvx-aug", "SCvx (augmented)", "augmented", _pinned(algorithm="augmented"))
-SCVX_AA = ScvxSolver("scvx-aa", "SCvx (Anderson)", "scvx", _pinned(acceleration="anderson"))
-SCVX_SECOND_ORDER_AA = ScvxSolver("scvx-so-aa", "SCvx (2nd order, Anderson)", "second-order",
+SCVX_FIRST_ORDER = ScvxSolver("scvx-fo", "SCvx (first order)", _pinned())
+SCVX_SECOND_ORDER = ScvxSolver("scvx-so", "SCvx (2nd order)", _pinned(algorithm="second-order"))
+SCVX_AUGMENTED = ScvxSolver("scvx-aug", "SCvx (augmented)", _pinned(algorithm="augmented"))
+SCVX_AA = ScvxSolver("scvx-aa", "SCvx (Anderson)", _pinned(acceleration="anderson"))
+SCVX_SECOND_ORDER_AA = ScvxSolver("scvx-so-aa", "SCvx (2nd order, Anderson)",
                                   _pinned(algorithm="second-order", acceleration="anderson"))
-SCVX_POLISH = ScvxSolver("scvx-polish", "SCvx (Newton polish)", "scvx", _pinned(polish="newton"))
+SCVX_POLISH = ScvxSolver("scvx-polish", "SCvx (Newton polish)", _pinned(polish="newton"))
 SCVX_SECOND_ORDER_AA_POLISH = ScvxSolver("scvx-so-aa-polish", "SCvx (2nd order, Anderson, Newton polish)",
-                                         "second-order", _pinned(algorithm="second-order", acceleration="anderson",
-                                                                 polish="newton"))
+                                         _pinned(algorithm="second-order", acceleration="anderson", polish="newton"))
 # The second-order model with its curvature scale adapted (configs/scvx.toml, curvature_scaling), Anderson
 # and the polish; capped at 300 iterations, the issue's bar for a converged start (1,500 is first-order
 # SCvx's: its gl3 max-fuel starts need about 600). The same recipe as the file's default now, kept under
 # its own name for the results computed under it.
 SCVX_SECOND_ORDER_AA_POLISH_CS = ScvxSolver(
-    "scvx-so-aa-polish-cs", "SCvx (2nd order, curvature scale, Anderson, Newton polish)", "second-order",
+    "scvx-so-aa-polish-cs", "SCvx (2nd order, curvature scale, Anderson, Newton polish)",
     _pinned(algorithm="second-order", acceleration="anderson", polish="newton", curvature_scaling="adaptive",
             max_iter=300))
-PTR = ScvxSolver("ptr", "PTR", "ptr", _pinned(algorithm="ptr"))
+PTR = ScvxSolver("ptr", "PTR", _pinned(algorithm="ptr"))
