@@ -470,8 +470,8 @@ class ClarabelSubproblem:
         """Set Clarabel up anew, at the values `setup` (`build.setup_values`: a fixed point of the options),
         before a solve's first subproblem is written over them. Clarabel equilibrates the data it is set
         up with and applies that scaling to every later update, so a solve that reused the solver of an
-        earlier one depended on where that one started (rk4 max-fuel, 8 nodes, s = 10: 67 iterations on
-        a fresh transcription, 90 after a solve from s = 14). Set up at each solve's own first
+        earlier one depended on where that one started (rk4 max-fuel, 8 nodes, s = 10, second-order +
+        Anderson: 62 iterations on a fresh transcription, 90 after a solve with s_guess = 14; tests/test_scvx.py). Set up at each solve's own first
         subproblem instead, the augmented model failed its subproblems (rk4, 8 nodes, from Ipopt's point
         perturbed: 'subproblem_failed' where it converges in 8 and 16 iterations): equilibrated on a
         P carrying sigma A^T A, later updates are badly scaled. Called at the start of every SCP solve."""

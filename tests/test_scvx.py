@@ -201,6 +201,23 @@ def test_build_once(rk4_8, rk4_8_solution):
     assert not hasattr(rk4_8, "_scvx_cache")  # the family owns its cache, not the shared Transcription
 
 
+def test_a_solve_does_not_depend_on_the_transcriptions_earlier_solves(problem8):
+    """Clarabel is set up anew at every solve, at a point of the solve's own options: rk4 max-fuel from
+    s = 10 (second-order + Anderson) repeats its iterates on a transcription first solved from s = 14
+    with s_guess = 14. With one set-up shared by the transcription's solves the second took 90
+    iterations instead of 62."""
+    o = scvx.load_options(**{**scvx.FIRST_ORDER, "algorithm": "second-order", "acceleration": "anderson",
+                             "max_iter": 300})
+    fresh = Transcription(problem8, "rk4", objective="max-fuel")
+    used = Transcription(problem8, "rk4", objective="max-fuel")
+    g10, g14 = (straight_line_guess(problem8, s, lateral_thrust=0.1) for s in (10.0, 14.0))
+    a = scvx.solve_from(fresh, g10, o)
+    scvx.solve_from(used, g14, dict(o, s_guess=14.0))
+    b = scvx.solve_from(used, g10, o)
+    assert a.status == b.status == "converged" and a.stats["iterations"] == b.stats["iterations"] == 62
+    assert np.array_equal(a.X, b.X)
+
+
 def test_multistart_breaks_the_mirror_symmetry_and_keeps_the_best():
     p = load_problem()
     t = Transcription(p, "rk4", objective="min-fuel")
