@@ -65,6 +65,8 @@ SHORT_STEPS, SHORT_STEP = 3, 0.25
 RESTORE_ITER, RESTORE_TOL = 12, 1e-2
 # the most a Gauss-Newton correction (fresh factor) may raise the defect over its lowest so far
 RESTORE_RISE = 10.0
+# Gauss-Newton (no chord given) keeps its factor while each correction cuts the defect at least this much
+RESTORE_REFACTOR = 0.1
 # the inertia-free curvature test of the Newton step (`NewtonPolish._curved_step`): its threshold (scaled
 # units) and the regularization's range and factors (Ipopt's: first 1e-4, then x8 up, /3 down)
 CURVATURE_MIN = 1e-10
@@ -316,8 +318,10 @@ class NewtonPolish:
     def _restore(self, z, S, rows, b, F, o, chord=None):
         """z moved onto g_A = b_A by minimum-norm (scaled) Gauss-Newton corrections, or None. With chord
         (the rows factor of a nearby point) the corrections reuse its factor: the trial points of a line
-        search lie within a step of it, and their defects are second order in that step."""
-        best = np.inf
+        search lie within a step of it, and their defects are second order in that step. Without, a
+        factor is taken at the first correction and again whenever one contracts the defect by less than
+        RESTORE_REFACTOR: a factorization is most of a correction's cost (gl3: 18 ms against 1 ms)."""
+        best, last, lu = np.inf, np.inf, chord
         for _ in range(RESTORE_ITER):
             c = self.g(z)[rows] - b
             if not np.all(np.isfinite(c)):
@@ -329,12 +333,11 @@ class NewtonPolish:
             # 8 nodes: 0.15, 0.37, 0.055, 3.6e-3, ... 8.9e-16 from a point a new active row was put on)
             if err >= (best if chord is not None else RESTORE_RISE * best):
                 return None
-            best = min(best, err)
-            lu = chord
-            if lu is None:
+            if chord is None and (lu is None or err > RESTORE_REFACTOR * last):
                 lu = S.rows(self.parts(z)[1])
                 if lu is None:
                     return None
+            best, last = min(best, err), err
             z = z.copy()
             z[F] += lu.solve(np.concatenate([np.zeros(F.size), -c]))[:F.size]
         return None

@@ -106,7 +106,7 @@ def test_polish_goes_on_from_its_newton_point_after_an_active_set_change(max_fue
     assert sol.status == "max_iterations" and sol.objective > ip.objective + 0.03
     r = polisher_for(t).polish(t.pack(sol.X, sol.U, sol.s, sol.Y), L.free, L.scale, o)
     assert r.success and r.status == "kkt_point", r.summary()
-    assert r.changes == 2 and r.iterations == 33
+    assert r.changes == 2 and r.iterations == 30
     assert np.max(np.abs((r.z - t.pack(ip.X, ip.U, ip.s, ip.Y))[t.ix_X:t.ix_U])) < 1e-5
 
 
