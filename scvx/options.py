@@ -111,10 +111,24 @@ ADDED_OPTIONS = {
 }
 
 
+# Revisions of code whose arithmetic the options do not show: (option, value) -> revision. A change that
+# moves the iterates of solves under that setting bumps its number, and `fingerprint_view` adds it as
+# "code_<option>", so the records solved before go stale while every other record stays valid. Revision 1
+# (recorded as no key at all) is everything before the first bump.
+# polish 2: the polish's line search restores long steps by Gauss-Newton where the chord fails, and each
+# new active set starts from the last Newton point (scvx/polish.py).
+CODE_REVISIONS = {("polish", "newton"): 2}
+
+
 def fingerprint_view(o: dict) -> dict:
-    """The options a fingerprint hashes: all but the added options at their neutral setting."""
-    return {k: v for k, v in o.items()
+    """The options a fingerprint hashes: all but the added options at their neutral setting, with the
+    code revisions (`CODE_REVISIONS`) of the settings they hold."""
+    view = {k: v for k, v in o.items()
             if not (k in ADDED_OPTIONS and o.get(ADDED_OPTIONS[k][0], ADDED_OPTIONS[k][1]) == ADDED_OPTIONS[k][1])}
+    for (key, value), revision in CODE_REVISIONS.items():
+        if o.get(key) == value:
+            view[f"code_{key}"] = revision
+    return view
 
 
 def unread_by(algorithm: str) -> set:

@@ -159,6 +159,19 @@ def test_polish_options_are_checked_and_neutral_in_fingerprints():
     assert fingerprint_view(pol)["polish"] == "newton" and "polish_act_tol" in fingerprint_view(pol)
 
 
+def test_a_polished_solve_is_fingerprinted_with_the_polish_code_revision(monkeypatch):
+    """A record solved under an earlier polish code goes stale; an unpolished one keeps its fingerprint."""
+    import scvx.options as so
+    from compare import provenance
+    plain, pol = _fo(), _fo(polish="newton")
+    assert fingerprint_view(pol)["code_polish"] == so.CODE_REVISIONS[("polish", "newton")] >= 2
+    assert not any(k.startswith("code_") for k in fingerprint_view(plain))
+    now_plain, now_pol = provenance.fingerprint(options=plain), provenance.fingerprint(options=pol)
+    monkeypatch.setattr(so, "CODE_REVISIONS", {})  # revision 1: no code key at all
+    assert provenance.fingerprint(options=pol) != now_pol
+    assert provenance.fingerprint(options=plain) == now_plain
+
+
 def test_a_failed_polish_at_convergence_leaves_the_scp_answer():
     """rk4 min-fuel, 15 nodes, from s = 14 (lateral thrust 0.3): the SCP converges in 50 iterations and
     the polish there finds a saddle of its active set ('not_a_minimizer'). The answer stays the SCP's
