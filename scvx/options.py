@@ -111,13 +111,11 @@ ADDED_OPTIONS = {
 }
 
 
-# Revisions of code whose arithmetic the options do not show: (option, value) -> revision. A change that
-# moves the iterates of solves under that setting bumps its number, and `fingerprint_view` adds it as
-# "code_<option>", so the records solved before go stale while every other record stays valid. Revision 1
-# (recorded as no key at all) is everything before the first bump.
-# polish 2: the polish's line search restores long steps by Gauss-Newton where the chord fails, and each
-# new active set starts from the last Newton point (scvx/polish.py).
-CODE_REVISIONS = {("polish", "newton"): 2}
+# Revisions of code whose arithmetic the options do not show: (option, value) -> revision, e.g.
+# {("polish", "newton"): 2}. A change that moves the iterates of solves under that setting adds or bumps
+# its entry, and `fingerprint_view` adds it as "code_<option>", so the records solved before go stale while
+# every other record stays valid. Revision 1 (no entry, no key) is everything up to the first bump.
+CODE_REVISIONS: dict = {}
 
 
 def fingerprint_view(o: dict) -> dict:

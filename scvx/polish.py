@@ -63,10 +63,6 @@ SHORT_STEPS, SHORT_STEP = 3, 0.25
 # restoration: Gauss-Newton corrections onto the active rows, to this fraction of feas_tol (cheap: the
 # defects of a trial point are second order in its step)
 RESTORE_ITER, RESTORE_TOL = 12, 1e-2
-# the most a Gauss-Newton correction (fresh factor) may raise the defect over its lowest so far
-RESTORE_RISE = 10.0
-# Gauss-Newton (no chord given) keeps its factor while each correction cuts the defect at least this much
-RESTORE_REFACTOR = 0.1
 # the inertia-free curvature test of the Newton step (`NewtonPolish._curved_step`): its threshold (scaled
 # units) and the regularization's range and factors (Ipopt's: first 1e-4, then x8 up, /3 down)
 CURVATURE_MIN = 1e-10
@@ -318,10 +314,8 @@ class NewtonPolish:
     def _restore(self, z, S, rows, b, F, o, chord=None):
         """z moved onto g_A = b_A by minimum-norm (scaled) Gauss-Newton corrections, or None. With chord
         (the rows factor of a nearby point) the corrections reuse its factor: the trial points of a line
-        search lie within a step of it, and their defects are second order in that step. Without, a
-        factor is taken at the first correction and again whenever one contracts the defect by less than
-        RESTORE_REFACTOR: a factorization is most of a correction's cost (gl3: 18 ms against 1 ms)."""
-        best, last, lu = np.inf, np.inf, chord
+        search lie within a step of it, and their defects are second order in that step."""
+        prev = np.inf
         for _ in range(RESTORE_ITER):
             c = self.g(z)[rows] - b
             if not np.all(np.isfinite(c)):
@@ -329,15 +323,14 @@ class NewtonPolish:
             err = float(np.max(np.abs(c))) if c.size else 0.0
             if err <= RESTORE_TOL * o["feas_tol"]:
                 return z
-            # the chord must contract; Gauss-Newton may rise once before it converges (rk4 max-fuel,
-            # 8 nodes: 0.15, 0.37, 0.055, 3.6e-3, ... 8.9e-16 from a point a new active row was put on)
-            if err >= (best if chord is not None else RESTORE_RISE * best):
+            if err >= prev:
                 return None
-            if chord is None and (lu is None or err > RESTORE_REFACTOR * last):
+            prev = err
+            lu = chord
+            if lu is None:
                 lu = S.rows(self.parts(z)[1])
                 if lu is None:
                     return None
-            best, last = min(best, err), err
             z = z.copy()
             z[F] += lu.solve(np.concatenate([np.zeros(F.size), -c]))[:F.size]
         return None
@@ -469,14 +462,7 @@ class NewtonPolish:
         for a in BACKTRACK:
             zt = z.copy()
             zt[F] += a * d
-            zr = self._restore(zt, S, rows, b, F, o, chord)
-            if zr is None and chord is not None:
-                # the chord's corrections converge only linearly, and not at all once the step is long
-                # enough for the rows' curvature to matter; Gauss-Newton with a factor at each correction
-                # still restores such a point (dopri5 max-fuel: every step above 1/8 of Newton's failed
-                # with the chord alone, the polish then crawling at 1/16 steps)
-                zr = self._restore(zt, S, rows, b, F, o)
-            zt = zr
+            zt = self._restore(zt, S, rows, b, F, o, chord)
             if zt is None:
                 continue
             ft = self.f(zt)
@@ -521,17 +507,11 @@ class NewtonPolish:
         rows, b, bnd, bval = self.identify(z0, g, free, o["polish_act_tol"])
         its_total, changes, trace, events = 0, 0, [], []
         f_better, z_better = self.f(z0), None
-        z_start = z0
-        while True:
-            z = z_start.copy()
+        while True:  # each active set starts from the SCP's iterate, which holds every convex row
+            z = z0.copy()
             z[bnd] = bval
             F = np.setdiff1d(free, bnd)
             zn, y, its, ok, why = self._newton(z, rows, b, F, scale, o, trace)
-            if why == "restoration_failed" and z_start is not z0:
-                # the last Newton point was too far off the new active set's manifold: start it from
-                # the SCP's iterate, which holds every convex row
-                z_start = z0
-                continue
             its_total += its
             if zn is not None and np.all(np.isfinite(zn)) and t.max_violation(zn, path_only=True) <= o["feas_tol"]:
                 fz = self.f(zn)
@@ -576,7 +556,6 @@ class NewtonPolish:
             if changes > o["polish_max_changes"]:
                 res.status = "active_set_changes"
                 break
-            z_start = z
             keep = np.setdiff1d(np.arange(rows.size), wrong)
             rows, b = rows[keep], b[keep]
             for i in viol_rows:

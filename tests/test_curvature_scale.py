@@ -111,18 +111,17 @@ def test_curvature_scaling_options_are_checked_and_neutral_in_fingerprints():
 
 
 # Deterministic (fresh transcription, one BLAS thread, fixed start): measured once, asserted exactly.
-GL2_MAX_FUEL_ITERATIONS = {"adaptive": 17, "none": 28}
+GL2_MAX_FUEL_ITERATIONS = {"adaptive": 18, "none": 41}
 
 
 def test_the_scale_shortens_a_max_fuel_crawl_to_the_same_answer():
-    """gl2 max-fuel on 8 nodes from s = 10, second-order + Anderson + polish: the adaptive scale ends in 17
-    iterations where the fixed model takes 28, at the same polished KKT point; theta fell below 1. (The
-    start was s = 14, 18 against 41, until the polish got stronger: from there both now end in 10-11.)"""
+    """gl2 max-fuel on 8 nodes from s = 14, second-order + Anderson + polish: the adaptive scale ends in 18
+    iterations where the fixed model takes 41, at the same polished KKT point; theta fell below 1."""
     runs = {}
     for cs in ("adaptive", "none"):
         t = Transcription(dataclasses.replace(load_problem(), nodes=8), "gl2", objective="max-fuel")
         o = _fo(algorithm="second-order", acceleration="anderson", polish="newton", max_iter=300,
-                curvature_scaling=cs, s_guess=10.0)
+                curvature_scaling=cs, s_guess=14.0)
         runs[cs] = sol = scvx.solve_from(t, None, o)
         assert sol.status == "converged" and sol.stats["polished"], cs
         assert sol.stats["iterations"] == GL2_MAX_FUEL_ITERATIONS[cs], cs

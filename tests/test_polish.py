@@ -92,36 +92,16 @@ def test_polish_refuses_a_point_far_from_an_answer(max_fuel_kkt):
         assert t.max_violation(r.z_better, path_only=True) <= o["feas_tol"]
 
 
-def test_polish_goes_on_from_its_newton_point_after_an_active_set_change(max_fuel_kkt):
-    """From first-order SCvx's iterate after 30 iterations (objective 1.1448, still far from the answer
-    1.1111) the active set read off the iterate is wrong: Newton on it ends where one row outside it is
-    violated, then one multiplier has the wrong sign. Each new set starts from the last Newton point
-    (it starts from the SCP's iterate only when that point cannot be restored onto the new set), and
-    the third set's KKT point is Ipopt's, certified. Its long steps need Gauss-Newton restoration with a
-    factor at each correction: with the line search's chord alone the steps stayed at 1/16."""
-    t, ip = max_fuel_kkt
-    o = _fo(polish="newton")
-    L, _, _ = subproblem_for(t, o)
-    sol = scvx.solve_from(t, None, _fo(s_guess=7.0, max_iter=30))
-    assert sol.status == "max_iterations" and sol.objective > ip.objective + 0.03
-    r = polisher_for(t).polish(t.pack(sol.X, sol.U, sol.s, sol.Y), L.free, L.scale, o)
-    assert r.success and r.status == "kkt_point", r.summary()
-    assert r.changes == 2 and r.iterations == 30
-    assert np.max(np.abs((r.z - t.pack(ip.X, ip.U, ip.s, ip.Y))[t.ix_X:t.ix_U])) < 1e-5
-
-
 # Deterministic (fresh transcription, one BLAS thread, fixed start): measured once, asserted exactly.
 POLISH_ITERATIONS = 2
-MAX_FUEL_ITERATIONS = {"second-order-aa": 22, "scvx": 30}
+MAX_FUEL_ITERATIONS = {"second-order-aa": 25, "scvx": 70}
 
 
 @pytest.mark.parametrize("variant", ["second-order-aa", "scvx"])
 def test_scp_with_polish_ends_at_the_kkt_point(variant):
-    """rk4 max-fuel on 8 nodes from s = 7: with the polish the second-order model with Anderson ends in 22
-    iterations (89 without it) and first-order SCvx in 30, both at a KKT point, which Ipopt warm-started
-    there confirms (it moves the nodes by less than its own tolerance). Before the polish's line search
-    restored long steps by Gauss-Newton and went on from its last Newton point after an active-set change,
-    the counts were 25 and 70."""
+    """rk4 max-fuel on 8 nodes from s = 7: with the polish the second-order model with Anderson ends in 25
+    iterations (89 without it) and first-order SCvx in 70, both at a KKT point, which Ipopt warm-started
+    there confirms (it moves the nodes by less than its own tolerance)."""
     t = _rk4(8, "max-fuel")
     extra = {"algorithm": "second-order", "acceleration": "anderson"} if variant == "second-order-aa" else {}
     sol = scvx.solve_from(t, None, _fo(s_guess=7.0, max_iter=300, polish="newton", **extra))
@@ -159,30 +139,30 @@ def test_polish_options_are_checked_and_neutral_in_fingerprints():
     assert fingerprint_view(pol)["polish"] == "newton" and "polish_act_tol" in fingerprint_view(pol)
 
 
-def test_a_polished_solve_is_fingerprinted_with_the_polish_code_revision(monkeypatch):
-    """A record solved under an earlier polish code goes stale; an unpolished one keeps its fingerprint."""
+def test_a_code_revision_makes_the_solves_under_its_setting_stale(monkeypatch):
+    """A bumped polish revision changes the fingerprint of every polished solve and of no other; with no
+    revisions (today) the views are what they were before the mechanism existed."""
     import scvx.options as so
     from compare import provenance
     plain, pol = _fo(), _fo(polish="newton")
-    assert fingerprint_view(pol)["code_polish"] == so.CODE_REVISIONS[("polish", "newton")] >= 2
-    assert not any(k.startswith("code_") for k in fingerprint_view(plain))
+    assert not any(k.startswith("code_") for k in {**fingerprint_view(plain), **fingerprint_view(pol)})
     now_plain, now_pol = provenance.fingerprint(options=plain), provenance.fingerprint(options=pol)
-    monkeypatch.setattr(so, "CODE_REVISIONS", {})  # revision 1: no code key at all
+    monkeypatch.setattr(so, "CODE_REVISIONS", {("polish", "newton"): 2})
+    assert fingerprint_view(pol)["code_polish"] == 2
     assert provenance.fingerprint(options=pol) != now_pol
     assert provenance.fingerprint(options=plain) == now_plain
 
 
 def test_a_failed_polish_at_convergence_leaves_the_scp_answer():
-    """rk4 min-fuel, 15 nodes, from s = 14 (lateral thrust 0.3): the SCP converges in 50 iterations and
+    """rk4 min-fuel, 15 nodes, from s = 10 (lateral thrust 0.1): the SCP converges in 29 iterations and
     the polish there finds a saddle of its active set ('not_a_minimizer'). The answer stays the SCP's
     converged point: the lower point the failed polish reached is not handed on (before this was fixed
-    the last try read 'not_a_minimizer, moved' and that uncertified point was returned). The start was
-    s = 10, lateral thrust 0.1, until the polish got stronger: from there it now certifies a minimizer."""
+    the last try read 'not_a_minimizer, moved' and that uncertified point was returned)."""
     t = Transcription(load_problem(), "rk4", objective="min-fuel")
-    guess = straight_line_guess(t.problem, 14.0, lateral_thrust=0.3)
+    guess = straight_line_guess(t.problem, 10.0, lateral_thrust=0.1)
     sol = scvx.solve_from(t, guess, _fo(max_iter=300, polish="newton"))
     assert sol.status == "converged" and not sol.stats["polished"]
-    assert sol.stats["iterations"] == 50
-    assert sol.stats["polish_log"][-1][:2] == [50, "not_a_minimizer"]
+    assert sol.stats["iterations"] == 29
+    assert sol.stats["polish_log"][-1][:2] == [29, "not_a_minimizer"]
     assert sol.history[-1]["polish"] == "not_a_minimizer"
     assert sol.stats["max_dyn_violation"] <= 1e-8
