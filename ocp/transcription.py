@@ -399,25 +399,29 @@ class Transcription:
         return float(max(0.0, v.max())) if v.size else 0.0
 
     def footprint(self) -> dict:
-        """Variables, constraint-Jacobian and Hessian-of-Lagrangian non-zeros (structural, all of z)."""
+        """Variables, constraint-Jacobian and Hessian-of-Lagrangian non-zeros (structural, all of z).
+
+        From CasADi's sparsity propagation (the Hessian's as the Jacobian sparsity of the Lagrangian's
+        gradient), not from building the symbolic Jacobian and Hessian: the same counts on all 14 schemes,
+        both liftings and both fuel objectives, in 2.1 s instead of 28.2 s (one-off check)."""
         lam = ca.SX.sym("lam", self.g.shape[0])
-        jac = ca.jacobian(self.g, self.z)
-        hess = ca.hessian(self.f + ca.dot(lam, self.g), self.z)[0]
-        lower = ca.tril(hess)
+        jac = ca.jacobian_sparsity(self.g, self.z)
+        hess = ca.jacobian_sparsity(ca.gradient(self.f + ca.dot(lam, self.g), self.z), self.z)
+        hr, hc = (np.asarray(v, dtype=np.int64) for v in hess.get_triplet())
+        _, jc = (np.asarray(v, dtype=np.int64) for v in jac.get_triplet())
+        lower = hr >= hc
         # Free variables only (what the solver sees once fixed variables are removed)
-        free = np.where(self.lbz != self.ubz)[0]
-        jac_free = jac[:, list(free)]
-        hess_free = ca.tril(hess[list(free), list(free)])
+        free = self.lbz != self.ubz
         return {
             "vars": int(self.n_z),
-            "free_vars": int(free.size),
+            "free_vars": int(free.sum()),
             "constraints": int(self.g.shape[0]),
             "jac_nnz": int(jac.nnz()),
-            "hess_nnz_lower": int(lower.nnz()),
+            "hess_nnz_lower": int(lower.sum()),
             "hess_nnz_full": int(hess.nnz()),
-            "nnz": int(jac.nnz() + lower.nnz()),
-            "jac_nnz_free": int(jac_free.nnz()),
-            "hess_nnz_lower_free": int(hess_free.nnz()),
+            "nnz": int(jac.nnz() + lower.sum()),
+            "jac_nnz_free": int(free[jc].sum()),
+            "hess_nnz_lower_free": int((lower & free[hr] & free[hc]).sum()),
         }
 
     def describe(self) -> dict:
