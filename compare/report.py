@@ -162,6 +162,26 @@ def paper_comparison(rows: list) -> tuple[str, dict]:
     return "\n".join(lines), summary
 
 
+# a start's status that means it converged: SCvx's, and Ipopt's (nlp.solver) as the NLP families record it
+CONVERGED_STARTS = ("converged", "Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def starts_at_best(recs: list, rtol: float) -> list:
+    """Per record (None: no record), how many of its converged starts end within rtol (relative) of the
+    lowest objective any converged start in `recs` reached, out of its starts: how often each solver's
+    multi-start lands in the best basin found, where the marks judge only each solver's best answer."""
+    def starts(r):
+        return (r or {}).get("solution", {}).get("stats", {}).get("starts") or []
+    objs = [s["objective"] for r in recs for s in starts(r)
+            if s.get("status") in CONVERGED_STARTS and np.isfinite(s.get("objective", np.nan))]
+    if not objs:
+        return [None] * len(recs)
+    best = min(objs)
+    return [None if r is None or not starts(r) else
+            (sum(1 for s in starts(r) if s.get("status") in CONVERGED_STARTS and np.isfinite(s.get("objective", np.nan))
+                 and relative_gap(s["objective"], best) <= rtol), len(starts(r))) for r in recs]
+
+
 def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
     """Several solvers per scheme and objective (dicts keyed by solver name, first one the baseline), and
     whether each reached the same minimizer as the first."""
@@ -173,10 +193,12 @@ def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
            f"Marks are Optim / OL (/ Ref OL for max-fuel), {lab[0]} first. 'Same minimizer': both converged, "
            f"objectives within {tol['optim_same_objective_rtol']:g} relative and nodes within "
            f"{tol['optim_same_state_tol']:g} (mirror-aligned)" + (f", each against {lab[0]}" if len(names) > 2 else "")
-           + ".", "",
+           + ". 'Starts at best': converged starts whose objective is within "
+           f"{tol['optim_same_objective_rtol']:g} relative of the lowest any converged start in the row reached "
+           "(by objective alone), out of each solver's starts.", "",
            "| Method | objective | " + " | ".join(f"{x} marks" for x in lab) + " | " + " | ".join(f"{x} m_N" for x in lab)
-           + " | same minimizer | node dist. | " + " | ".join(f"{x} wall s" for x in lab) + " |",
-           "|---|---|" + "---|" * (3 * len(names) + 2)]
+           + " | same minimizer | node dist. | starts at best | " + " | ".join(f"{x} wall s" for x in lab) + " |",
+           "|---|---|" + "---|" * (3 * len(names) + 3)]
     for mid in [r["id"] for r in rows[base]]:
         for obj in ("min-fuel", "max-fuel"):
             recs = [by[n].get((mid, obj)) for n in names]
@@ -195,7 +217,10 @@ def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
                     same = _yn(same_point(gap, dist, tol))
                 sames.append(same)
                 dists.append(_e(dist))
+            at_best = " / ".join("-" if c is None else f"{c[0]}/{c[1]}"
+                                 for c in starts_at_best(recs, tol["optim_same_objective_rtol"]))
             out.append(f"| {M.get(mid).name} | {obj} | " + " | ".join(marks) + " | "
                        + " | ".join(_f(r.get("m_final"), 6) if r else "-" for r in recs) + f" | {' / '.join(sames)} | "
-                       f"{' / '.join(dists)} | " + " | ".join(_f(r.get("wall_s"), 2) if r else "-" for r in recs) + " |")
+                       f"{' / '.join(dists)} | {at_best} | "
+                       + " | ".join(_f(r.get("wall_s"), 2) if r else "-" for r in recs) + " |")
     return "\n".join(out)

@@ -155,3 +155,16 @@ def test_tables_cover_every_case_in_the_folder(study, problem):
     assert both[0] is rk4[0]
     rows = report.table1(both, problem)
     assert [r["id"] for r in rows] == ["trapezoidal", "rk4"]
+
+
+def test_starts_at_best_counts_each_solvers_starts_in_the_rows_best_basin():
+    """Two solvers' multi-starts on one case: the row's best objective is the lowest converged start of
+    either; a start counts when it is within rtol of it, an unconverged one never (however low)."""
+    from compare.report import starts_at_best
+
+    def rec(*starts):
+        return {"solution": {"stats": {"starts": [{"status": st, "objective": ob} for st, ob in starts]}}}
+    a = rec(("converged", -1.61978), ("converged", -1.61954), ("converged", -1.6197800001))
+    b = rec(("converged", -1.61967), ("max_iterations", -1.7), ("Solve_Succeeded", -1.61978))
+    assert starts_at_best([a, b, None], 1e-6) == [(2, 3), (1, 3), None]
+    assert starts_at_best([rec(("max_iterations", -1.0))], 1e-6) == [None]
