@@ -19,6 +19,7 @@ from ocp import methods as M
 from ocp.config import check_keys, load_checked, number
 
 from .provenance import read_json, write_text
+from .validate import CONVERGED_STATUSES
 
 COMMAND = "recommend"
 HELP = "the cheapest scheme that passes the stress test at N nodes, from the stored sweeps (no solving)"
@@ -75,8 +76,7 @@ def _cell_from_mesh(row: dict, objective: str) -> dict | None:
     if not c:
         return None
     status = c.get("status")
-    converged = c.get("success") if "success" in c else status in ("Solve_Succeeded", "Solved_To_Acceptable_Level",
-                                                                  "converged")
+    converged = c.get("success") if "success" in c else status in CONVERGED_STATUSES
     return {"status": status, "converged": bool(converged), "ol": c.get("ol"), "eps_ol": c.get("eps_ol"),
             "ref_ol": c.get("ref_ol"), "eps_ref_ol": c.get("eps_ref_ol"), "optim": c.get("optim")}
 

@@ -11,7 +11,7 @@ from ocp import properties as P
 from ocp.transcription import Transcription
 
 from . import paper
-from .validate import relative_gap, same_point, state_distance
+from .validate import CONVERGED_STATUSES, relative_gap, same_point, state_distance
 
 
 def _yn(v) -> str:
@@ -162,24 +162,18 @@ def paper_comparison(rows: list) -> tuple[str, dict]:
     return "\n".join(lines), summary
 
 
-# a start's status that means it converged: SCvx's, and Ipopt's (nlp.solver) as the NLP families record it
-CONVERGED_STARTS = ("converged", "Solve_Succeeded", "Solved_To_Acceptable_Level")
-
-
 def starts_at_best(recs: list, rtol: float) -> list:
     """Per record (None: no record), how many of its converged starts end within rtol (relative) of the
     lowest objective any converged start in `recs` reached, out of its starts: how often each solver's
     multi-start lands in the best basin found, where the marks judge only each solver's best answer."""
-    def starts(r):
-        return (r or {}).get("solution", {}).get("stats", {}).get("starts") or []
-    objs = [s["objective"] for r in recs for s in starts(r)
-            if s.get("status") in CONVERGED_STARTS and np.isfinite(s.get("objective", np.nan))]
-    if not objs:
+    starts = [(r or {}).get("solution", {}).get("stats", {}).get("starts") or [] for r in recs]
+    done = [[s["objective"] for s in st if s.get("status") in CONVERGED_STATUSES
+             and np.isfinite(s.get("objective", np.nan))] for st in starts]
+    if not any(done):
         return [None] * len(recs)
-    best = min(objs)
-    return [None if r is None or not starts(r) else
-            (sum(1 for s in starts(r) if s.get("status") in CONVERGED_STARTS and np.isfinite(s.get("objective", np.nan))
-                 and relative_gap(s["objective"], best) <= rtol), len(starts(r))) for r in recs]
+    best = min(min(d) for d in done if d)
+    return [None if r is None or not st else (sum(relative_gap(v, best) <= rtol for v in d), len(st))
+            for r, st, d in zip(recs, starts, done)]
 
 
 def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:

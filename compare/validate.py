@@ -19,6 +19,10 @@ from ocp.map_replay import NEWTON_MAX_ITER, NEWTON_TOL
 from .replay import eps_ol, quaternion_drift, through_map
 
 # z -> -z reflection. The problem is symmetric under it; minimizers come in mirror pairs.
+# A solve's or a start's status that means it converged: SCvx's, and the NLP families' (Ipopt's statuses,
+# which the pipeline and Fatrop records use too)
+CONVERGED_STATUSES = ("converged", "Solve_Succeeded", "Solved_To_Acceptable_Level")
+
 _MIRROR_X = np.ones(14)
 _MIRROR_X[[IR.start + 2, IV.start + 2, IQ.start, IQ.start + 1, IW.start, IW.start + 1]] = -1.0  # r_z, v_z, q1, q2, w_x, w_y
 _MIRROR_U = np.array([1.0, 1.0, -1.0])   # T_z
