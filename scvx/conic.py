@@ -478,6 +478,10 @@ class ClarabelSubproblem:
         self.P.data[:] = 0.0  # the linear model, as at build: nothing left over from an earlier solve
         self.q[:self.L.n_free] = self.L.grad_free
         self.set(setup)
+        self._set_up(settings)
+
+    def _set_up(self, settings: dict) -> None:
+        """A new Clarabel solver on the current data (it equilibrates them), remembered with its settings."""
         self._solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones, self._new_settings(settings))
         self._settings_key = tuple(sorted(settings.items()))
 
@@ -487,9 +491,7 @@ class ClarabelSubproblem:
         t_in = t0
         try:
             if self._solver is None or key != self._settings_key:
-                self._solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones,
-                                                      self._new_settings(settings))
-                self._settings_key = key
+                self._set_up(settings)
             else:
                 t_in = time.perf_counter()
                 if self.L.curvature:
