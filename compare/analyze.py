@@ -92,8 +92,7 @@ def _answer_sources(results: Path) -> dict:
             for obj in ("min-fuel", "max-fuel"):
                 rec = _stored_case(results, solver, mid, obj)
                 if rec is not None and "solution" in rec:
-                    sol = rec["solution"]
-                    out[f"{solver}/{mid}/{obj}"] = provenance.fingerprint(X=sol["X"], U=sol["U"], s=sol["s"])["sha256"]
+                    out[f"{solver}/{mid}/{obj}"] = provenance.answer_digest(rec["solution"])
     return out
 
 

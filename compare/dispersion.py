@@ -173,7 +173,7 @@ def shifted_guess(nominal: dict, x_init) -> tuple:
 
 
 def _guess_digest(nominal: dict | None):
-    return None if nominal is None else provenance.fingerprint(X=nominal["X"], U=nominal["U"], s=nominal["s"])["sha256"]
+    return None if nominal is None else provenance.answer_digest(nominal)
 
 
 # --- one case ------------------------------------------------------------------------------------------

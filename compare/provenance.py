@@ -137,6 +137,12 @@ def fingerprint(**parts) -> dict:
     return {"sha256": _sha(parts), "parts": {k: _sha(v) for k, v in sorted(parts.items())}}
 
 
+def answer_digest(answer: dict) -> str:
+    """The sha256 of an answer's trajectory (a dict with X, U and s, as a case file's `solution` holds it):
+    what a record keys on when it was computed from another record's answer."""
+    return fingerprint(X=answer["X"], U=answer["U"], s=answer["s"])["sha256"]
+
+
 def _options_view(options):
     if not isinstance(options, dict):
         return options
