@@ -15,6 +15,7 @@ import cvxpy as cp
 from ocp.problem import straight_line_guess
 
 from .conic import ClarabelSubproblem
+from .options import conic_settings
 from .subproblem import CvxpySubproblem, Layout, all_finite, reference_values
 
 BACKENDS = {"direct": ClarabelSubproblem, "cvxpy": CvxpySubproblem}
@@ -23,7 +24,7 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 def _structure_key(o: dict) -> tuple:
     scales = tuple(o[k] for k in ("scale_m", "scale_r", "scale_v", "scale_q", "scale_omega", "scale_thrust", "scale_s"))
-    return (o["backend"], o["tr_norm"], scales, o["algorithm"] != "scvx",
+    return (o["backend"], o["conic_solver"], o["compiled"], o["tr_norm"], scales, o["algorithm"] != "scvx",
             o["algorithm"] == "second-order" and o["hessian_repair"] == "global-clip", o["algorithm"] == "augmented")
 
 
@@ -38,12 +39,12 @@ def subproblem_for(transcription, options: dict):
     if key not in cache:
         t0 = time.perf_counter()
         layout = Layout(transcription, options)
-        sub = BACKENDS[options["backend"]](layout)
+        sub = BACKENDS[options["backend"]](layout, *(() if options["backend"] == "cvxpy" else (options["conic_solver"],)))
         vals = setup_values(layout, options)
         if all_finite(vals):
             sub.set(vals)
             try:
-                sub.solve(options["clarabel"])
+                sub.solve(conic_settings(options))
             except cp.error.SolverError:
                 pass  # the real solve will meet and record it
         cache[key] = (layout, sub, time.perf_counter() - t0)

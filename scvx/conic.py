@@ -24,12 +24,12 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sps
 
+from ocp.build_cache import BuildError
 from ocp.problem import NU, NX
 from ocp.constraints import Placement
 
 from .subproblem import Layout, SubResult, SubproblemError
 
-OK_STATUS = ("Solved", "AlmostSolved")
 
 
 class ConeSite:
@@ -165,9 +165,10 @@ class ClarabelSubproblem:
 
     backend = "direct"
 
-    def __init__(self, layout: Layout):
+    def __init__(self, layout: Layout, conic_solver: str = "clarabel"):
         t0 = time.perf_counter()
         self.L = layout
+        self.conic_solver = conic_solver  # the back-end that solves it (scvx/backends)
         nf, nd = layout.n_free, layout.n_dyn
         self.n_var = nf + 2 * nd  # + cone auxiliaries, appended by the path rows
         self._next_id = 0
@@ -182,7 +183,7 @@ class ClarabelSubproblem:
         self.q = np.zeros(self.n_var)
         self.q[:nf] = layout.grad_free
         self.P = self._curvature_pattern() if layout.curvature else sps.csc_matrix((self.n_var, self.n_var))
-        self._solver = None
+        self._solver = None        # the set-up back-end (scvx.backends.ConicBackend)
         self._settings_key = None
         self.build_s = time.perf_counter() - t0
 
@@ -328,7 +329,7 @@ class ClarabelSubproblem:
         A.data = vals[order]
         self.A = A
         self.b = np.concatenate([np.concatenate(f.b) for f in fams if f.b])
-        self.cones = self._merge(sum((f.cones for f in fams), []))
+        self.cone_list = self._merge(sum((f.cones for f in fams), []))
 
     def _block_of(self, c):
         """(interval block, positions in its columns) holding a cone's free columns (P keeps its pattern)."""
@@ -380,14 +381,20 @@ class ClarabelSubproblem:
 
     @staticmethod
     def _merge(cones):
+        """Adjacent zero and nonnegative families merged: [(kind, size), ...] in the order zero, nonneg, soc."""
         out = []
         for kind, size in cones:
             if out and kind in ("zero", "nonneg") and out[-1][0] == kind:
                 out[-1] = (kind, out[-1][1] + size)
             else:
                 out.append((kind, size))
+        return out
+
+    @property
+    def cones(self):
+        """The cones as Clarabel objects (for callers that hand the data to Clarabel themselves)."""
         make = {"zero": clarabel.ZeroConeT, "nonneg": clarabel.NonnegativeConeT, "soc": clarabel.SecondOrderConeT}
-        return [make[k](n) for k, n in out]
+        return [make[k](n) for k, n in self.cone_list]
 
     # ------------------------------------------------------------------------------------------
     def set(self, v: dict) -> None:
@@ -457,32 +464,29 @@ class ClarabelSubproblem:
                 out.append((k, self._fam_offset[kind] + first + int(r), uc[sel], self.A.data[self._pos[ids[sel]]]))
         return out
 
-    def _new_settings(self, settings: dict):
-        s = clarabel.DefaultSettings()
-        s.verbose = False
-        s.presolve_enable = False
-        s.chordal_decomposition_enable = False
-        for key, val in settings.items():
-            setattr(s, key, val)
-        return s
-
     def fresh(self, setup: dict, settings: dict) -> None:
-        """Set Clarabel up anew, at the values `setup` (`build.setup_values`: a fixed point of the options),
+        """Set the back-end up anew, at the values `setup` (`build.setup_values`: a fixed point of the options),
         before a solve's first subproblem is written over them. Clarabel equilibrates the data it is set
         up with and applies that scaling to every later update, so a solve that reused the solver of an
         earlier one depended on where that one started (rk4 max-fuel, 8 nodes, s = 10, second-order +
         Anderson: 62 iterations on a fresh transcription, 90 after a solve with s_guess = 14; tests/test_scvx.py). Set up at each solve's own first
         subproblem instead, the augmented model failed its subproblems (rk4, 8 nodes, from Ipopt's point
         perturbed: 'subproblem_failed' where it converges in 8 and 16 iterations): equilibrated on a
-        P carrying sigma A^T A, later updates are badly scaled. Called at the start of every SCP solve."""
+        P carrying sigma A^T A, later updates are badly scaled. Called at the start of every SCP solve,
+        whatever the back-end, so that every back-end starts each solve from the same state."""
         self.P.data[:] = 0.0  # the linear model, as at build: nothing left over from an earlier solve
         self.q[:self.L.n_free] = self.L.grad_free
         self.set(setup)
         self._set_up(settings)
 
     def _set_up(self, settings: dict) -> None:
-        """A new Clarabel solver on the current data (it equilibrates them), remembered with its settings."""
-        self._solver = clarabel.DefaultSolver(self.P, self.q, self.A, self.b, self.cones, self._new_settings(settings))
+        """A new back-end on the current data (Clarabel equilibrates them), remembered with its settings."""
+        from . import backends
+
+        self._solver = None
+        solver = backends.make(self.conic_solver)
+        solver.setup(self.P, self.q, self.A, self.b, self.cone_list, settings)
+        self._solver = solver
         self._settings_key = tuple(sorted(settings.items()))
 
     def solve(self, settings: dict) -> SubResult:
@@ -494,24 +498,24 @@ class ClarabelSubproblem:
                 self._set_up(settings)
             else:
                 t_in = time.perf_counter()
-                if self.L.curvature:
-                    self._solver.update(P=self.P.data, q=self.q, A=self.A.data, b=self.b)
-                else:
-                    self._solver.update(q=self.q, A=self.A.data, b=self.b)
+                self._solver.update(self.P.data if self.L.curvature else None, self.q, self.A.data, self.b)
             sol = self._solver.solve()
             inside = time.perf_counter() - t_in
-        except Exception as exc:  # Clarabel raises plain exceptions (and panics) on bad data
+        except BuildError:
+            raise  # a generated solver that cannot be built is a configuration error, not a failed step
+        except Exception as exc:  # the solvers raise plain exceptions (and Clarabel panics) on bad data
             self._solver = None
-            raise cp.error.SolverError(f"Clarabel: {exc}") from exc
+            raise cp.error.SolverError(f"{self.conic_solver}: {exc}") from exc
         call = time.perf_counter() - t0
-        status = str(sol.status)
-        clar = float(sol.solve_time)
-        if status not in OK_STATUS:
-            return SubResult(None, float("nan"), status, False, clar, inside, call)
-        x = np.asarray(sol.x)
+        if not sol.ok:
+            res = SubResult(None, float("nan"), sol.status, False, sol.solve_s, inside, call)
+            res.iterations = sol.iterations
+            return res
+        x = sol.x
         nf, nd = self.L.n_free, self.L.n_dyn
         nu = float(np.sum(np.abs(x[nf:nf + nd] - x[nf + nd:nf + 2 * nd])))
-        res = SubResult(self.L.full(x[:nf]), nu, status, True, clar, inside, call)
-        res.duals = np.asarray(sol.z)
+        res = SubResult(self.L.full(x[:nf]), nu, sol.status, True, sol.solve_s, inside, call)
+        res.duals = sol.z
         res.x = x
+        res.iterations = sol.iterations
         return res

@@ -10,7 +10,7 @@ import copy
 import difflib
 import math
 
-from ocp.config import ConfigError, choice, config_path, load_toml, number
+from ocp.config import ConfigError, choice, config_path, flag, load_toml, number
 from ocp.solver import multistart_set
 
 # flat name -> TOML key
@@ -46,6 +46,8 @@ KEYS = {
     "vc_tol": "penalty.vc_tol",
     "worse_streak": "penalty.worse_streak",
     "backend": "subproblem.backend",
+    "conic_solver": "subproblem.solver",
+    "compiled": "subproblem.compiled_functions",
     "lam": "penalty.lambda",
     "lam_increase": "penalty.increase",
     "lam_max_increases": "penalty.max_increases",
@@ -102,6 +104,10 @@ VARIANT_ONLY = {
 # value the added one leaves the arithmetic as it was before it existed. `fingerprint_view` leaves them out
 # then, so adding an option does not make every stored solve stale.
 ADDED_OPTIONS = {
+    "conic_solver": ("conic_solver", "clarabel"),
+    "compiled": ("compiled", False),
+    "qoco": ("conic_solver", "clarabel"),
+    "qoco_custom": ("conic_solver", "clarabel"),
     "acceleration": ("acceleration", "none"),
     "aa_memory": ("acceleration", "none"),
     **{k: ("curvature_scaling", "none") for k in ("curvature_scaling", "curv_over", "curv_down", "curv_min")},
@@ -135,6 +141,13 @@ def unread_by(algorithm: str) -> set:
 TR_NORMS = ("inf", "2")
 ALGORITHMS = ("scvx", "ptr", "second-order", "augmented")
 BACKENDS = ("direct", "cvxpy")
+CONIC_SOLVERS = ("clarabel", "qoco", "qoco-custom")
+# The generated solver's settings (QOCOGEN's Settings struct) with their ranges; generate_ruiz shapes the
+# code itself (Ruiz equilibration compiled in or not), so it is part of the build's key.
+QOCO_CUSTOM_SETTINGS = {"max_iters": (1, 10000, True), "bisect_iters": (0, 100, True), "ruiz_iters": (0, 100, True),
+                        "iter_ref_iters": (0, 100, True), "kkt_static_reg": (0.0, 1.0, False),
+                        "kkt_dynamic_reg": (0.0, 1.0, False), "abstol": (0.0, 1.0, False), "reltol": (0.0, 1.0, False),
+                        "abstol_inacc": (0.0, 1.0, False), "reltol_inacc": (0.0, 1.0, False)}
 AUGMENT_MODELS = ("finsler", "clip", "shift")
 ACCELERATIONS = ("none", "anderson")
 POLISHES = ("none", "newton")
@@ -151,7 +164,7 @@ def _set(data: dict, dotted: str, value) -> None:
 
 def _check_unknown(data: dict) -> None:
     for section, body in data.items():
-        if section == "clarabel":
+        if section in ("clarabel", "qoco", "qoco_custom"):
             continue
         if not isinstance(body, dict):
             raise ConfigError(f"unknown config key '{section}' (SCvx keys: {', '.join(sorted(TOML_TO_FLAT))})")
@@ -198,6 +211,57 @@ def _clarabel_settings(data: dict) -> dict:
 
 
 CLARABEL_INT_MAX = 1_000_000
+
+
+def _table(data: dict, name: str) -> dict:
+    raw = data.get(name, {})
+    if not isinstance(raw, dict):
+        raise ConfigError(f"config key '{name}' must be a table of settings")
+    return raw
+
+
+def _unknown_setting(name: str, key: str, fields) -> ConfigError:
+    near = difflib.get_close_matches(key, sorted(fields), n=1)
+    hint = f"did you mean '{name}.{near[0]}'?" if near else f"allowed: {', '.join(sorted(fields))}"
+    return ConfigError(f"unknown config key '{name}.{key}' ({hint})")
+
+
+def _qoco_settings(data: dict) -> dict:
+    """[qoco]: fields of the QOCO library's settings (QOCOSettings), each checked against its default's type."""
+    from .backends.qoco_backend import settings_fields
+
+    fields, out = settings_fields(), {}
+    for key, val in _table(data, "qoco").items():
+        if key not in fields:
+            raise _unknown_setting("qoco", key, fields)
+        if key == "verbose":
+            raise ConfigError("config key 'qoco.verbose' is not settable here (the SCP keeps its back-ends quiet)")
+        if isinstance(fields[key], int) and not isinstance(fields[key], bool):
+            out[key] = number(data, f"qoco.{key}", 0, CLARABEL_INT_MAX, integer=True)
+        else:
+            out[key] = number(data, f"qoco.{key}", 0.0, math.inf)
+    return out
+
+
+def _qoco_custom_settings(data: dict) -> dict:
+    """[qoco_custom]: the generated solver's settings (QOCO_CUSTOM_SETTINGS) and generate_ruiz (true/false)."""
+    out = {}
+    for key, val in _table(data, "qoco_custom").items():
+        if key == "generate_ruiz":
+            if not isinstance(val, bool):
+                raise ConfigError(f"config key 'qoco_custom.generate_ruiz' must be true or false, got {val!r}")
+            out[key] = val
+            continue
+        if key not in QOCO_CUSTOM_SETTINGS:
+            raise _unknown_setting("qoco_custom", key, [*QOCO_CUSTOM_SETTINGS, "generate_ruiz"])
+        lo, hi, integer = QOCO_CUSTOM_SETTINGS[key]
+        out[key] = number(data, f"qoco_custom.{key}", lo, hi, integer=integer)
+    return out
+
+
+def conic_settings(o: dict) -> dict:
+    """The settings table of the conic solver the options name."""
+    return {"clarabel": o["clarabel"], "qoco": o["qoco"], "qoco-custom": o["qoco_custom"]}[o["conic_solver"]]
 
 
 def _probe_clarabel(settings: dict) -> None:
@@ -267,6 +331,11 @@ def validate(data: dict) -> dict:
     if o["algorithm"] != "scvx" and o["backend"] != "direct":
         raise ConfigError(f"config key 'subproblem.backend' must be 'direct' for algorithm.variant = "
                           f"{o['algorithm']!r} (its quadratic model is assembled as Clarabel data)")
+    o["conic_solver"] = choice(data, "subproblem.solver", CONIC_SOLVERS)
+    if o["backend"] != "direct" and o["conic_solver"] != "clarabel":
+        raise ConfigError(f"config key 'subproblem.solver' must be 'clarabel' for subproblem.backend = "
+                          f"{o['backend']!r} (CVXPY hands its problem to Clarabel)")
+    o["compiled"] = flag(data, "subproblem.compiled_functions")
     o["vc_tol"] = number(data, "penalty.vc_tol", **pos)
     o["worse_streak"] = number(data, "penalty.worse_streak", 1, 1000, integer=True)
     o["lam"] = number(data, "penalty.lambda", 0.0, lo_open=True)
@@ -304,6 +373,8 @@ def validate(data: dict) -> dict:
     if o["eps_abs"] == 0.0 and o["eps_rel"] == 0.0:
         raise ConfigError("config keys 'convergence.eps_abs' and 'convergence.eps_rel' cannot both be 0")
     o["clarabel"] = _clarabel_settings(data)
+    o["qoco"] = _qoco_settings(data)
+    o["qoco_custom"] = _qoco_custom_settings(data)
     return o
 
 
@@ -319,16 +390,16 @@ def load_options(path: str = "scvx.toml", **overrides) -> dict:
     s_values, lateral = multistart_set()
     data["multistart"] = {"s": s_values, "lateral_thrust": lateral}
     for key, val in overrides.items():
-        if key == "clarabel":
+        if key in ("clarabel", "qoco", "qoco_custom"):
             if not isinstance(val, dict):
-                raise ConfigError("override 'clarabel' must be a dict of clarabel.DefaultSettings fields")
-            data.setdefault("clarabel", {}).update(val)
+                raise ConfigError(f"override '{key}' must be a dict of {key} settings")
+            data.setdefault(key, {}).update(val)
         elif key in KEYS:
             _set(data, KEYS[key], val)
-        elif key in TOML_TO_FLAT or key.startswith("clarabel."):
+        elif key in TOML_TO_FLAT or key.split(".")[0] in ("clarabel", "qoco", "qoco_custom"):
             _set(data, key, val)
         else:
-            raise ConfigError(f"unknown SCvx option '{key}' (flat names: {', '.join(KEYS)}, clarabel)")
+            raise ConfigError(f"unknown SCvx option '{key}' (flat names: {', '.join(KEYS)}, clarabel, qoco, qoco_custom)")
     return validate(data)
 
 

@@ -574,7 +574,7 @@ class NewtonPolish:
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
-def polisher_for(transcription) -> NewtonPolish:
+def polisher_for(transcription, options: dict | None = None) -> NewtonPolish:
     """The transcription's NewtonPolish, built on first use (its Hessian is generated once; `build_s` says
     how long that took, so every solve on the transcription reports the same build time)."""
     if transcription not in _CACHE:

@@ -79,7 +79,7 @@ from ocp.solver import as_z
 from .anderson import AndersonMemory
 from .build import setup_values, subproblem_for
 from .curvature import psd_clip, thrust_min_curvature
-from .options import as_options
+from .options import as_options, conic_settings
 from .polish import polisher_for
 from .subproblem import all_finite, reference_values
 
@@ -112,8 +112,11 @@ class IterationRecord:
     accelerated: bool | None = None       # acceleration "anderson": the next reference is Anderson's point
     polish: str | None = None             # polish "newton": the outcome of a polish tried here (scvx/polish.py)
     linearize_ms: float | None = None
-    clarabel_ms: float | None = None
+    clarabel_ms: float | None = None      # the conic solver's own time of the last solve (whichever back-end)
     solve_call_ms: float | None = None
+    solves: dict | None = None            # conic solves this iteration, by why: step, correction, anderson,
+                                          # anderson-correction (the trial's own correction)
+    conic_iterations: int | None = None   # interior-point iterations over those solves
 
 
 HISTORY_KEYS = tuple(f.name for f in dataclasses.fields(IterationRecord))
@@ -142,6 +145,7 @@ class IterationState:
     lin_s: float = 0.0            # linearization time not yet attributed to an iteration
     in_clarabel: float = 0.0
     solves: int = 0               # convex subproblems solved (corrections and Anderson trials included)
+    conic_iterations: int = 0     # interior-point iterations over all of them
     status: str = "max_iterations"
     iteration: int = 0
     sigma: float = 0.0            # quadratic penalty weight in the merit (second-order model)
@@ -521,14 +525,25 @@ def _model_curvature_times(vals, dzf, L) -> np.ndarray:
     return w
 
 
-def _solve_subproblem(sub, vals, o, st, rec):
+# Per-iteration tallies: kept when a record's other fields are restored after a discarded trial.
+_TALLIES = ("solves", "conic_iterations")
+
+
+def _solve_subproblem(sub, vals, o, st, rec, kind="step", count_on=None):
+    """One conic solve of the subproblem at `vals`; counted in st and, by `kind`, on `count_on` (the
+    iteration's record; default rec)."""
     sub.set(vals)
     st.solves += 1
+    tally = count_on if count_on is not None else rec
+    tally.solves = {**(tally.solves or {}), kind: (tally.solves or {}).get(kind, 0) + 1}
     try:
-        r = sub.solve(o["clarabel"])
+        r = sub.solve(conic_settings(o))
     except cp.error.SolverError as exc:
         rec.solver_status = f"SolverError: {exc}"
         return None
+    if r.iterations is not None:
+        tally.conic_iterations = (tally.conic_iterations or 0) + int(r.iterations)
+        st.conic_iterations += int(r.iterations)
     st.in_clarabel += r.inside_s if np.isfinite(r.inside_s) else 0.0
     rec.clarabel_ms, rec.solve_call_ms, rec.solver_status = 1e3 * r.clarabel_s, 1e3 * r.call_s, r.status
     return r
@@ -581,7 +596,7 @@ def _evaluate_candidate(L, st, r, vals, o, rec) -> Candidate:
                      newton=bool(vals.get("newton")))
 
 
-def _second_order_correction(L, sub, st, vals, c, o, rec) -> Candidate:
+def _second_order_correction(L, sub, st, vals, c, o, rec, kind="correction", count_on=None) -> Candidate:
     """A curvature-model step the merit rates below rho2 (Maratos: the l1 merit sees the O(dz^2) defect
     and cone loss a Lagrangian model does not): solve once more at the same reference with the
     linearized rows shifted by what the step left over, g(z + dz) - (J dz + g) for the dynamics and
@@ -603,7 +618,7 @@ def _second_order_correction(L, sub, st, vals, c, o, rec) -> Candidate:
     if not all_finite(vals2):
         return c
     keep = dataclasses.replace(rec)
-    r2 = _solve_subproblem(sub, vals2, o, st, rec)
+    r2 = _solve_subproblem(sub, vals2, o, st, rec, kind, count_on)
     if r2 is None or not r2.ok:
         _restore(rec, keep)
         return c
@@ -621,7 +636,8 @@ def _second_order_correction(L, sub, st, vals, c, o, rec) -> Candidate:
 
 def _restore(rec, keep):
     for f in dataclasses.fields(rec):
-        setattr(rec, f.name, getattr(keep, f.name))
+        if f.name not in _TALLIES:  # a discarded solve still ran: its count stays
+            setattr(rec, f.name, getattr(keep, f.name))
 
 
 def _converged(st, c, o, rec) -> bool:
@@ -813,13 +829,14 @@ def _step_from(L, sub, st, za, o, rec):
     vals = _model(L, trial, o, rec_t)
     if not all_finite(vals):
         return trial, None
-    r = _solve_subproblem(sub, vals, o, trial, rec_t)
+    r = _solve_subproblem(sub, vals, o, trial, rec_t, "anderson", rec)
     c_a = None
     if r is not None and r.ok:
         c_a = _evaluate_candidate(L, trial, r, vals, o, rec_t)
         if o["algorithm"] in CURVATURE_SCP and c_a.rho < o["rho2"]:
-            c_a = _second_order_correction(L, sub, trial, vals, c_a, o, rec_t)
+            c_a = _second_order_correction(L, sub, trial, vals, c_a, o, rec_t, "anderson-correction", rec)
     st.in_clarabel, st.solves, st.lin_s = trial.in_clarabel, trial.solves, trial.lin_s
+    st.conic_iterations = trial.conic_iterations
     return trial, c_a
 
 
@@ -870,11 +887,11 @@ def _solve_from(transcription, guess, o) -> Solution:
     t = transcription
     L, sub, build_s = subproblem_for(t, o)
     if o["polish"] != "none":  # built once per transcription, and counted as build time, not solve time
-        build_s += polisher_for(t).build_s
+        build_s += polisher_for(t, o).build_s
     t_start = time.perf_counter()
     vals0 = setup_values(L, o)  # Clarabel set up anew at a point of the options alone (part of the solve's
     if all_finite(vals0):         # time): a solve depends on its inputs, not on the transcription's earlier solves
-        sub.fresh(vals0, o["clarabel"])
+        sub.fresh(vals0, conic_settings(o))
     st, guess_desc = _start(t, L, guess, o)
     history = []
     for it in range(1, o["max_iter"] + 1):
@@ -922,7 +939,7 @@ def _solve_from(transcription, guess, o) -> Solution:
             st.status = "trust_region_collapsed"
             break
     wall = time.perf_counter() - t_start
-    return _solution(t, L, st, wall, build_s, history, o, guess_desc, sub.backend)
+    return _solution(t, L, st, wall, build_s, history, o, guess_desc, sub)
 
 
 def _polish_due(st, rec, o) -> bool:
@@ -940,7 +957,7 @@ def _polish(t, L, st, o, rec, move: bool = True) -> bool:
     """Try the Newton polish at the reference; on success the polished point becomes the answer. move:
     a failed polish may hand the SCP a better reference (`_polish_progress`); not once the SCP has
     converged, where that point would be returned as an answer nothing certified."""
-    r = polisher_for(t).polish(st.z, L.free, L.scale, o)
+    r = polisher_for(t, o).polish(st.z, L.free, L.scale, o)
     st.polish_tries += 1
     st.polish_s += r.wall_s
     st.polish_last = r.summary()
@@ -976,7 +993,16 @@ def _polish_progress(L, st, r, o, rec):
     rec.polish = r.status + ", moved"
 
 
-def _solution(t, L, st, wall, build_s, history, o, guess_desc, backend):
+def _solves_by_kind(rows) -> dict:
+    out = {}
+    for r in rows:
+        for kind, n in (r.get("solves") or {}).items():
+            out[kind] = out.get(kind, 0) + n
+    return out
+
+
+def _solution(t, L, st, wall, build_s, history, o, guess_desc, sub):
+    backend = sub.backend
     parts = t.unpack(st.z)
     defect = _inf_norm(st.g)
     f = L.objective(st.z) if np.all(np.isfinite(st.z)) else float("nan")
@@ -985,6 +1011,8 @@ def _solution(t, L, st, wall, build_s, history, o, guess_desc, backend):
     stats = {"status": st.status, "iterations": st.iteration, "solves": st.solves, "wall_s": wall, "build_s": build_s,
              "eval_s": eval_s, "other_s": wall - eval_s, "max_violation": t.max_violation(st.z),
              "time_in_clarabel_s": st.in_clarabel, "time_outside_clarabel_s": wall - st.in_clarabel,
+             "conic_solver": getattr(sub, "conic_solver", "clarabel"), "conic_iterations": st.conic_iterations,
+             "solves_by_kind": _solves_by_kind(rows),
              "objective": f, "max_dyn_violation": defect, "m_final": float(parts["X"][-1, 0]),
              "t_final": float(parts["s"]), "backend": backend, "algorithm": o["algorithm"],
              "penalty_increases": st.increases, "lambda_final": o["lam"] * o["lam_increase"] ** st.increases}

@@ -203,15 +203,17 @@ INFEASIBLE = ("infeasible", "infeasible_inaccurate", "PrimalInfeasible", "Almost
 
 
 class SubResult:
-    """One convex solve: z (None on failure), ||nu||_1, status, ok, Clarabel's own solve time, the wall
-    time spent inside Clarabel (data update + solve), and the whole solve call (CVXPY included)."""
-    __slots__ = ("z", "nu_l1", "status", "ok", "clarabel_s", "inside_s", "call_s", "duals", "x")
+    """One convex solve: z (None on failure), ||nu||_1, status, ok, the conic solver's own solve time, the
+    wall time spent inside it (data update + solve), the whole solve call (CVXPY included), and its
+    interior-point iterations (None where the back-end does not say)."""
+    __slots__ = ("z", "nu_l1", "status", "ok", "clarabel_s", "inside_s", "call_s", "duals", "x", "iterations")
 
     def __init__(self, z, nu_l1, status, ok, clarabel_s, inside_s, call_s):
         self.z, self.nu_l1, self.status, self.ok = z, nu_l1, status, ok
         self.clarabel_s, self.inside_s, self.call_s = clarabel_s, inside_s, call_s
         self.duals = None  # Clarabel's dual vector (direct back-end), for the second-order model
         self.x = None      # Clarabel's primal vector (direct back-end)
+        self.iterations = None
 
     @property
     def infeasible(self) -> bool:
