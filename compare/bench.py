@@ -6,6 +6,11 @@ and caches its solver objects: `cold_s`), and the timed repeats are interleaved 
 hits every family alike and their ratio is measured fairly. Every figure is read from the Solution's
 shared statistics (`ocp.solver.STAT_KEYS`): wall_s (the solve alone), eval_s (function and derivative
 evaluation; SCvx: linearization and assembly), other_s (the rest: Ipopt's linear algebra, Clarabel).
+
+`--conic` runs every SCvx-family solver (the pipeline's SCvx stage included) once per conic back-end
+(scvx/backends), as rows `scvx[qoco]`; their rows add the SCP's phases (conic solver inside, linearization,
+polish, the rest), the conic solves by why, the interior-point iterations and the per-subproblem time
+(median over one solve's subproblems, the conic solver's solve call alone).
 """
 from __future__ import annotations
 
@@ -19,37 +24,77 @@ from ocp import straight_line_guess
 from ocp import methods as M
 from ocp.transcription import Transcription
 
+from scvx.options import CONIC_SOLVERS
+
 from . import solvers
 
 COMMAND = "bench"
 HELP = "repeated warm solves of one or more solvers, side by side (median, min, max)"
 
 
+def _scvx_options(opts: dict) -> dict | None:
+    """The SCvx options inside a solver's options (the pipeline keeps them under "scvx"), None if none."""
+    if "conic_solver" in opts:
+        return opts
+    inner = opts.get("scvx")
+    return inner if isinstance(inner, dict) and "conic_solver" in inner else None
+
+
+def entries(solver_names, conics=None, options=None) -> list:
+    """(row label, solver, options) for every solver, an SCvx-family one once per conic back-end."""
+    options = options or {}
+    out = []
+    for name in solver_names:
+        solver = solvers.get(name)
+        opts = options.get(name) or solver.load_options()
+        inner = _scvx_options(opts)
+        if inner is None or not conics:
+            out.append((name, solver, opts))
+            continue
+        for c in conics:
+            o = dict(opts)
+            if "conic_solver" in opts:
+                o = solver.load_options(**{**{k: v for k, v in options.get(name, {}).items()}, "conic_solver": c})
+            else:
+                o = solver.load_options(**{"scvx.conic_solver": c})
+            out.append((f"{name}[{c}]", solver, o))
+    return out
+
+
+def _phases(sol) -> dict | None:
+    """The SCP's phases of one solve, seconds: conic solver, linearization, polish, the rest."""
+    st = sol.stats
+    if "time_in_clarabel_s" not in st:
+        stage = (st.get("stages") or {}).get("scvx")
+        return None if stage is None else {"scvx_stage_s": stage.get("wall_s")}
+    conic, lin, pol = st["time_in_clarabel_s"], st["eval_s"], st.get("polish_s", 0.0)
+    return {"conic_s": conic, "linearize_s": lin, "polish_s": pol, "rest_s": st["wall_s"] - conic - lin - pol}
+
+
 def bench(problem, solver_names, methods, repeats: int = 5, objective: str = "min-fuel", s_guess: float = 5.0,
-          lateral_thrust: float = 0.1, options: dict | None = None) -> list:
-    """One row per (method, solver): median/min/max wall seconds over `repeats`, iterations, shares."""
+          lateral_thrust: float = 0.1, options: dict | None = None, conics=None) -> list:
+    """One row per (method, solver[, conic back-end]): median/min/max wall seconds over `repeats`,
+    iterations, shares, and for the SCP its phases and conic solves."""
     if int(repeats) < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
-    options = options or {}
     rows = []
+    runs = entries(solver_names, conics, options)
     for mid in methods:
         t0 = time.perf_counter()
         tr = Transcription(problem, mid, objective=objective)
         build_s = time.perf_counter() - t0
         guess = straight_line_guess(problem, s_guess, lateral_thrust=lateral_thrust)
         per = {}
-        for name in solver_names:
-            solver = solvers.get(name)
-            opts = options.get(name) or solver.load_options()
+        for name, solver, opts in runs:
             t0 = time.perf_counter()
             first = solver.solve(tr, guess, opts)
             per[name] = {"solver": solver, "opts": opts, "cold_s": time.perf_counter() - t0,
                          "first": first, "sols": []}
         for _ in range(int(repeats)):
-            for name in solver_names:
+            for name, _s, _o in runs:
                 p = per[name]
                 p["sols"].append(p["solver"].solve(tr, guess, p["opts"]))
-        for name in solver_names:
+        for name, _s, _o in runs:
             p = per[name]
             sols = p["sols"]
             walls = [s.stats["wall_s"] for s in sols]
@@ -63,8 +108,25 @@ def bench(problem, solver_names, methods, repeats: int = 5, objective: str = "mi
                 "other_share": statistics.median(s.stats["other_s"] / s.stats["wall_s"] for s in sols),
                 "status": last.status, "success": last.success, "m_final": last.m_final, "t_final": last.t_final,
                 "max_violation": last.stats.get("max_violation"),
+                **_scp_columns(sols),
             })
     return rows
+
+
+def _scp_columns(sols) -> dict:
+    """The SCP's own columns (medians over the repeats); empty for the NLP families."""
+    phases = [_phases(s) for s in sols]
+    if not phases or phases[0] is None:
+        return {}
+    st = sols[-1].stats
+    out = {"phases_s": {k: statistics.median(ph[k] for ph in phases) for k in phases[0]}}
+    if "conic_solver" in st:
+        out.update(conic_solver=st["conic_solver"], solves=st["solves"], solves_by_kind=st["solves_by_kind"],
+                   conic_iterations=st["conic_iterations"], subproblem_s=st["subproblem_s"])
+    else:
+        scvx = (st.get("stages") or {}).get("scvx") or {}
+        out.update(conic_solver=scvx.get("conic_solver"))
+    return out
 
 
 def markdown(rows: list) -> str:
@@ -77,6 +139,20 @@ def markdown(rows: list) -> str:
         out.append(f"| {r['method']} | {r['solver']} | {r['cold_s']:.2f} | {r['median_s']:.3f} | {r['min_s']:.3f} "
                    f"| {r['max_s']:.3f} | {r['iterations']} | {r['eval_share']:.0%} | {r['other_share']:.0%} "
                    f"| {r['status']} ({r['m_final']:.6f}) | {ratio:.2f}x |")
+    scp = [r for r in rows if "solves" in r]
+    if scp:
+        out += ["", "SCP rows: phases (medians over the repeats, ms), conic solves by why, interior-point iterations, "
+                "per-subproblem time (one solve's subproblems: median [min, max] ms)", "",
+                "| method | solver | conic back-end | conic ms | linearize ms | polish ms | rest ms | solves (step / "
+                "correction / Anderson / its correction) | IPM iterations | per subproblem ms |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in scp:
+            ph, k, sp = r["phases_s"], r["solves_by_kind"], r["subproblem_s"]
+            kinds = " / ".join(str(k.get(n, 0)) for n in ("step", "correction", "anderson", "anderson-correction"))
+            per = f"{1e3 * sp['median']:.2f} [{1e3 * sp['min']:.2f}, {1e3 * sp['max']:.2f}]" if sp.get("n") else "-"
+            out.append(f"| {r['method']} | {r['solver']} | {r['conic_solver']} | {1e3 * ph['conic_s']:.1f} "
+                       f"| {1e3 * ph['linearize_s']:.1f} | {1e3 * ph['polish_s']:.1f} | {1e3 * ph['rest_s']:.1f} "
+                       f"| {r['solves']} ({kinds}) | {r['conic_iterations']} | {per} |")
     return "\n".join(out)
 
 
@@ -110,13 +186,16 @@ def add_arguments(p, csv) -> None:
     p.add_argument("--s-guess", type=_number(1e-3, 1e3), default=5.0, help="t_f of the straight-line guess")
     p.add_argument("--lateral-thrust", type=_number(-1e3, 1e3), default=0.1,
                    help="body-z thrust of the guess; 0 keeps both families in the plane (a saddle)")
+    p.add_argument("--conic", type=csv("conic back-end", CONIC_SOLVERS), default=None,
+                   help="run each SCvx-family solver once per conic back-end (e.g. clarabel,qoco,qoco-custom)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of a table")
 
 
 def run(args, problem) -> int:
     if args.repeats < 1:
         raise ValueError("--repeats must be at least 1")
-    rows = bench(problem, args.solver, args.methods, args.repeats, args.objective, args.s_guess, args.lateral_thrust)
+    rows = bench(problem, args.solver, args.methods, args.repeats, args.objective, args.s_guess, args.lateral_thrust,
+                 conics=args.conic)
     head = (f"bench: {', '.join(args.solver)}, {args.objective}, {args.repeats} warm repeats (interleaved) from the "
             f"straight-line guess (s = {args.s_guess:g}, lateral thrust {args.lateral_thrust:g}); {machine()}")
     if args.json:

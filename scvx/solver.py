@@ -146,6 +146,7 @@ class IterationState:
     in_clarabel: float = 0.0
     solves: int = 0               # convex subproblems solved (corrections and Anderson trials included)
     conic_iterations: int = 0     # interior-point iterations over all of them
+    conic_times: list = field(default_factory=list)  # each solve's time inside the conic solver's solve call
     status: str = "max_iterations"
     iteration: int = 0
     sigma: float = 0.0            # quadratic penalty weight in the merit (second-order model)
@@ -541,6 +542,7 @@ def _solve_subproblem(sub, vals, o, st, rec, kind="step", count_on=None):
     except cp.error.SolverError as exc:
         rec.solver_status = f"SolverError: {exc}"
         return None
+    st.conic_times.append(r.clarabel_s)
     if r.iterations is not None:
         tally.conic_iterations = (tally.conic_iterations or 0) + int(r.iterations)
         st.conic_iterations += int(r.iterations)
@@ -993,6 +995,14 @@ def _polish_progress(L, st, r, o, rec):
     rec.polish = r.status + ", moved"
 
 
+def _spread(times) -> dict:
+    """Median, min and max of one solve's per-subproblem times (the conic solver's solve call alone)."""
+    t = [x for x in times if np.isfinite(x)]
+    if not t:
+        return {"n": 0}
+    return {"n": len(t), "median": float(np.median(t)), "min": float(min(t)), "max": float(max(t))}
+
+
 def _solves_by_kind(rows) -> dict:
     out = {}
     for r in rows:
@@ -1012,7 +1022,7 @@ def _solution(t, L, st, wall, build_s, history, o, guess_desc, sub):
              "eval_s": eval_s, "other_s": wall - eval_s, "max_violation": t.max_violation(st.z),
              "time_in_clarabel_s": st.in_clarabel, "time_outside_clarabel_s": wall - st.in_clarabel,
              "conic_solver": getattr(sub, "conic_solver", "clarabel"), "conic_iterations": st.conic_iterations,
-             "solves_by_kind": _solves_by_kind(rows),
+             "solves_by_kind": _solves_by_kind(rows), "subproblem_s": _spread(st.conic_times),
              "objective": f, "max_dyn_violation": defect, "m_final": float(parts["X"][-1, 0]),
              "t_final": float(parts["s"]), "backend": backend, "algorithm": o["algorithm"],
              "penalty_increases": st.increases, "lambda_final": o["lam"] * o["lam_increase"] ** st.increases}
