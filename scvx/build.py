@@ -15,6 +15,7 @@ import cvxpy as cp
 from ocp.problem import straight_line_guess
 
 from .conic import ClarabelSubproblem
+from .condense import CondensedSubproblem
 from .options import conic_settings
 from .subproblem import CvxpySubproblem, Layout, all_finite, reference_values
 
@@ -24,7 +25,7 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 def _structure_key(o: dict) -> tuple:
     scales = tuple(o[k] for k in ("scale_m", "scale_r", "scale_v", "scale_q", "scale_omega", "scale_thrust", "scale_s"))
-    return (o["backend"], o["conic_solver"], o["compiled"], o["tr_norm"], scales, o["algorithm"] != "scvx",
+    return (o["backend"], o["conic_solver"], o["compiled"], o["condense"], o["tr_norm"], scales, o["algorithm"] != "scvx",
             o["algorithm"] == "second-order" and o["hessian_repair"] == "global-clip", o["algorithm"] == "augmented")
 
 
@@ -39,7 +40,10 @@ def subproblem_for(transcription, options: dict):
     if key not in cache:
         t0 = time.perf_counter()
         layout = Layout(transcription, options)
-        sub = BACKENDS[options["backend"]](layout, *(() if options["backend"] == "cvxpy" else (options["conic_solver"],)))
+        if layout.condensed:
+            sub = CondensedSubproblem(layout, options["conic_solver"])
+        else:
+            sub = BACKENDS[options["backend"]](layout, *(() if options["backend"] == "cvxpy" else (options["conic_solver"],)))
         vals = setup_values(layout, options)
         if all_finite(vals):
             sub.set(vals)

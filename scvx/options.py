@@ -48,6 +48,7 @@ KEYS = {
     "backend": "subproblem.backend",
     "conic_solver": "subproblem.solver",
     "compiled": "subproblem.compiled_functions",
+    "condense": "subproblem.condense_stages",
     "lam": "penalty.lambda",
     "lam_increase": "penalty.increase",
     "lam_max_increases": "penalty.max_increases",
@@ -106,6 +107,7 @@ VARIANT_ONLY = {
 ADDED_OPTIONS = {
     "conic_solver": ("conic_solver", "clarabel"),
     "compiled": ("compiled", False),
+    "condense": ("condense", False),
     "qoco": ("conic_solver", "clarabel"),
     "qoco_custom": ("conic_solver", "clarabel"),
     "acceleration": ("acceleration", "none"),
@@ -336,6 +338,10 @@ def validate(data: dict) -> dict:
         raise ConfigError(f"config key 'subproblem.solver' must be 'clarabel' for subproblem.backend = "
                           f"{o['backend']!r} (CVXPY hands its problem to Clarabel)")
     o["compiled"] = flag(data, "subproblem.compiled_functions")
+    o["condense"] = flag(data, "subproblem.condense_stages")
+    if o["condense"] and (o["algorithm"] == "augmented" or o["backend"] != "direct"):
+        raise ConfigError("config key 'subproblem.condense_stages' must be false for algorithm.variant = "
+                          "'augmented' or subproblem.backend = 'cvxpy' (both write the lifted columns)")
     o["vc_tol"] = number(data, "penalty.vc_tol", **pos)
     o["worse_streak"] = number(data, "penalty.worse_streak", 1, 1000, integer=True)
     o["lam"] = number(data, "penalty.lambda", 0.0, lo_open=True)

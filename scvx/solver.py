@@ -586,7 +586,7 @@ def _evaluate_candidate(L, st, r, vals, o, rec) -> Candidate:
     actual = st.J - J_c
     noise = o["noise"] * (1.0 + abs(st.J))
     rho = actual / predicted if predicted > noise else (1.0 if actual >= -noise else -np.inf)
-    d = dz[L.free] / L.scale_free
+    d = (dz[L.free] / L.scale_free)[L.tr_free]
     rec.objective_candidate, rec.virtual_control, rec.nu_l1 = L.objective(zc), vc, r.nu_l1
     rec.step = float(np.max(np.abs(d))) if o["tr_norm"] == "inf" else float(np.linalg.norm(d))
     rec.predicted, rec.actual, rec.rho, rec.defect_inf_candidate = predicted, actual, rho, _inf_norm(g_c)
