@@ -19,13 +19,12 @@ from .condense import CondensedSubproblem
 from .options import conic_settings
 from .subproblem import CvxpySubproblem, Layout, all_finite, reference_values
 
-BACKENDS = {"direct": ClarabelSubproblem, "cvxpy": CvxpySubproblem}
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def _structure_key(o: dict) -> tuple:
     scales = tuple(o[k] for k in ("scale_m", "scale_r", "scale_v", "scale_q", "scale_omega", "scale_thrust", "scale_s"))
-    return (o["backend"], o["conic_solver"], o["compiled"], o["condense"], o["tr_norm"], scales, o["algorithm"] != "scvx",
+    return (o["backend"], o["conic_solver"], o["compiled"], o["condense"], o["dense_blocks"], o["tr_norm"], scales, o["algorithm"] != "scvx",
             o["algorithm"] == "second-order" and o["hessian_repair"] == "global-clip", o["algorithm"] == "augmented")
 
 
@@ -40,10 +39,11 @@ def subproblem_for(transcription, options: dict):
     if key not in cache:
         t0 = time.perf_counter()
         layout = Layout(transcription, options)
-        if layout.condensed:
-            sub = CondensedSubproblem(layout, options["conic_solver"])
+        if options["backend"] == "cvxpy":
+            sub = CvxpySubproblem(layout)
         else:
-            sub = BACKENDS[options["backend"]](layout, *(() if options["backend"] == "cvxpy" else (options["conic_solver"],)))
+            kind = CondensedSubproblem if layout.condensed else ClarabelSubproblem
+            sub = kind(layout, options["conic_solver"], options["dense_blocks"])
         vals = setup_values(layout, options)
         if all_finite(vals):
             sub.set(vals)

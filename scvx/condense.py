@@ -134,10 +134,10 @@ class CondensedSubproblem:
 
     backend = "direct"
 
-    def __init__(self, layout, conic_solver: str = "clarabel"):
+    def __init__(self, layout, conic_solver: str = "clarabel", dense_blocks: bool = False):
         self.L = layout
         self.R = ReducedLayout(layout)
-        self.inner = ClarabelSubproblem(self.R, conic_solver)
+        self.inner = ClarabelSubproblem(self.R, conic_solver, dense_blocks)
         self.conic_solver = conic_solver
         self.build_s = self.inner.build_s
         self.cone_sites = []

@@ -165,10 +165,14 @@ class ClarabelSubproblem:
 
     backend = "direct"
 
-    def __init__(self, layout: Layout, conic_solver: str = "clarabel"):
+    def __init__(self, layout: Layout, conic_solver: str = "clarabel", dense_blocks: bool = False):
         t0 = time.perf_counter()
         self.L = layout
         self.conic_solver = conic_solver  # the back-end that solves it (scvx/backends)
+        # every entry of every interval block as structure (explicit zeros where the scheme has none), so
+        # that every one-step scheme on a grid writes the same pattern and shares one generated solver
+        self._structure = [np.arange((b.rows.stop - b.rows.start) * b.cols.size) if dense_blocks
+                           else layout.lin.block_structure(k) for k, b in enumerate(layout.lin.blocks)]
         nf, nd = layout.n_free, layout.n_dyn
         self.n_var = nf + 2 * nd  # + cone auxiliaries, appended by the path rows
         self._next_id = 0
@@ -200,7 +204,7 @@ class ClarabelSubproblem:
         jr, jc = [], []
         for k, blk in enumerate(L.lin.blocks):
             r0 = blk.rows.start
-            for flat in L.lin.block_structure(k):
+            for flat in self._structure[k]:
                 i, j = divmod(int(flat), blk.cols.size)
                 jr.append(r0 + i)
                 jc.append(blk.cols_free[j])
@@ -400,7 +404,7 @@ class ClarabelSubproblem:
     def set(self, v: dict) -> None:
         L, nf, nd = self.L, self.L.n_free, self.L.n_dyn
         data = self.A.data
-        jac = np.concatenate([J.ravel()[L.lin.block_structure(k)] for k, J in enumerate(v["J"])])
+        jac = np.concatenate([J.ravel()[self._structure[k]] for k, J in enumerate(v["J"])])
         data[self._pos[self._jac_ids]] = jac
         b = self.b
         b[:nd] = -np.concatenate(v["c"])

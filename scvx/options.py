@@ -49,6 +49,7 @@ KEYS = {
     "conic_solver": "subproblem.solver",
     "compiled": "subproblem.compiled_functions",
     "condense": "subproblem.condense_stages",
+    "dense_blocks": "subproblem.dense_blocks",
     "lam": "penalty.lambda",
     "lam_increase": "penalty.increase",
     "lam_max_increases": "penalty.max_increases",
@@ -108,6 +109,7 @@ ADDED_OPTIONS = {
     "conic_solver": ("conic_solver", "clarabel"),
     "compiled": ("compiled", False),
     "condense": ("condense", False),
+    "dense_blocks": ("dense_blocks", False),
     "qoco": ("conic_solver", "clarabel"),
     "qoco_custom": ("conic_solver", "clarabel"),
     "acceleration": ("acceleration", "none"),
@@ -339,6 +341,7 @@ def validate(data: dict) -> dict:
                           f"{o['backend']!r} (CVXPY hands its problem to Clarabel)")
     o["compiled"] = flag(data, "subproblem.compiled_functions")
     o["condense"] = flag(data, "subproblem.condense_stages")
+    o["dense_blocks"] = flag(data, "subproblem.dense_blocks")
     if o["condense"] and (o["algorithm"] == "augmented" or o["backend"] != "direct"):
         raise ConfigError("config key 'subproblem.condense_stages' must be false for algorithm.variant = "
                           "'augmented' or subproblem.backend = 'cvxpy' (both write the lifted columns)")

@@ -80,3 +80,19 @@ def test_an_explicit_scheme_is_not_condensed(problem5):
     t = Transcription(problem5, "rk4")
     L, sub, _ = subproblem_for(t, load_options(condense=True))
     assert not L.condensed and not isinstance(sub, CondensedSubproblem)
+
+
+def test_dense_blocks_give_every_one_step_scheme_one_pattern(problem5):
+    """With dense interval blocks, explicit and condensed lifted schemes write the same conic pattern (one
+    generated solver serves them all) and solve to the same answer as with their own structure."""
+    o = load_options(condense=True, dense_blocks=True)
+    pats = set()
+    for m in ("rk4", "gl2", "trbdf2", "trapezoidal"):
+        _, sub, _ = subproblem_for(Transcription(problem5, m), o)
+        inner = getattr(sub, "inner", sub)
+        pats.add((inner.A.indptr.tobytes(), inner.A.indices.tobytes(), inner.P.indptr.tobytes(),
+                  inner.P.indices.tobytes(), tuple(inner.cone_list)))
+    assert len(pats) == 1
+    t = Transcription(problem5, "rk4")
+    own, dense = (scvx.solve_from(t, options=load_options(dense_blocks=d)) for d in (False, True))
+    assert own.status == dense.status == "converged" and dense.m_final == pytest.approx(own.m_final, abs=1e-9)
