@@ -17,9 +17,16 @@ def versions() -> dict:
     import cvxpy
     import scipy
 
-    return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-            "casadi": casadi.__version__, "cvxpy": cvxpy.__version__, "clarabel": clarabel.__version__,
-            "machine": f"{platform.machine()} {platform.system()}", "processor": platform.processor()}
+    from importlib import metadata
+
+    out = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+           "casadi": casadi.__version__, "cvxpy": cvxpy.__version__, "clarabel": clarabel.__version__}
+    for name in ("qoco", "qocogen"):  # the other conic back-ends (scvx/backends), where installed
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return {**out, "machine": f"{platform.machine()} {platform.system()}", "processor": platform.processor()}
 
 
 @dataclass

@@ -236,6 +236,9 @@ class CondensedSubproblem:
         self.set(setup)
         self.inner._set_up(settings)
 
+    def build_info(self):
+        return self.inner.build_info()
+
     def thrust_rows(self):
         """As the inner subproblem's, with the rows placed in the lifted dual vector."""
         shift = self.L.n_dyn - self.R.n_dyn

@@ -493,6 +493,11 @@ class ClarabelSubproblem:
         self._solver = solver
         self._settings_key = tuple(sorted(settings.items()))
 
+    def build_info(self) -> dict | None:
+        """What the back-end says of its build (a generated solver's folder and times), None if nothing."""
+        info = getattr(self._solver, "build_info", None)
+        return info() if callable(info) else None
+
     def solve(self, settings: dict) -> SubResult:
         t0 = time.perf_counter()
         key = tuple(sorted(settings.items()))

@@ -1023,6 +1023,8 @@ def _solution(t, L, st, wall, build_s, history, o, guess_desc, sub):
              "time_in_clarabel_s": st.in_clarabel, "time_outside_clarabel_s": wall - st.in_clarabel,
              "conic_solver": getattr(sub, "conic_solver", "clarabel"), "conic_iterations": st.conic_iterations,
              "solves_by_kind": _solves_by_kind(rows), "subproblem_s": _spread(st.conic_times),
+             "conic_build": sub.build_info() if hasattr(sub, "build_info") else None,
+             "condensed": bool(getattr(L, "condensed", False)),
              "objective": f, "max_dyn_violation": defect, "m_final": float(parts["X"][-1, 0]),
              "t_final": float(parts["s"]), "backend": backend, "algorithm": o["algorithm"],
              "penalty_increases": st.increases, "lambda_final": o["lam"] * o["lam_increase"] ** st.increases}
