@@ -1063,10 +1063,14 @@ class ScvxSolver:
 # (the default) and never what a named variant computes (or its stored results' fingerprints).
 FIRST_ORDER = {"algorithm": "scvx", "acceleration": "none", "curvature_scaling": "none", "polish": "none",
                "max_iter": 1500}
+# How the subproblem is written and solved, as every named variant was measured: the lifted form on
+# Clarabel with CasADi's virtual machine. Pinned with each recipe, so a faster default subproblem changes
+# the "scvx" entry alone; FIRST_ORDER itself stays the algorithm's overrides (tests add them to any options).
+SUBPROBLEM_AS_MEASURED = {"conic_solver": "clarabel", "condense": False, "dense_blocks": False, "compiled": False}
 
 
 def _pinned(**recipe) -> dict:
-    return {**FIRST_ORDER, **recipe}
+    return {**FIRST_ORDER, **SUBPROBLEM_AS_MEASURED, **recipe}
 
 
 SCVX = ScvxSolver()  # configs/scvx.toml as it stands: the default SCP (README, "Default")
