@@ -16,7 +16,9 @@ import qoco.qoco_ext
 
 from .base import ConicBackend, ConicResult, RowSplit, check_cones
 
-OK_STATUS = ("QOCO_SOLVED",)
+# "solved inaccurately" (QOCO's step stalled where its reduced tolerances hold) is an answer, as Clarabel's
+# AlmostSolved is in the Clarabel back-end and as the generated solver's is (qoco_custom.py).
+OK_STATUS = ("QOCO_SOLVED", "QOCO_SOLVED_INACCURATE")
 
 
 def settings_fields() -> dict:
