@@ -27,6 +27,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ocp.compiled import Buffered, compiled_all
+
 
 # Eigenvalues above -ROUNDOFF * max|eigenvalue| are round-off of a PSD block (a rank-deficient J^T J has
 # them), not negative curvature.
@@ -48,7 +50,7 @@ def psd_clip(B: np.ndarray) -> np.ndarray:
 class LagrangianHessian:
     """Per-block exact Hessians of y_k . g_k and of the objective, as CasADi functions of (z, y)."""
 
-    def __init__(self, transcription, blocks, free: np.ndarray):
+    def __init__(self, transcription, blocks, free: np.ndarray, compiled: bool = False):
         t = transcription
         z = t.z
         g = t.g[: t.n_dyn]
@@ -73,13 +75,38 @@ class LagrangianHessian:
             self.objective_fun = ca.Function("hess_f", [z], [ca.hessian(t.f, zc)[0]])
         else:
             self.objective_fun = None
+        if compiled:  # the same functions as generated C (ocp.compiled), built once per expression
+            funs = compiled_all([self.block_fun] + ([self.objective_fun] if self.objective_fun is not None else []))
+            self.block_fun, self.objective_fun = funs[0], (funs[1] if len(funs) > 1 else None)
+        self._block_call = Buffered(self.block_fun)
+        self._block_pattern = [_dense_pattern(self.block_fun.sparsity_out(i)) for i in range(self.block_fun.n_out())]
+        self._objective_call = self._objective_pattern = None
+        if self.objective_fun is not None:
+            self._objective_call = Buffered(self.objective_fun)
+            self._objective_pattern = _dense_pattern(self.objective_fun.sparsity_out(0))
 
     def blocks_at(self, z: np.ndarray, y: np.ndarray) -> list[np.ndarray]:
         """Dense exact block Hessians H_k (rows and columns: the block's columns, in order)."""
-        return [np.asarray(m.full()) for m in self.block_fun(z, y)]
+        return [_dense(nz, pat) for nz, pat in zip(self._block_call(z, y), self._block_pattern)]
 
     def objective_at(self, z: np.ndarray) -> np.ndarray | None:
-        return None if self.objective_fun is None else np.asarray(self.objective_fun(z).full())
+        if self._objective_call is None:
+            return None
+        return _dense(self._objective_call(z)[0], self._objective_pattern)
+
+
+def _dense_pattern(sp) -> tuple:
+    """(shape, rows, columns) of a CasADi sparsity's nonzeros, in its nonzero order."""
+    rows, cols = (np.asarray(v, np.int64) for v in sp.get_triplet())
+    return (sp.size1(), sp.size2()), rows, cols
+
+
+def _dense(nz: np.ndarray, pattern) -> np.ndarray:
+    """The dense matrix of the nonzeros nz laid out by `_dense_pattern`."""
+    shape, rows, cols = pattern
+    M = np.zeros(shape)
+    M[rows, cols] = nz
+    return M
 
 
 def thrust_min_curvature(u: np.ndarray, mu: float, alpha: float) -> np.ndarray:

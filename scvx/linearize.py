@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ocp.compiled import Buffered, compiled_all
+
 
 @dataclass
 class Block:
@@ -30,10 +32,15 @@ class Block:
 class DynamicsLinearization:
     """Evaluates g_dyn and its per-block dense Jacobians at a reference point."""
 
-    def __init__(self, transcription, free: np.ndarray):
+    def __init__(self, transcription, free: np.ndarray, compiled: bool = False):
         t = transcription
         self.g_fun = t.function("g_dyn")
         self.jac_fun = t.function("jac_g_dyn")
+        if compiled:  # the same functions as generated C (ocp.compiled), built once per expression
+            self.g_fun, self.jac_fun = compiled_all([self.g_fun, self.jac_fun])
+        self._g_call, self._jac_call = Buffered(self.g_fun), Buffered(self.jac_fun)
+        g_sp = self.g_fun.sparsity_out(0)
+        self._g_rows = None if g_sp.is_dense() else np.asarray(g_sp.row(), np.int64)  # a structural-zero row
         sp = self.jac_fun.sparsity_out(0)
         rows, cols = (np.asarray(v, dtype=np.int64) for v in sp.get_triplet())  # in CasADi nonzero order
         is_free = np.zeros(t.n_z, dtype=bool)
@@ -70,11 +77,16 @@ class DynamicsLinearization:
         return self._structure[k]
 
     def residual(self, z: np.ndarray) -> np.ndarray:
-        return np.asarray(self.g_fun(z)).ravel()
+        g = self._g_call(z)[0]
+        if self._g_rows is not None:
+            full = np.zeros(self.n_dyn)
+            full[self._g_rows] = g
+            return full
+        return g
 
     def jacobian_blocks(self, z: np.ndarray) -> list[np.ndarray]:
         """Dense J_k (rows x free columns) for every block; views into one freshly filled buffer."""
-        nz = np.asarray(self.jac_fun(z).nonzeros(), dtype=float)
+        nz = self._jac_call(z)[0]
         buf = np.zeros(self._buffer_size)
         buf[self._dest] = nz[self._keep]
         return [buf[o:o + r * c].reshape(r, c) for o, r, c in self._block_offsets]

@@ -51,6 +51,8 @@ import scipy.sparse as sps
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
+from ocp.compiled import Buffered, compiled_all
+
 # the Finsler weights tried for the second-order test (scaled variables, unit-norm rows)
 FINSLER_RHO = (1e2, 1e4, 1e6, 1e8)
 # dual regularization of the KKT matrix: keeps it nonsingular where active rows are dependent
@@ -108,26 +110,6 @@ def _pattern(M):
 def _nonzeros(M):
     """M's structural nonzeros as a dense column (a CasADi output read straight into numpy)."""
     return ca.vertcat(*M.nonzeros()) if M.nnz() else ca.SX(0, 1)
-
-
-class _Buffered:
-    """A CasADi Function called through its buffer: numpy arrays in and out, no DM built. On gl3 the
-    constraint Jacobian costs 0.46 ms this way, 4.7 ms as a DM turned into a scipy matrix (one-off timing)."""
-
-    def __init__(self, fn):
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        self.buf, self.call = fn.buffer()
-        for i, a in enumerate(self.args):
-            self.buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self.buf.set_res(i, memoryview(r))
-
-    def __call__(self, *args):
-        for a, v in zip(self.args, args):
-            a[:] = v
-        self.call()
-        return [r.copy() for r in self.res]
 
 
 def _kkt_order(K) -> np.ndarray:
@@ -240,17 +222,20 @@ class KKTPattern:
 class NewtonPolish:
     """The NLP's KKT functions of one transcription, built once (`polisher_for` caches them)."""
 
-    def __init__(self, transcription):
+    def __init__(self, transcription, compiled: bool = False):
         t = self.t = transcription
         z = t.z
         y = ca.SX.sym("y", t.g.shape[0])
         jac, hess = ca.jacobian(t.g, z), ca.hessian(t.f + ca.dot(y, t.g), z)[0]
         self.jrow, self.jcol = _pattern(jac)
         self.hrow, self.hcol = _pattern(hess)
-        self._parts = _Buffered(ca.Function("polish_parts", [z], [t.g, _nonzeros(jac), ca.gradient(t.f, z), t.f]))
-        self._hess = _Buffered(ca.Function("polish_hess", [z, y], [_nonzeros(hess)]))
-        self._g = _Buffered(ca.Function("polish_g", [z], [t.g]))
-        self._f = _Buffered(ca.Function("polish_f", [z], [t.f]))
+        funs = [ca.Function("polish_parts", [z], [t.g, _nonzeros(jac), ca.gradient(t.f, z), t.f]),
+                ca.Function("polish_hess", [z, y], [_nonzeros(hess)]),
+                ca.Function("polish_g", [z], [t.g]), ca.Function("polish_f", [z], [t.f])]
+        if compiled:  # the same functions as generated C (ocp.compiled), built once per expression
+            funs = compiled_all(funs)
+        self.compiled = compiled
+        self._parts, self._hess, self._g, self._f = (Buffered(fn) for fn in funs)
         self.n_dyn, self.n_g, self.n_z = t.n_dyn, t.g.shape[0], t.z.shape[0]
         self._pattern = None  # (key, KKTPattern) of the last active set
 
@@ -576,10 +561,13 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 def polisher_for(transcription, options: dict | None = None) -> NewtonPolish:
     """The transcription's NewtonPolish, built on first use (its Hessian is generated once; `build_s` says
-    how long that took, so every solve on the transcription reports the same build time)."""
-    if transcription not in _CACHE:
+    how long that took, so every solve on the transcription reports the same build time). With
+    options["compiled"] its functions run as generated C (`ocp.compiled`), a polisher of its own."""
+    variant = bool(options and options.get("compiled"))
+    per = _CACHE.setdefault(transcription, {})
+    if variant not in per:
         t0 = time.perf_counter()
-        pol = NewtonPolish(transcription)
+        pol = NewtonPolish(transcription, compiled=variant)
         pol.build_s = time.perf_counter() - t0
-        _CACHE[transcription] = pol
-    return _CACHE[transcription]
+        per[variant] = pol
+    return per[variant]

@@ -90,7 +90,7 @@ class Layout:
         self.zconst = np.where(is_fixed, t.lbz, 0.0)
         self.lbf, self.ubf = t.lbz[self.free], t.ubz[self.free]
         self.scale_free = self.scale[self.free]
-        self.lin = DynamicsLinearization(t, self.free)
+        self.lin = DynamicsLinearization(t, self.free, options["compiled"])
         self.control_sites = sorted(k for con, k in t.path_sites if con.name == "thrust_min")
         # A linear objective (min-fuel, max-fuel, feasibility) is its gradient at 0; any other is evaluated.
         self.linear_objective = ca.hessian(t.f, t.z)[0].nnz() == 0
@@ -107,7 +107,7 @@ class Layout:
         self.curvature_sets = [b.cols_free for b in self.lin.blocks]
         if self.dense_curvature:
             self.curvature_sets = [np.arange(self.free.size)] + [np.zeros(0, np.int64)] * (len(self.lin.blocks) - 1)
-        self.hessian = LagrangianHessian(t, self.lin.blocks, self.free) if self.curvature else None
+        self.hessian = LagrangianHessian(t, self.lin.blocks, self.free, options["compiled"]) if self.curvature else None
         # where u_k sits among the columns of interval block k (for T_min's curvature)
         self.thrust_columns = {}
         for k in self.control_sites:
