@@ -30,15 +30,17 @@ from .provenance import is_failed, write_text
 
 COMMAND = "scp"
 HELP = ("the SCP variants (scvx, ptr, second-order, augmented; -aa accelerated, -polish with the Newton polish, "
-        "-cs with the adaptive curvature scale) "
+        "-cs with the adaptive curvature scale; default: configs/scvx.toml as it stands) "
         "side by side: converged starts, iterations, time, same point as Ipopt")
 VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa", "scvx-polish",
-            "second-order-aa-polish", "second-order-aa-polish-cs")
+            "second-order-aa-polish", "second-order-aa-polish-cs", "default")
 # A variant of the table is an [algorithm] variant, or a registered solver that pins further options
 # ("-aa": Anderson acceleration, scvx/anderson.py; "-polish": the Newton polish, scvx/polish.py; "-cs": the
 # adaptive curvature scale, curvature_scaling in configs/scvx.toml): the registry holds what each pins.
+# "default" is the solver `scvx`: configs/scvx.toml as it stands, its subproblem included (docs/scp.md).
 REGISTERED = {"scvx-aa": "scvx-aa", "second-order-aa": "scvx-so-aa", "scvx-polish": "scvx-polish",
-              "second-order-aa-polish": "scvx-so-aa-polish", "second-order-aa-polish-cs": "scvx-so-aa-polish-cs"}
+              "second-order-aa-polish": "scvx-so-aa-polish", "second-order-aa-polish-cs": "scvx-so-aa-polish-cs",
+              "default": "scvx"}
 
 
 def variant_options(variant: str, max_iter: int) -> dict:
@@ -85,6 +87,8 @@ def solve_case(problem, variant, method, objective, max_iter) -> dict:
         sol = S.solve(tr, g, o)
         runs.append({"guess": label, "status": sol.status, "success": sol.success,
                      "iterations": sol.stats["iterations"], "solves": sol.stats["solves"], "wall_s": sol.stats["wall_s"],
+                     **({"solves_by_kind": sol.stats["solves_by_kind"], "conic_solver": sol.stats["conic_solver"]}
+                        if "solves_by_kind" in sol.stats else {}),
                      **({"polished": sol.stats["polished"], "polish_s": sol.stats["polish_s"]} if "polished" in sol.stats else {}),
                      "objective": sol.objective, "s": float(sol.s), "X": sol.X.tolist(), "U": sol.U.tolist()})
     ok = [r for r in runs if r["success"]]

@@ -342,9 +342,6 @@ def validate(data: dict) -> dict:
     o["compiled"] = flag(data, "subproblem.compiled_functions")
     o["condense"] = flag(data, "subproblem.condense_stages")
     o["dense_blocks"] = flag(data, "subproblem.dense_blocks")
-    if o["condense"] and (o["algorithm"] == "augmented" or o["backend"] != "direct"):
-        raise ConfigError("config key 'subproblem.condense_stages' must be false for algorithm.variant = "
-                          "'augmented' or subproblem.backend = 'cvxpy' (both write the lifted columns)")
     o["vc_tol"] = number(data, "penalty.vc_tol", **pos)
     o["worse_streak"] = number(data, "penalty.worse_streak", 1, 1000, integer=True)
     o["lam"] = number(data, "penalty.lambda", 0.0, lo_open=True)

@@ -126,7 +126,9 @@ class Layout:
         self.row_is_stage = np.concatenate([np.arange(sl.stop - sl.start) < n_stage_rows for sl in t.dyn_slices])
         self.n_free, self.n_dyn = self.free.size, t.n_dyn
         # the lifted stages condensed out of the subproblem (scvx/condense.py) where the scheme has them
-        self.condensed = bool(options.get("condense")) and t.n_z > t.ix_Y
+        # (the augmented model and the CVXPY form write the lifted columns: they keep the lifted form)
+        self.condensed = (bool(options.get("condense")) and t.n_z > t.ix_Y and options["algorithm"] != "augmented"
+                          and options["backend"] == "direct")
         # the free positions the trust region bounds (a condensed subproblem's stages follow the nodes)
         self.tr_free = np.nonzero(self.free < t.ix_Y)[0] if self.condensed else np.arange(self.free.size)
 

@@ -14,8 +14,9 @@ from scvx.anderson import AndersonMemory
 
 
 def _fo(**overrides) -> dict:
-    """SCvx options on the first-order recipe (scvx.FIRST_ORDER), the base these tests were measured on."""
-    return scvx.load_options(**{**scvx.FIRST_ORDER, **overrides})
+    """SCvx options on the first-order recipe (scvx.FIRST_ORDER) and the lifted Clarabel subproblem, the base
+    these tests were measured on."""
+    return scvx.load_options(**{**scvx.FIRST_ORDER, **scvx.SUBPROBLEM_AS_MEASURED, **overrides})
 
 
 def _linear_map(n, seed=0):

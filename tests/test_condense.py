@@ -32,12 +32,12 @@ def test_the_condensed_subproblem_has_an_explicit_schemes_size(lifted, problem5)
     assert isinstance(sub, CondensedSubproblem)
     assert sub.inner.n_var == explicit.n_var and sub.inner.n_rows == explicit.n_rows
     assert sub.R.n_free == explicit.L.n_free and sub.R.n_dyn == explicit.L.n_dyn
-    _, lifted_sub, _ = subproblem_for(lifted, load_options())
+    _, lifted_sub, _ = subproblem_for(lifted, load_options(condense=False))
     assert lifted_sub.n_var > sub.inner.n_var  # the stages were variables of the lifted form
 
 
 def test_condensed_and_lifted_solves_reach_the_same_point(lifted):
-    ref = scvx.solve_from(lifted, options=load_options())
+    ref = scvx.solve_from(lifted, options=load_options(condense=False))
     got = scvx.solve_from(lifted, options=load_options(condense=True))
     assert ref.status == got.status == "converged" and got.stats["polished"] == ref.stats["polished"]
     assert got.m_final == pytest.approx(ref.m_final, abs=1e-7)
@@ -71,9 +71,10 @@ def test_a_step_meets_the_linearized_stage_equations_and_its_duals_the_stage_sta
         assert np.max(np.abs(grad_y)) < 1e-6
 
 
-def test_condensing_refuses_what_it_cannot_take():
-    with pytest.raises(ConfigError, match="condense_stages"):
-        load_options(condense=True, algorithm="augmented", acceleration="none", curvature_scaling="none")
+def test_the_variants_that_write_the_lifted_columns_keep_the_lifted_form(lifted):
+    o = load_options(condense=True, algorithm="augmented", acceleration="none", curvature_scaling="none")
+    L, sub, _ = subproblem_for(lifted, o)
+    assert not L.condensed and not isinstance(sub, CondensedSubproblem)
 
 
 def test_an_explicit_scheme_is_not_condensed(problem5):

@@ -17,8 +17,9 @@ from scvx.solver import IterationRecord, _convexified_hessian, _start, _update_c
 
 
 def _fo(**overrides) -> dict:
-    """SCvx options on the first-order recipe (scvx.FIRST_ORDER), the base these tests were measured on."""
-    return scvx.load_options(**{**scvx.FIRST_ORDER, **overrides})
+    """SCvx options on the first-order recipe (scvx.FIRST_ORDER) and the lifted Clarabel subproblem, the base
+    these tests were measured on."""
+    return scvx.load_options(**{**scvx.FIRST_ORDER, **scvx.SUBPROBLEM_AS_MEASURED, **overrides})
 
 
 @dataclasses.dataclass

@@ -19,7 +19,7 @@ from scvx.polish import KKTPattern, NewtonPolish, polisher_for
 
 def _fo(**overrides) -> dict:
     """First-order SCvx (the counts below were measured on it), with overrides."""
-    return scvx.load_options(**{**scvx.FIRST_ORDER, **overrides})
+    return scvx.load_options(**{**scvx.FIRST_ORDER, **scvx.SUBPROBLEM_AS_MEASURED, **overrides})
 
 
 def _rk4(nodes, objective):
