@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 import scvx
-from ocp.config import ConfigError
 from ocp.problem import load_problem, straight_line_guess
 from ocp.transcription import Transcription
 from scvx.build import subproblem_for
