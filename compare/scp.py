@@ -30,10 +30,10 @@ from .provenance import is_failed, write_text
 
 COMMAND = "scp"
 HELP = ("the SCP variants (scvx, ptr, second-order, augmented; -aa accelerated, -polish with the Newton polish, "
-        "-cs with the adaptive curvature scale; default: configs/scvx.toml as it stands) "
+        "-cs with the adaptive curvature scale; default: configs/scvx.toml as it stands, default-aa: with Anderson) "
         "side by side: converged starts, iterations, time, same point as Ipopt")
 VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa", "scvx-polish",
-            "second-order-aa-polish", "second-order-aa-polish-cs", "default")
+            "second-order-aa-polish", "second-order-aa-polish-cs", "default", "default-aa")
 # A variant of the table is an [algorithm] variant, or a registered solver that pins further options
 # ("-aa": Anderson acceleration, scvx/anderson.py; "-polish": the Newton polish, scvx/polish.py; "-cs": the
 # adaptive curvature scale, curvature_scaling in configs/scvx.toml): the registry holds what each pins.
@@ -43,8 +43,14 @@ REGISTERED = {"scvx-aa": "scvx-aa", "second-order-aa": "scvx-so-aa", "scvx-polis
               "default": "scvx"}
 
 
+# Rows that are the default with one option changed: the trade that option makes, on the same subproblem.
+DEFAULT_WITH = {"default-aa": {"acceleration": "anderson"}}
+
+
 def variant_options(variant: str, max_iter: int) -> dict:
     """The SCvx options of a table variant at an iteration cap."""
+    if variant in DEFAULT_WITH:
+        return solvers.get("scvx").load_options(max_iter=max_iter, **DEFAULT_WITH[variant])
     if variant in REGISTERED:
         return solvers.get(REGISTERED[variant]).load_options(max_iter=max_iter)
     return solvers.get("scvx-fo").load_options(algorithm=variant, max_iter=max_iter)
@@ -242,8 +248,9 @@ def markdown(records: list, max_iter: int, kkt_tol: float) -> str:
                    f"| {_polished_cell(r)} | {r['median_iterations']:g} | {r['median_wall_s']:.2f} | {best} | {ipo} | {dist} | {same} "
                    f"| {kdist} | {kin} |")
     out += ["", "Totals per variant (all cases present; 'at own KKT point': of the cases with a converged answer):", "",
-            f"| variant | converged starts | cases same as Ipopt | at own KKT point (≤ {kkt_tol:g}) | summed wall s |",
-            "|---|---|---|---|---|"]
+            f"| variant | converged starts | cases same as Ipopt | at own KKT point (≤ {kkt_tol:g}) | summed wall s "
+            "| conic solves |",
+            "|---|---|---|---|---|---|"]
     for v in VARIANTS:
         rs = [r for r in records if r["variant"] == v]
         if not rs:
@@ -254,7 +261,9 @@ def markdown(records: list, max_iter: int, kkt_tol: float) -> str:
         wall = sum(x["wall_s"] for r in rs for x in r["runs"])
         answered = sum(1 for r in rs if r["best_objective"] is not None)
         at_kkt = sum(1 for r in rs if r.get("kkt_within"))
-        out.append(f"| {v} | {conv}/{total} | {same}/{len(rs)} | {at_kkt}/{answered} | {wall:.0f} |")
+        counted = [x["solves"] for r in rs for x in r["runs"] if "solves" in x]
+        solves = f"{sum(counted):,}" if len(counted) == sum(len(r["runs"]) for r in rs) else "-"  # older records: not counted
+        out.append(f"| {v} | {conv}/{total} | {same}/{len(rs)} | {at_kkt}/{answered} | {wall:.0f} | {solves} |")
     return "\n".join(out)
 
 

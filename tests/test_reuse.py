@@ -66,7 +66,7 @@ def test_committed_divert_and_variants_cases_are_reused():
                 n += 1
     assert n == 252
     files = sorted((ROOT / "results" / "scvx" / "variants" / "cases").glob("*.json"))
-    assert len(files) == 72  # 8 cases of each of the nine variants
+    assert len(files) == 88  # 8 cases of each of the eleven variants
     for f in files:
         v, rest = f.stem.split("_", 1)
         m, o = rest.rsplit("_", 1)
