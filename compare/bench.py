@@ -118,6 +118,13 @@ def bench(problem, solver_names, methods, repeats: int = 5, objective: str = "mi
     return rows
 
 
+def _build(info):
+    """A generated solver's build facts without the machine's cache path (its folder name is its key)."""
+    if not info:
+        return None
+    return {**info, "folder": Path(str(info.get("folder", ""))).name}
+
+
 def _scp_columns(sols) -> dict:
     """The SCP's own columns (medians over the repeats); empty for the NLP families."""
     phases = [_phases(s) for s in sols]
@@ -128,7 +135,7 @@ def _scp_columns(sols) -> dict:
     if "conic_solver" in st:
         out.update(conic_solver=st["conic_solver"], solves=st["solves"], solves_by_kind=st["solves_by_kind"],
                    conic_iterations=st["conic_iterations"], subproblem_s=st["subproblem_s"],
-                   conic_build=st.get("conic_build"), condensed=st.get("condensed"))
+                   conic_build=_build(st.get("conic_build")), condensed=st.get("condensed"))
     else:
         scvx = (st.get("stages") or {}).get("scvx") or {}
         out.update(conic_solver=scvx.get("conic_solver"))
@@ -185,9 +192,9 @@ def _save(args, head, rows) -> None:
           f"Load average at the start and the end of the run: {args.start_load} / {_load()}.", "", markdown(rows)]
     if builds:
         md += ["", "Generated solvers (qoco-custom), built once per sparsity pattern and cached:", "",
-               "| pattern folder | first scheme | reused here | generate s | compile s |", "|---|---|---|---|---|"]
+               "| pattern folder | first scheme | built in this run | generate s | compile s |", "|---|---|---|---|---|"]
         for b in builds.values():
-            md.append(f"| {Path(str(b.get('folder', ''))).name} | {b['method']} | {b.get('reused')} "
+            md.append(f"| {b.get('folder', '')} | {b['method']} | {b.get('built_in_process')} "
                       f"| {b.get('generate_s', float('nan')):.1f} | {b.get('compile_s', float('nan')):.1f} |")
     text = "\n".join(md) + "\n"
     write_text(args.save.with_suffix(".md"), text)
