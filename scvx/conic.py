@@ -28,6 +28,7 @@ from ocp.build_cache import BuildError
 from ocp.problem import NU, NX
 from ocp.constraints import Placement
 
+from . import backends
 from .subproblem import Layout, SubResult, SubproblemError
 
 
@@ -485,8 +486,6 @@ class ClarabelSubproblem:
 
     def _set_up(self, settings: dict) -> None:
         """A new back-end on the current data (Clarabel equilibrates them), remembered with its settings."""
-        from . import backends
-
         self._solver = None
         solver = backends.make(self.conic_solver)
         solver.setup(self.P, self.q, self.A, self.b, self.cone_list, settings)
