@@ -56,13 +56,9 @@ def entries(solver_names, conics=None, options=None) -> list:
         if inner is None or not conics:
             out.append((name, solver, opts))
             continue
+        key = "conic_solver" if "conic_solver" in opts else "scvx.conic_solver"  # the pipeline nests SCvx's
         for c in conics:
-            o = dict(opts)
-            if "conic_solver" in opts:
-                o = solver.load_options(**{**{k: v for k, v in options.get(name, {}).items()}, "conic_solver": c})
-            else:
-                o = solver.load_options(**{"scvx.conic_solver": c})
-            out.append((f"{name}[{c}]", solver, o))
+            out.append((f"{name}[{c}]", solver, solver.load_options(**{key: c})))
     return out
 
 

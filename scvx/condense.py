@@ -231,10 +231,10 @@ class CondensedSubproblem:
         return self._expand(res) if res.ok else res
 
     def fresh(self, setup: dict, settings: dict) -> None:
-        self.inner.P.data[:] = 0.0
-        self.inner.q[:self.R.n_free] = self.R.grad_free
+        """As `ClarabelSubproblem.fresh`, with the lifted set-up values condensed first."""
+        self.inner.reset_model()
         self.set(setup)
-        self.inner._set_up(settings)
+        self.inner.set_up(settings)
 
     def build_info(self):
         return self.inner.build_info()

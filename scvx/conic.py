@@ -479,12 +479,16 @@ class ClarabelSubproblem:
         perturbed: 'subproblem_failed' where it converges in 8 and 16 iterations): equilibrated on a
         P carrying sigma A^T A, later updates are badly scaled. Called at the start of every SCP solve,
         whatever the back-end, so that every back-end starts each solve from the same state."""
-        self.P.data[:] = 0.0  # the linear model, as at build: nothing left over from an earlier solve
-        self.q[:self.L.n_free] = self.L.grad_free
+        self.reset_model()
         self.set(setup)
-        self._set_up(settings)
+        self.set_up(settings)
 
-    def _set_up(self, settings: dict) -> None:
+    def reset_model(self) -> None:
+        """The linear model, as at build: nothing left over from an earlier solve."""
+        self.P.data[:] = 0.0
+        self.q[:self.L.n_free] = self.L.grad_free
+
+    def set_up(self, settings: dict) -> None:
         """A new back-end on the current data (Clarabel equilibrates them), remembered with its settings."""
         self._solver = None
         solver = backends.make(self.conic_solver)
@@ -503,7 +507,7 @@ class ClarabelSubproblem:
         t_in = t0
         try:
             if self._solver is None or key != self._settings_key:
-                self._set_up(settings)
+                self.set_up(settings)
             else:
                 t_in = time.perf_counter()
                 self._solver.update(self.P.data if self.L.curvature else None, self.q, self.A.data, self.b)

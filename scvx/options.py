@@ -146,12 +146,20 @@ TR_NORMS = ("inf", "2")
 ALGORITHMS = ("scvx", "ptr", "second-order", "augmented")
 BACKENDS = ("direct", "cvxpy")
 CONIC_SOLVERS = ("clarabel", "qoco", "qoco-custom")
-# The generated solver's settings (QOCOGEN's Settings struct) with their ranges; generate_ruiz shapes the
+# The generated solver's settings are named once, in their C order, by scvx/backends/qoco_custom.py
+# (verbose excepted: the SCP keeps its back-ends quiet); here only their ranges. generate_ruiz shapes the
 # code itself (Ruiz equilibration compiled in or not), so it is part of the build's key.
-QOCO_CUSTOM_SETTINGS = {"max_iters": (1, 10000, True), "bisect_iters": (0, 100, True), "ruiz_iters": (0, 100, True),
-                        "iter_ref_iters": (0, 100, True), "kkt_static_reg": (0.0, 1.0, False),
-                        "kkt_dynamic_reg": (0.0, 1.0, False), "abstol": (0.0, 1.0, False), "reltol": (0.0, 1.0, False),
-                        "abstol_inacc": (0.0, 1.0, False), "reltol_inacc": (0.0, 1.0, False)}
+_CUSTOM_INT_RANGE = {"max_iters": (1, 10000)}
+
+
+def _custom_settings() -> dict:
+    from .backends.qoco_custom import FLOAT_SETTINGS, INT_SETTINGS
+
+    out = {k: (*_CUSTOM_INT_RANGE.get(k, (0, 100)), True) for k in INT_SETTINGS if k != "verbose"}
+    out.update({k: (0.0, 1.0, False) for k in FLOAT_SETTINGS})
+    return out
+
+
 AUGMENT_MODELS = ("finsler", "clip", "shift")
 ACCELERATIONS = ("none", "anderson")
 POLISHES = ("none", "newton")
@@ -248,17 +256,17 @@ def _qoco_settings(data: dict) -> dict:
 
 
 def _qoco_custom_settings(data: dict) -> dict:
-    """[qoco_custom]: the generated solver's settings (QOCO_CUSTOM_SETTINGS) and generate_ruiz (true/false)."""
-    out = {}
+    """[qoco_custom]: the generated solver's settings (`_custom_settings`) and generate_ruiz (true/false)."""
+    out, allowed = {}, _custom_settings()
     for key, val in _table(data, "qoco_custom").items():
         if key == "generate_ruiz":
             if not isinstance(val, bool):
                 raise ConfigError(f"config key 'qoco_custom.generate_ruiz' must be true or false, got {val!r}")
             out[key] = val
             continue
-        if key not in QOCO_CUSTOM_SETTINGS:
-            raise _unknown_setting("qoco_custom", key, [*QOCO_CUSTOM_SETTINGS, "generate_ruiz"])
-        lo, hi, integer = QOCO_CUSTOM_SETTINGS[key]
+        if key not in allowed:
+            raise _unknown_setting("qoco_custom", key, [*allowed, "generate_ruiz"])
+        lo, hi, integer = allowed[key]
         out[key] = number(data, f"qoco_custom.{key}", lo, hi, integer=integer)
     return out
 

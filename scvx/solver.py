@@ -145,8 +145,9 @@ class IterationState:
     lin_s: float = 0.0            # linearization time not yet attributed to an iteration
     in_clarabel: float = 0.0
     solves: int = 0               # convex subproblems solved (corrections and Anderson trials included)
-    conic_iterations: int = 0     # interior-point iterations over all of them
-    conic_times: list = field(default_factory=list)  # each solve's time inside the conic solver's solve call
+    # each solve's time inside the conic solver's solve call; an Anderson trial's state (a shallow copy)
+    # appends to the same list
+    conic_times: list = field(default_factory=list)
     status: str = "max_iterations"
     iteration: int = 0
     sigma: float = 0.0            # quadratic penalty weight in the merit (second-order model)
@@ -545,7 +546,6 @@ def _solve_subproblem(sub, vals, o, st, rec, kind="step", count_on=None):
     st.conic_times.append(r.clarabel_s)
     if r.iterations is not None:
         tally.conic_iterations = (tally.conic_iterations or 0) + int(r.iterations)
-        st.conic_iterations += int(r.iterations)
     st.in_clarabel += r.inside_s if np.isfinite(r.inside_s) else 0.0
     rec.clarabel_ms, rec.solve_call_ms, rec.solver_status = 1e3 * r.clarabel_s, 1e3 * r.call_s, r.status
     return r
@@ -838,7 +838,6 @@ def _step_from(L, sub, st, za, o, rec):
         if o["algorithm"] in CURVATURE_SCP and c_a.rho < o["rho2"]:
             c_a = _second_order_correction(L, sub, trial, vals, c_a, o, rec_t, "anderson-correction", rec)
     st.in_clarabel, st.solves, st.lin_s = trial.in_clarabel, trial.solves, trial.lin_s
-    st.conic_iterations = trial.conic_iterations
     return trial, c_a
 
 
@@ -1021,7 +1020,8 @@ def _solution(t, L, st, wall, build_s, history, o, guess_desc, sub):
     stats = {"status": st.status, "iterations": st.iteration, "solves": st.solves, "wall_s": wall, "build_s": build_s,
              "eval_s": eval_s, "other_s": wall - eval_s, "max_violation": t.max_violation(st.z),
              "time_in_clarabel_s": st.in_clarabel, "time_outside_clarabel_s": wall - st.in_clarabel,
-             "conic_solver": getattr(sub, "conic_solver", "clarabel"), "conic_iterations": st.conic_iterations,
+             "conic_solver": getattr(sub, "conic_solver", "clarabel"),
+             "conic_iterations": sum(r["conic_iterations"] or 0 for r in rows),
              "solves_by_kind": _solves_by_kind(rows), "subproblem_s": _spread(st.conic_times),
              "conic_build": sub.build_info() if hasattr(sub, "build_info") else None,
              "condensed": bool(getattr(L, "condensed", False)),
