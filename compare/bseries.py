@@ -19,7 +19,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ocp.properties import _num, bseries_error_coefficients, rk_order, tree_order
+from ocp.properties import bseries_error_coefficients, numeric, rk_order, tree_order
 
 
 class ElementaryDifferentials:
@@ -64,7 +64,7 @@ class ElementaryDifferentials:
 def principal_error_coefficients(method, order: int | None = None) -> list:
     """[(tree, (Phi(t) - 1/gamma(t)) / sigma(t) as a float)] for the trees of order p+1 (or `order`)."""
     q = (rk_order(method) + 1) if order is None else order
-    return [(t, _num(e) / sigma) for t, sigma, _gamma, e in bseries_error_coefficients(method, q)]
+    return [(t, numeric(e) / sigma) for t, sigma, _gamma, e in bseries_error_coefficients(method, q)]
 
 
 def principal_error(method, g: ca.Function, x, h: float, diffs: ElementaryDifferentials | None = None,

@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ocp.map_replay import (MapReplay, ReplayError, _check_controls, _check_dilation, _check_state,  # noqa: F401
-                            _check_tol, through_map)
+from ocp.map_replay import (MapReplay, ReplayError, check_controls, check_dilation, check_state,  # noqa: F401
+                            check_tol, through_map)
 from ocp.model import quaternion_norm_drift, vector_field_np
 from ocp.problem import IR, NX, Problem
 
@@ -52,12 +52,12 @@ def open_loop(problem: Problem, U, s, x0=None, rtol: float = 1e-10, atol: float 
               dense_points: int = 20) -> Replay:
     """Integrate the continuous dynamics under the zero-order-hold controls U, node to node."""
     K = problem.intervals
-    U = _check_controls(U, K)
-    s = _check_dilation(s)
-    rtol, atol = _check_tol("rtol", rtol), _check_tol("atol", atol)
+    U = check_controls(U, K)
+    s = check_dilation(s)
+    rtol, atol = check_tol("rtol", rtol), check_tol("atol", atol)
     if isinstance(dense_points, bool) or not isinstance(dense_points, (int, np.integer)) or dense_points < 2:
         raise ValueError(f"dense_points must be an integer in [2, inf), got {dense_points!r}")
-    x = _check_state(x0, problem)
+    x = check_state(x0, problem)
     t0 = time.perf_counter()
     taus = np.linspace(0.0, 1.0, K + 1)
     nodes, tau_s, X_s, nfev = [x.copy()], [np.array([0.0])], [x[None, :].copy()], 0
@@ -101,9 +101,9 @@ def node_defects(problem: Problem, X, U, s, rtol: float = 1e-10, atol: float = 1
     X = np.asarray(X, float)
     if X.shape != (problem.nodes, NX) or not np.all(np.isfinite(X)):
         raise ValueError(f"X must be a finite array of shape ({problem.nodes}, {NX}), got {X.shape}")
-    U = _check_controls(U, K)
-    s = _check_dilation(s)
-    rtol, atol = _check_tol("rtol", rtol), _check_tol("atol", atol)
+    U = check_controls(U, K)
+    s = check_dilation(s)
+    rtol, atol = check_tol("rtol", rtol), check_tol("atol", atol)
     taus = np.linspace(0.0, 1.0, K + 1)
     Phi, nfev = np.empty((K, NX)), 0
     for k in range(K):

@@ -31,7 +31,7 @@ class ReplayError(RuntimeError):
 
 
 # --- input checks -----------------------------------------------------------------------------------
-def _check_controls(U, K: int) -> np.ndarray:
+def check_controls(U, K: int) -> np.ndarray:
     U = np.asarray(U, float)
     if U.shape != (K, NU):
         raise ValueError(f"U must have shape ({K}, {NU}) (N-1 intervals x 3 thrust components), got {U.shape}")
@@ -40,7 +40,7 @@ def _check_controls(U, K: int) -> np.ndarray:
     return U
 
 
-def _check_dilation(s) -> float:
+def check_dilation(s) -> float:
     try:
         s = float(s)
     except (TypeError, ValueError):
@@ -50,7 +50,7 @@ def _check_dilation(s) -> float:
     return s
 
 
-def _check_tol(name: str, v, hi: float = _TOL_MAX) -> float:
+def check_tol(name: str, v, hi: float = _TOL_MAX) -> float:
     try:
         v = float(v)
     except (TypeError, ValueError):
@@ -60,7 +60,7 @@ def _check_tol(name: str, v, hi: float = _TOL_MAX) -> float:
     return v
 
 
-def _check_state(x0, problem: Problem) -> np.ndarray:
+def check_state(x0, problem: Problem) -> np.ndarray:
     x0 = np.array(problem.x_init if x0 is None else x0, dtype=float)
     if x0.shape != (NX,):
         raise ValueError(f"x0 must have shape ({NX},), got {x0.shape}")
@@ -129,12 +129,12 @@ def through_map(transcription, U, s, x0=None, tol: float = NEWTON_TOL, max_newto
     """
     tr = transcription
     p = tr.problem
-    U = _check_controls(U, tr.K)
-    s = _check_dilation(s)
-    tol = _check_tol("tol", tol)
+    U = check_controls(U, tr.K)
+    s = check_dilation(s)
+    tol = check_tol("tol", tol)
     if isinstance(max_newton, bool) or not isinstance(max_newton, (int, np.integer)) or max_newton < 1:
         raise ValueError(f"max_newton must be an integer in [1, inf), got {max_newton!r}")
-    x0 = _check_state(x0, p)
+    x0 = check_state(x0, p)
     t0 = time.perf_counter()
     cache = interval_functions(tr)
     X = np.full((tr.N, NX), np.nan)

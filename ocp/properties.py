@@ -142,7 +142,8 @@ def _is_zero(expr, tol=ORDER_TOL) -> bool:
     return sympy.simplify(e) == 0
 
 
-def _num(expr) -> float:
+def numeric(expr) -> float:
+    """A coefficient (a sympy expression or a plain number) as a float: the real part, to 30 digits."""
     return float(expr) if not isinstance(expr, sympy.Basic) else float(sympy.re(expr.evalf(30)))
 
 
@@ -195,7 +196,7 @@ def _symplecticity_matrix(method: RungeKutta):
 
 def symplecticity_residual(method: RungeKutta) -> float:
     M = _symplecticity_matrix(method)
-    return max(abs(_num(m)) for m in M) if _is_sympy(M) else float(np.max(np.abs(M)))
+    return max(abs(numeric(m)) for m in M) if _is_sympy(M) else float(np.max(np.abs(M)))
 
 
 @lru_cache(maxsize=None)
@@ -248,7 +249,7 @@ def stability_function(method: RungeKutta):
 
 
 def _float_coeffs(p: sympy.Poly) -> np.ndarray:
-    return np.array([_num(cf) for cf in p.all_coeffs()])  # highest degree first, numpy order
+    return np.array([numeric(cf) for cf in p.all_coeffs()])  # highest degree first, numpy order
 
 
 def stability_at_infinity(method: RungeKutta):
@@ -275,11 +276,11 @@ def _nonnegative_on_reals(E: sympy.Poly) -> bool:
     scale = np.max(np.abs(c))
 
     def zero(cf):  # exact coefficients are tested exactly, float ones relative to the largest
-        return abs(_num(cf)) < 1e-12 * scale if cf.atoms(sympy.Float) else _is_zero(cf)
+        return abs(numeric(cf)) < 1e-12 * scale if cf.atoms(sympy.Float) else _is_zero(cf)
 
-    if all(zero(cf) or _num(cf) > 0 for cf in E.all_coeffs()):
+    if all(zero(cf) or numeric(cf) > 0 for cf in E.all_coeffs()):
         return True  # only even powers appear, so nonnegative coefficients are sufficient
-    if _num(E.LC()) < 0:
+    if numeric(E.LC()) < 0:
         return False
     # Otherwise: the minimum of a polynomial with positive leading coefficient sits at a real critical point.
     crit = [r.real for r in np.roots(np.polyder(c)) if abs(r.imag) < 1e-9 * max(1.0, abs(r))] + [0.0]
