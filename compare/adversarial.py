@@ -30,7 +30,7 @@ from nlp.solver import warm_options
 
 from . import executor, provenance, reuse, solvers, validate
 from .reference import load_reference, save_reference
-from .study import _write_json, case_path
+from .study import case_path
 from .study import run_case as study_case
 from .provenance import read_json, save_figure, write_text
 
@@ -369,7 +369,7 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
                    "traceback": rec.traceback, "start": JR_STUDY_START, "start_objective": ref["objective"]}
         rec["fingerprint"] = fps[m]
         path = case_path(out, "ipopt", m, name)
-        _write_json(path, rec)
+        provenance.write_json(path, rec)
         records[m] = rec
         bar.step(f"{m} {name}: {rec['status']}, eps_OL = {rec.get('eps_ol')}, eps_RefOL = {rec.get('eps_ref_ol')}"
                  + (f" ({rec['case_wall_s']:.1f} s)" if rec.get("case_wall_s") is not None else ""))
@@ -512,7 +512,7 @@ def maximizers(problem, cfg: dict, refs: dict, vcfg: dict, out: Path, force: boo
                    "status": rec.status, "success": False, "traceback": rec.traceback}
         rec["fingerprint"] = fps[p]
         path = maximizer_path(out, cfg, p)
-        _write_json(path, rec)
+        provenance.write_json(path, rec)
         cases[p] = rec
         starts = "; ".join(f"{k}: {v['status']}, J_r (NLP) = {v['J_r_nlp']:.6g} ({v['wall_s']:.1f} s)"
                            for k, v in (rec.get("starts") or {}).items())
@@ -567,7 +567,7 @@ def run(args, problem) -> int:
                                    "ref_ol", "optim", "ol_qnorm_drift_max", "solution_qnorm_drift_max", "wall_s")} for r in records]}
     summary["meta"] = {"config": cfg, "validation": vcfg, "versions": versions(), "problem": problem.to_dict()}
     d = out / "adversarial"
-    _write_json(d / "adversarial.json", summary)
+    provenance.write_json(d / "adversarial.json", summary)
     write_text(d / "adversarial.md", markdown(summary, cfg, study_md))
     if not args.no_figure:
         trajs = {}

@@ -24,7 +24,7 @@ from . import executor, provenance
 from . import mechanisms as mech
 from .projection import STARTS, compare_case, projected_path, projection_cases
 from .reference import load_reference, reference_arrays
-from .study import _write_json, case_path
+from .study import case_path
 from .validate import load_validation, same_point, state_distance
 from .provenance import write_text
 from .provenance import read_json
@@ -225,7 +225,7 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
     progress(f"  stiffness ({time.perf_counter() - t0:.1f} s)")
     for p, f in have.items():
         out[p]["config"], out[p]["format"] = cfg, PARTS_FORMAT
-        _write_json(f, _clean(out[p]))
+        provenance.write_json(f, _clean(out[p]))
     return out
 
 
@@ -485,7 +485,7 @@ def run(args, problem) -> int:
     a["claims"] = claims(a)
     a["meta"] = {"config": cfg, "problem": problem.to_dict(), "versions": versions(),
                  "command": "python -m compare analyze", "reference": "results/reference/max-fuel.json, min-fuel.json"}
-    _write_json(out / "analysis.json", _clean(a))
+    provenance.write_json(out / "analysis.json", _clean(a))
     written = [figs.qnorm_drift(a["qnorm_drift"], cfg["log_floor"], out / "qnorm_drift.png"),
                figs.lte(a["lte"], out / "lte.png"),
                figs.stiffness(a["stiffness"], cfg["paper_bound"], out / "stiffness.png"),

@@ -264,7 +264,7 @@ def case_fingerprint(problem, sample, method, objective, solver, options, start,
 
 
 def _parse(path: Path, method: str, objective: str, solver: str, index: int) -> dict:
-    rec = provenance._parse(path)
+    rec = provenance.read_record(path)
     missing = [k for k in ("index", "method", "objective", "solver", "status", "success", "eps_ol") if k not in rec]
     if missing:
         raise provenance.BadFile(f"missing keys {', '.join(missing)}")

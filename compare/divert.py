@@ -285,7 +285,7 @@ def limit_setup(problem, cfg: dict):
 
 def check_limit(path: Path) -> dict:
     """A stored limit.json, checked: an object with the bracket's keys as finite numbers (or a failure)."""
-    rec = provenance._parse(path)
+    rec = provenance.read_record(path)
     if is_failed(rec):
         return rec
     missing = [k for k in LIMIT_KEYS if k not in rec]

@@ -18,7 +18,7 @@ from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
 from . import executor, provenance, reuse, solvers, validate
 from .reference import reference_arrays
-from .study import _write_json, case_path
+from .study import case_path
 from .provenance import read_json
 
 STARTS = ("multistart", "best-known")
@@ -110,7 +110,7 @@ def projection_cases(problem, solver_names, methods, ref: dict, vcfg: dict, out:
             rec = {"method": m, "objective": "max-fuel", "solver": n, "project_quaternion": True, "start": start,
                    "status": rec.status, "success": False, "traceback": rec.traceback}
         rec["fingerprint"] = fps[task.key]
-        _write_json(projected_path(out, n, m, start), rec)
+        provenance.write_json(projected_path(out, n, m, start), rec)
         recs[n][m] = rec
         bar.step(f"projection {n} {m} ({start}): {rec['status']}, m_N = {rec.get('m_final', float('nan')):.6f}, "
                  f"optim = {rec.get('optim')}, eps_OL = {rec.get('eps_ol')}"

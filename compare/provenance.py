@@ -175,29 +175,29 @@ def changed(stored: dict | None, current: dict) -> list:
                   if stored["parts"].get(k) != current["parts"].get(k))
 
 
-def _same(a, b) -> bool:
+def same(a, b) -> bool:
     return json.loads(canonical(a)) == json.loads(canonical(b))
 
 
-def _same_recorded(stored, current) -> bool:
+def same_recorded(stored, current) -> bool:
     """Legacy files: equal on every key the stored record has. A key it lacks was added to the config after
     it was written, with the value the code used before (acceptance.max_violation = 1e-7 in ipopt.toml)."""
     stored, current = json.loads(canonical(stored)), json.loads(canonical(current))
     if isinstance(stored, dict) and isinstance(current, dict):
-        return all(k in current and _same_recorded(v, current[k]) for k, v in stored.items())
+        return all(k in current and same_recorded(v, current[k]) for k, v in stored.items())
     return stored == current
 
 
 def legacy_case_changes(rec: dict, problem, options, vcfg: dict) -> list:
     """For a case without a fingerprint: which of the things it records differ from the current ones."""
     out = []
-    if not _same(rec.get("problem"), problem.to_dict()):
+    if not same(rec.get("problem"), problem.to_dict()):
         out.append("problem")
     recorded = (rec.get("solution") or {}).get("options")
-    if recorded is None or not _same_recorded(recorded, options):
+    if recorded is None or not same_recorded(recorded, options):
         out.append("options")
     old = {k: v for k, v in (rec.get("validation_config") or {}).items() if k not in JUDGE_ONLY}
-    if not _same_recorded(old, {k: v for k, v in vcfg.items() if k not in JUDGE_ONLY}):
+    if not same_recorded(old, {k: v for k, v in vcfg.items() if k not in JUDGE_ONLY}):
         out.append("validation")
     return out
 
@@ -209,7 +209,7 @@ def legacy_reference_changes(rec: dict, problem, options) -> list:
 
     out = []
     sols = rec.get("solutions") or {}
-    if not sols or not all((s or {}).get("options") is not None and _same_recorded(s["options"], options)
+    if not sols or not all((s or {}).get("options") is not None and same_recorded(s["options"], options)
                            for s in sols.values()):
         out.append("options")
     X, U, s = np.asarray(rec["X"], float), np.asarray(rec["U"], float), float(rec["s"])
@@ -249,7 +249,8 @@ def _finite_array(value, name: str) -> None:
         raise BadFile(f"'{name}' holds non-finite numbers (NaN or inf)" if a.size else f"'{name}' is empty")
 
 
-def _parse(path: Path) -> dict:
+def read_record(path: Path) -> dict:
+    """A stored file as a JSON object; BadFile when it is not UTF-8, not JSON or not an object."""
     try:
         rec = json.loads(path.read_text())
     except UnicodeDecodeError:
@@ -259,6 +260,9 @@ def _parse(path: Path) -> dict:
     if not isinstance(rec, dict):
         raise BadFile("not a JSON object")
     return rec
+
+
+_parse = read_record  # the former name, still imported by scp.py
 
 
 # What the tables, the re-judging and the reuse rule read from a stored record, with the type each must have
@@ -325,7 +329,7 @@ def _nodes(rec: dict):
 
 
 def check_case(path: Path, method: str, objective: str, solver: str) -> dict:
-    rec = _parse(path)
+    rec = read_record(path)
     missing = [k for k in CASE_KEYS if k not in rec]
     if missing:
         raise BadFile(f"missing keys {', '.join(missing)}")
@@ -350,7 +354,7 @@ def check_case(path: Path, method: str, objective: str, solver: str) -> dict:
 
 
 def check_reference(path: Path, objective: str) -> dict:
-    rec = _parse(path)
+    rec = read_record(path)
     missing = [k for k in REFERENCE_KEYS if k not in rec]
     if missing:
         raise BadFile(f"missing keys {', '.join(missing)}")

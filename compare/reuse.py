@@ -52,9 +52,9 @@ def legacy_changes(legacy: dict) -> list:
         elif name in SUBSET_PARTS:
             if name == "options":
                 recorded = _without_removed(recorded)
-            if not provenance._same_recorded(recorded, current):
+            if not provenance.same_recorded(recorded, current):
                 out.append(name)
-        elif not provenance._same(recorded, current):
+        elif not provenance.same(recorded, current):
             out.append(name)
     return sorted(out)
 
@@ -62,14 +62,14 @@ def legacy_changes(legacy: dict) -> list:
 def stored(path: Path, fp: dict, legacy, progress=print, parse=None, legacy_diff=None) -> dict | None:
     """The record at `path` if it may be reused for the setup `fp` / `legacy` describe, else None (and why).
 
-    `parse(path)` reads and checks the file (default: provenance's parse; the study's also checks the scheme
+    `parse(path)` reads and checks the file (default: `provenance.read_record`; the study's also checks the scheme
     and objective the file claims); `legacy_diff(rec)` lists the changed parts of a record without a
     fingerprint (default: `legacy_changes(legacy(rec))`)."""
     path = Path(path)
     if not path.is_file():
         return None
     try:
-        rec = (parse or provenance._parse)(path)
+        rec = (parse or provenance.read_record)(path)
     except provenance.BadFile as exc:
         aside = provenance.set_aside(path)
         progress(f"bad stored file {path} ({exc}); set aside as {aside.name}, recomputing")

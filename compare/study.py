@@ -32,8 +32,7 @@ def case_path(out: Path, solver: str, method: str, objective: str) -> Path:
     return Path(out) / solver / "cases" / f"{method}_{objective}.json"
 
 
-def _write_json(path: Path, data) -> None:
-    provenance.write_json(path, data)
+_write_json = provenance.write_json  # the former name, still imported by scp.py
 
 
 def run_case(problem, solver: str, solve, method: str, objective: str, refs: dict, vcfg: dict) -> dict:
@@ -119,7 +118,7 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
             judged = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve
             if judged != rec:
                 rec = judged
-                _write_json(path, rec)
+                provenance.write_json(path, rec)
             records[(m, o)] = rec
             bar.step(f"{solver} {m} {o}: reused {path}")
         else:
@@ -134,7 +133,7 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
                    "traceback": rec.traceback}
         rec["fingerprint"] = fps[(m, o)]
         path = case_path(out, solver, m, o)
-        _write_json(path, rec)
+        provenance.write_json(path, rec)
         records[(m, o)] = rec
         bar.step(f"{solver} {m} {o}: {rec['status']}, m_N = {_num6(rec.get('m_final'))}"
                  f", optim={_mark(rec.get('optim'))} eps_OL={_num(rec.get('eps_ol'))}"
