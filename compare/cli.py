@@ -29,7 +29,7 @@ from ocp import methods as M
 from ocp.solution import versions
 
 from . import report
-from .reference import reference_config, save_reference
+from .reference import ensure_references, reference_config
 from .study import run_study, solver_function
 from .validate import load_study, load_validation
 
@@ -108,70 +108,6 @@ def cmd_methods(args, problem) -> int:
     return 0
 
 
-def _stored_reference(problem, out, obj, fp, opts, progress):
-    """The stored reference for `obj` if it is sound and was computed for this problem and these options."""
-    from .reference import reference_path
-
-    path = reference_path(out, obj)
-    if not path.is_file():
-        return None
-    try:
-        rec = provenance.check_reference(path, obj)
-    except provenance.BadFile as exc:
-        aside = provenance.set_aside(path)
-        progress(f"bad stored reference {path} ({exc}); set aside as {aside.name}, recomputing")
-        return None
-    stored = rec.get("fingerprint")
-    diff = (provenance.legacy_reference_changes(rec, problem, opts) if stored is None
-            else provenance.changed(stored, fp))
-    if diff:
-        progress(f"stored reference {path} is stale ({', '.join(diff)} changed); recomputing")
-        return None
-    return rec
-
-
-def _ensure_references(problem, solver_name, out, objectives, force=False, progress=print, options=None,
-                       workers: int | None = 0, scheduler: str | None = None) -> dict:
-    """The best-known minimizer of each objective: the stored one when sound and current, else solved by
-    each reference method (one sweep case a method and objective, on the executor) and stored."""
-    from .reference import assemble_reference, reference_solve
-
-    refs, fps, tasks = {}, {}, []
-    cfg = reference_config()
-    opts = options if options is not None else solvers.get(solver_name).load_options()
-    for obj in objectives:
-        fps[obj] = provenance.fingerprint(**provenance.reference_parts(problem, opts, cfg, obj))
-        rec = None if force else _stored_reference(problem, out, obj, fps[obj], opts, progress)
-        if rec is None:
-            progress(f"best-known {obj} minimizer: solving with {', '.join(cfg['methods'])} ...")
-            tasks += [executor.Task((obj, m), reference_solve, (problem, obj, m, solver_name, opts),
-                                    label=f"reference {obj} {m}") for m in cfg["methods"]]
-        else:
-            refs[obj] = rec
-    sols: dict = {}
-
-    def done(task, sol):
-        obj, m = task.key
-        if isinstance(sol, executor.Failure):
-            raise RuntimeError(f"reference {obj} {m} failed: {sol.message}")
-        progress(f"  reference {obj} {m}: {sol.status}, m_N = {sol.m_final:.7f}, t_f = {sol.t_final:.4f} "
-                 f"({sol.stats.get('multistart_wall_s', sol.stats.get('wall_s', 0.0)):.1f} s)")
-        sols.setdefault(obj, {})[m] = sol
-        if len(sols[obj]) == len(cfg["methods"]):  # both methods in: judge, store
-            rec = assemble_reference(obj, sols[obj], solver_name, cfg)
-            rec["fingerprint"] = fps[obj]
-            rec["problem"] = problem.to_dict()
-            path = save_reference(out, rec)
-            progress(f"  stored {path} (agreed: {rec['agreed']})")
-            refs[obj] = rec
-
-    executor.run(tasks, done, workers=workers, scheduler=scheduler)
-    for obj in objectives:
-        if not refs[obj]["agreed"]:
-            progress(f"WARNING: the {obj} reference methods disagree: {refs[obj]['agreement']}")
-    return {obj: refs[obj] for obj in objectives}
-
-
 def _say(ex: dict):
     """The log of a sweep command: print, or nothing under --quiet."""
     return (lambda *_: None) if ex["quiet"] else print
@@ -179,7 +115,7 @@ def _say(ex: dict):
 
 def cmd_reference(args, problem) -> int:
     ex = executor.from_args(args)
-    refs = _ensure_references(problem, args.solver, args.out, args.objectives, force=True,
+    refs = ensure_references(problem, args.solver, args.out, args.objectives, force=True,
                               progress=_say(ex), workers=ex["workers"], scheduler=ex["scheduler"])
     return 0 if all(r["agreed"] for r in refs.values()) else 1
 
@@ -228,7 +164,7 @@ def cmd_study(args, problem) -> int:
     say = _say(ex)
     say(f"cases run on: {executor.describe(ex['workers'], ex['scheduler'])}")
     # only the objectives this run solves need their best-known minimizer
-    refs = _ensure_references(problem, reference_config()["solver"], args.out, objectives,
+    refs = ensure_references(problem, reference_config()["solver"], args.out, objectives,
                               progress=say, workers=ex["workers"], scheduler=ex["scheduler"])
     all_records, all_rows = {}, {}
     for solver in names:

@@ -1,7 +1,7 @@
 """`python -m compare mesh`: Table I's marks against the number of nodes N.
 
 For each N of the node list: the best-known minimizers recomputed on the N-node problem
-(`cli._ensure_references`, folder `<out>/mesh/N<k>/`), then every scheme x objective case judged exactly as
+(`reference.ensure_references`, folder `<out>/mesh/N<k>/`), then every scheme x objective case judged exactly as
 Table I's (`study.run_study` with that problem and folder: reuse, fingerprints and resume as the study's),
 then each case re-solved warm from its own answer `repeats` times (one executor task a case, stored in
 `<out>/mesh/N<k>/<solver>/warm/`, fingerprinted and reused). Writes `<out>/mesh/mesh.md`, `mesh.json` and
@@ -23,8 +23,10 @@ from ocp.problem import NODES_RANGE
 from ocp.solution import versions
 from ocp.transcription import Transcription, check_grid
 
-from . import executor, provenance, reuse, solvers
+from . import executor, mesh_report, provenance, reuse, solvers
+from .reference import ensure_references, reference_config
 from .study import case_path, run_study
+from .validate import load_study, load_validation
 
 COMMAND = "mesh"
 HELP = "Table I's marks against the number of nodes N (references recomputed per N), warm-solve times"
@@ -59,8 +61,6 @@ def load_config(path: str = "mesh.toml") -> dict:
 
 
 def _config(d: dict) -> dict:
-    from .validate import load_study
-
     check_keys(d, KEYS, "mesh.toml")
     mesh = d.get("mesh", {})
     if "nodes" not in mesh:
@@ -148,9 +148,6 @@ def options_for(solver: str, cfg: dict) -> dict:
 
 def check(args, problem) -> set:
     """Everything the command reads, before any solve (cli.COMMAND_CONFIGS)."""
-    from .reference import reference_config
-    from .validate import load_validation
-
     cfg = settings(args)
     load_validation()
     ref = reference_config()
@@ -223,10 +220,6 @@ def node_problem(problem, n: int):
 
 
 def run(args, problem) -> int:
-    from .cli import _ensure_references
-    from .reference import reference_config
-    from .validate import load_validation
-
     t0 = time.perf_counter()
     cfg = settings(args)
     ex = executor.from_args(args)
@@ -247,8 +240,8 @@ def run(args, problem) -> int:
         methods = [m for m in cfg["methods"] if applicable(p, m) is None]
         skipped[n] = {m: applicable(p, m) for m in cfg["methods"] if m not in methods}
         tn = time.perf_counter()
-        refs = _ensure_references(p, ref_cfg["solver"], folder, cfg["objectives"], force=args.force, progress=say,
-                                  options=ref_opts, workers=ex["workers"], scheduler=ex["scheduler"])
+        refs = ensure_references(p, ref_cfg["solver"], folder, cfg["objectives"], force=args.force, progress=say,
+                                 options=ref_opts, workers=ex["workers"], scheduler=ex["scheduler"])
         refs_by_n[n] = refs
         recs = run_study(p, solver, methods, cfg["objectives"], folder, refs, vcfg, force=args.force,
                          options=opts, progress=say, workers=ex["workers"], scheduler=ex["scheduler"],
@@ -272,8 +265,6 @@ def run(args, problem) -> int:
     rows = build_rows(cfg, solver, records, timings, problem)
     data = {"meta": meta, "rows": rows}
     provenance.write_json(root / "mesh.json", data)
-    from . import mesh_report
-
     meta["wall_s"] = time.perf_counter() - t0
     md = mesh_report.markdown(data, table1_marks(Path(args.out), solver))
     provenance.write_text(root / "mesh.md", md)

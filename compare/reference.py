@@ -1,29 +1,25 @@
 """Best-known minimizers (paper Sec. IV): solved with two high-fidelity transcriptions from the same
-multi-start set, accepted only when both agree. Stored in `results/reference/<objective>.json`.
+multi-start set, accepted only when both agree. Stored in `results/reference/<objective>.json`;
+`ensure_references` is the one search every command uses (the stored one when sound and current, else
+solved on the executor).
 """
 from __future__ import annotations
 
-import json
-import time
 from pathlib import Path
 
 import numpy as np
 
-from ocp.config import ConfigError, config_path, load_toml, number
+from ocp import methods as M
+from ocp.config import ConfigError, choice, choice_list, config_path, load_toml, number
 from ocp.transcription import Transcription
 
+from . import executor, provenance, solvers
 from .validate import relative_gap, state_distance
-from .provenance import read_json
 
 
 def reference_config(path: str = "study.toml") -> dict:
     file = config_path(path)
     d = load_toml(file)
-    from ocp import methods as M
-    from ocp.config import choice, choice_list
-
-    from . import solvers
-
     try:
         methods = choice_list(d, "reference.methods", M.ALL_IDS, min_len=2)
         return {"solver": choice(d, "reference.solver", tuple(solvers.names())), "methods": methods,
@@ -36,8 +32,6 @@ def reference_config(path: str = "study.toml") -> dict:
 
 def reference_solve(problem, objective: str, method: str, solver_name: str, options: dict):
     """One reference method's multi-start solve (a sweep case: everything comes as arguments)."""
-    from . import solvers
-
     tr = Transcription(problem, method, objective=objective)
     return solvers.get(solver_name).solve(tr, options=options)
 
@@ -71,24 +65,91 @@ def load_reference(out: Path, objective: str) -> dict | None:
     """The stored reference of `objective` under `out`, checked (finite arrays of the right shapes, the
     objective its name says); None when there is none. A bad file is named (ValueError), not used: the
     commands that only read references leave it in place for `python -m compare reference` to replace."""
-    from .provenance import BadFile, check_reference
-
     p = reference_path(out, objective)
     if not p.is_file():
         return None
     try:
-        return check_reference(p, objective)
-    except BadFile as exc:
+        return provenance.check_reference(p, objective)
+    except provenance.BadFile as exc:
         raise ValueError(f"stored reference {p} is not usable ({exc}); run `python -m compare reference` "
                          f"to compute it again") from None
 
 
 def save_reference(out: Path, record: dict) -> Path:
-    from .provenance import write_json
-
-    return write_json(reference_path(out, record["objective_name"]), record)
+    return provenance.write_json(reference_path(out, record["objective_name"]), record)
 
 
 def reference_arrays(record: dict) -> dict:
     return {"X": np.array(record["X"]), "U": np.array(record["U"]), "s": float(record["s"]),
             "objective": float(record["objective"])}
+
+
+def stored_reference(problem, out, obj, fp, opts, progress):
+    """The stored reference for `obj` if it is sound and was computed for this problem and these options."""
+    path = reference_path(out, obj)
+    if not path.is_file():
+        return None
+    try:
+        rec = provenance.check_reference(path, obj)
+    except provenance.BadFile as exc:
+        aside = provenance.set_aside(path)
+        progress(f"bad stored reference {path} ({exc}); set aside as {aside.name}, recomputing")
+        return None
+    stored = rec.get("fingerprint")
+    diff = (provenance.legacy_reference_changes(rec, problem, opts) if stored is None
+            else provenance.changed(stored, fp))
+    if diff:
+        progress(f"stored reference {path} is stale ({', '.join(diff)} changed); recomputing")
+        return None
+    return rec
+
+
+def disagreement(objective: str, rec: dict, cfg: dict) -> str:
+    """One line on a reference whose two methods did not agree: how far apart they ended, against what."""
+    a = rec["agreement"]
+    return (f"note: the {objective} reference methods {' and '.join(cfg['methods'][:2])} disagree: objective "
+            f"gap {a['objective_rgap']:.1e} (allowed {a['objective_rtol']:g}), node distance "
+            f"{a['state_distance']:.1e} (allowed {a['state_tol']:g}); stored with agreed = false, and the tables "
+            f"say so")
+
+
+def ensure_references(problem, solver_name, out, objectives, force=False, progress=print, options=None,
+                      workers: int | None = 0, scheduler: str | None = None) -> dict:
+    """The best-known minimizer of each objective: the stored one when sound and current, else solved by
+    each reference method (one sweep case a method and objective, on the executor) and stored.
+
+    A disagreement of the two methods is said once, when the reference is solved; a stored reference records
+    it (`agreed`, `agreement`) and every table made from it reports it, so a rerun that reuses it is quiet."""
+    refs, fps, tasks = {}, {}, []
+    cfg = reference_config()
+    opts = options if options is not None else solvers.get(solver_name).load_options()
+    for obj in objectives:
+        fps[obj] = provenance.fingerprint(**provenance.reference_parts(problem, opts, cfg, obj))
+        rec = None if force else stored_reference(problem, out, obj, fps[obj], opts, progress)
+        if rec is None:
+            progress(f"best-known {obj} minimizer: solving with {', '.join(cfg['methods'])} ...")
+            tasks += [executor.Task((obj, m), reference_solve, (problem, obj, m, solver_name, opts),
+                                    label=f"reference {obj} {m}") for m in cfg["methods"]]
+        else:
+            refs[obj] = rec
+    sols: dict = {}
+
+    def done(task, sol):
+        obj, m = task.key
+        if isinstance(sol, executor.Failure):
+            raise RuntimeError(f"reference {obj} {m} failed: {sol.message}")
+        progress(f"  reference {obj} {m}: {sol.status}, m_N = {sol.m_final:.7f}, t_f = {sol.t_final:.4f} "
+                 f"({sol.stats.get('multistart_wall_s', sol.stats.get('wall_s', 0.0)):.1f} s)")
+        sols.setdefault(obj, {})[m] = sol
+        if len(sols[obj]) == len(cfg["methods"]):  # both methods in: judge, store
+            rec = assemble_reference(obj, sols[obj], solver_name, cfg)
+            rec["fingerprint"] = fps[obj]
+            rec["problem"] = problem.to_dict()
+            path = save_reference(out, rec)
+            progress(f"  stored {path} (agreed: {rec['agreed']})")
+            refs[obj] = rec
+            if not rec["agreed"]:
+                progress(disagreement(obj, rec, cfg))
+
+    executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    return {obj: refs[obj] for obj in objectives}

@@ -33,10 +33,10 @@ def min_fuel_refs(tmp_path_factory):
     """(folder, references) of the min-fuel best-known minimizer of configs/rocket.toml under Ipopt with
     `small_options`, solved once a test run (gl3 and dop853, the costly part of every reduced study); the
     folder holds `reference/min-fuel.json`, for tests to copy into their own `--out`."""
-    from compare.cli import _ensure_references
+    from compare.reference import ensure_references
     from ocp import load_problem
 
     out = tmp_path_factory.mktemp("min_fuel_refs")
-    refs = _ensure_references(load_problem(), "ipopt", out, ("min-fuel",), options=_small_options(),
-                              progress=lambda *_: None)
+    refs = ensure_references(load_problem(), "ipopt", out, ("min-fuel",), options=_small_options(),
+                             progress=lambda *_: None)
     return out, refs

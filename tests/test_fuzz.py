@@ -76,7 +76,7 @@ def _run(argv, capsys):
 def no_solve(monkeypatch):
     def reached(*a, **k):
         raise AssertionError("a solve was reached: the bad input was not refused up front")
-    monkeypatch.setattr(cli, "_ensure_references", reached)
+    monkeypatch.setattr(cli, "ensure_references", reached)
     monkeypatch.setattr(cli, "run_study", reached)
 
 

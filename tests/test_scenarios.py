@@ -157,8 +157,7 @@ def test_case_and_reference_for_another_problem_are_not_reused(reduced):
     """In process, no solve: the fingerprint and the legacy rule both see a changed problem."""
     import dataclasses
 
-    import compare.cli as cli
-    from compare.reference import reference_config
+    from compare.reference import reference_config, stored_reference
     from compare.study import _reusable, case_path, solver_function
     from compare.validate import load_validation
     from ocp import load_problem
@@ -177,7 +176,7 @@ def test_case_and_reference_for_another_problem_are_not_reused(reduced):
         assert _reusable(path, fp, p, opts, vcfg, "rk4", "min-fuel", "ipopt", ref, said.append) is None
         assert "problem changed" in said[0]
         rfp = provenance.fingerprint(**provenance.reference_parts(p, opts, reference_config(), "min-fuel"))
-        assert cli._stored_reference(p, out, "min-fuel", rfp, opts, said.append) is None
+        assert stored_reference(p, out, "min-fuel", rfp, opts, said.append) is None
         assert "problem changed" in said[1]
         # legacy files (no fingerprint) are judged by what they record
         legacy = {k: v for k, v in json.loads(path.read_text()).items() if k != "fingerprint"}
