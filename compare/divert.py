@@ -14,7 +14,6 @@ files every run.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import statistics
@@ -26,23 +25,21 @@ import numpy as np
 
 from ocp import methods as M
 from ocp.config import ConfigError, check_keys, config_path, load_toml, number, number_list
-from ocp.problem import IR, straight_line_guess
+from ocp.problem import straight_line_guess
 from ocp.solution import versions
 from ocp.transcription import Transcription
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
 from . import executor, provenance, reuse, solvers
+from .divert_report import write_report
+from .divert_sites import check_limit, site_problem
 from .replay import open_loop
 from .validate import load_validation
-from .provenance import is_failed, read_json
-from .provenance import write_json as provenance_write_json
+from .provenance import is_failed
 
 COMMAND = "divert"
 HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or more solvers"
-
-ROW_KEYS = ("site", "distance", "method", "solver", "status", "feasible", "iterations", "wall_s", "eval_s",
-            "other_s", "eps_ol", "t_final")
 
 
 # --- configuration ------------------------------------------------------------------------------
@@ -84,13 +81,6 @@ def load_divert(path: str = "divert.toml") -> dict:
     if out["limit"]["method"] not in M.ALL_IDS or out["limit"]["solver"] not in solvers.names():
         raise ConfigError(f"config keys 'limit.method' / 'limit.solver' in {path} must name a scheme and a solver")
     return out
-
-
-def site_problem(problem, distance: float):
-    """The problem with its landing site moved `distance` across range (inertial +z) from the nominal site."""
-    r = np.array(problem.r_final, float)
-    r[2] += float(distance)
-    return problem.with_target(r)
 
 
 def default_guess(problem, cfg: dict):
@@ -163,10 +153,6 @@ def case_path(out: Path, site: str, method: str, solver: str) -> Path:
     return Path(out) / "cases" / f"{site}_{method}_{solver}.json"
 
 
-def write_json(path: Path, data) -> None:
-    provenance_write_json(path, data)
-
-
 def case_setup(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg: dict, overrides: dict):
     """(fingerprint, legacy comparison) of one case: what its stored record must match to be reused.
     The repeat count is left out on purpose: it changes only the timing spread, not the answer (as before).
@@ -231,7 +217,7 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
                    "solver": task.key[2], "status": rec.status, "feasible": False, "traceback": rec.traceback,
                    "executor": where}
         rec["fingerprint"] = fps[task.key]
-        write_json(case_path(out, *task.key), rec)
+        provenance.write_json(case_path(out, *task.key), rec)
         records[task.key] = rec
         bar.step(f"{site['site']} ({site['distance']:g}) {task.key[1]:12s} {task.key[2]:7s} {rec['status'][:40]:40s} "
                  f"it={rec.get('iterations')} wall={_fmt(rec.get('wall_s'))} eps_ol={_fmt(rec.get('eps_ol'))}")
@@ -247,25 +233,11 @@ def _fmt(v):
     return "-" if v is None else f"{v:.3g}"
 
 
-def rows(records: list) -> list:
-    """The divert.json rows: the fixed keys plus the timing spread and the repeat count."""
-    out = []
-    for r in records:
-        row = {k: r.get(k) for k in ROW_KEYS}
-        row.update({k: r.get(k) for k in ("wall_min_s", "wall_max_s", "build_s", "transcription_build_s",
-                                          "repeats", "max_violation", "vars")})
-        out.append(row)
-    return out
-
-
 # --- the feasibility limit ----------------------------------------------------------------------------
 # The bisection stays serial, in the driver: each probe's distance depends on the verdict before it. Probing
 # several distances of one step at once (a k-ary search) would make the probed distances, and so the answer
 # where the single-start verdict is not monotone near the limit (configs/divert.toml), depend on the worker
 # count, and the fingerprint could no longer stand for the result.
-LIMIT_KEYS = ("method", "solver", "last_feasible", "first_infeasible", "limit", "half_width", "steps")
-
-
 def limit_setup(problem, cfg: dict):
     """(fingerprint, legacy comparison) a stored limit.json must match to be reused."""
     lim = cfg["limit"]
@@ -281,23 +253,6 @@ def limit_setup(problem, cfg: dict):
         return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("options"), opts),
                 "limit": (recorded, {k: lim[k] for k in recorded}), "guess": (rec.get("guess"), guess)}
     return fp, legacy
-
-
-def check_limit(path: Path) -> dict:
-    """A stored limit.json, checked: an object with the bracket's keys as finite numbers (or a failure)."""
-    rec = provenance.read_record(path)
-    if is_failed(rec):
-        return rec
-    missing = [k for k in LIMIT_KEYS if k not in rec]
-    if missing:
-        raise provenance.BadFile(f"missing keys {', '.join(missing)}")
-    for k in ("last_feasible", "first_infeasible", "limit", "half_width"):
-        v = rec[k]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise provenance.BadFile(f"'{k}' = {v!r} is not a finite number")
-    if not rec["last_feasible"] < rec["first_infeasible"]:
-        raise provenance.BadFile("'last_feasible' is not below 'first_infeasible'")
-    return rec
 
 
 def stored_limit(problem, cfg: dict, out: Path, progress=print) -> tuple[dict | None, dict]:
@@ -359,7 +314,7 @@ def find_limit(problem, cfg: dict, out: Path, force: bool = False, progress=prin
         return rec
     rec = feasibility_limit(problem, cfg, progress)
     rec["fingerprint"] = fp
-    write_json(path, rec)
+    provenance.write_json(path, rec)
     return rec
 
 
@@ -449,8 +404,6 @@ def run(args, problem) -> int:
           workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
     if args.no_report:
         return 0
-    from .divert_report import write_report
-
     import sys
 
     # the command as typed: the report says how it was made (where the cases ran is in each case file)

@@ -3,7 +3,6 @@ ours, per solver) and three figures, all rebuilt from the case files under `<out
 from __future__ import annotations
 
 import json
-import statistics
 from pathlib import Path
 
 import numpy as np
@@ -11,22 +10,23 @@ import numpy as np
 from ocp import methods as M
 from ocp.transcription import Transcription
 
-from . import solvers
-from . import provenance
-from .divert import check_limit, rows, site_problem, write_json
+from . import provenance, solvers
+from .divert_sites import check_limit, site_problem
 from .replay import open_loop
 from .validate import load_validation
 from .provenance import is_failed, save_figure, write_text, read_json
 
 # How the paper names the three schemes of its claims (RK5 is Dormand-Prince 5(4), our dopri5).
 PAPER_NAME = {"dopri5": "RK5", "rk6": "RK6", "gl2": "GL2"}
+# The keys of a case record that the tables and divert.json show (every record has them, None where a case
+# that ended in an exception has no number).
+ROW_KEYS = ("site", "distance", "method", "solver", "status", "feasible", "iterations", "wall_s", "eval_s",
+            "other_s", "eps_ol", "t_final")
 
 
 def load_records(out: Path) -> list:
     """Every readable case file, each with every row key (None where a case that ended in an exception
     has no number), so the report covers failed cases instead of stopping at them."""
-    from .divert import ROW_KEYS
-
     recs = []
     for p in sorted((Path(out) / "cases").glob("*.json")):
         try:
@@ -41,6 +41,17 @@ def load_records(out: Path) -> list:
     order = {m: i for i, m in enumerate(M.TABLE_ORDER)}
     sorder = {n: i for i, n in enumerate(solvers.names())}
     return sorted(recs, key=lambda r: (r["distance"], order.get(r["method"], 99), sorder.get(r["solver"], 99)))
+
+
+def rows(records: list) -> list:
+    """The divert.json rows: the fixed keys plus the timing spread and the repeat count."""
+    out = []
+    for r in records:
+        row = {k: r.get(k) for k in ROW_KEYS}
+        row.update({k: r.get(k) for k in ("wall_min_s", "wall_max_s", "build_s", "transcription_build_s",
+                                          "repeats", "max_violation", "vars")})
+        out.append(row)
+    return out
 
 
 def _solver_order(recs):
@@ -436,7 +447,7 @@ def write_report(problem, cfg: dict, out: Path, command: str = "python -m compar
             pass
         if limit is not None and is_failed(limit):
             limit = None
-    write_json(out / "divert.json", rows(recs))
+    provenance.write_json(out / "divert.json", rows(recs))
     write_text(out / "divert.md", markdown(recs, problem, cfg, limit, command))
     tm = cfg["trajectory_method"]
     for n in ("ipopt", *[s for s in _solver_order(recs) if s != "ipopt"]):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import ocp
-from compare import divert, solvers
+from compare import divert, divert_report, solvers
 from compare.validate import load_validation
 from nlp.fatrop import load_options as fatrop_options
 from nlp.fatrop_nlp import FatropNLP, FatropStructureError
@@ -84,7 +84,7 @@ def test_one_real_divert_case_per_solver(p, solver):
     cfg = divert.load_divert()
     rec = divert.run_case(small, {"site": "D1", "distance": SITE}, "rk4", solver, cfg, load_validation(), repeats=1)
     assert rec["feasible"], rec["status"]
-    assert set(divert.ROW_KEYS) <= set(rec)
+    assert set(divert_report.ROW_KEYS) <= set(rec)
     X = np.array(rec["X"])
     assert np.allclose(X[-1, IR], [0.0, 0.0, SITE], atol=1e-9)     # the target reached
     q = divert.site_problem(small, SITE)
