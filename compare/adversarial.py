@@ -28,7 +28,7 @@ from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
 from nlp.solver import warm_options
 
-from . import executor, provenance, reuse, solvers, validate
+from . import executor, fmt, provenance, reuse, solvers, validate
 from .reference import load_reference, save_reference
 from .study import case_path
 from .study import run_case as study_case
@@ -233,10 +233,6 @@ def summarize(cases: dict, refs: dict, problem, cfg, vcfg) -> dict:
     return out
 
 
-def _f(v, fmt):
-    return "-" if v is None else format(v, fmt)
-
-
 def markdown(summary: dict, cfg: dict, study_md: str | None) -> str:
     out = ["# The J_r adversary (paper Sec. III, Fig. 1)", "",
            f"J_r = sum_k (sum_i a_(k,i)^r)^(1/r), r = {cfg['r']:g}, a_(k,i) = ||d^(p+1)x/dtau^(p+1)|| at the GL3 "
@@ -247,22 +243,22 @@ def markdown(summary: dict, cfg: dict, study_md: str | None) -> str:
     for key, r in summary.items():
         if not key.startswith("p"):
             continue
-        out.append(f"| {key[1:]} | {r['status']} | {_f(r['jr_max'], '.6g')} | {_f(r['t_final'], '.4f')} "
-                   f"| {_f(r['eps_ol'], '.1e')} | {_f(r['ol_qnorm_drift_max'], '.1e')} | {_f(r.get('min_sample_speed'), '.4f')} "
-                   f"| {_f(r['max_fuel_pct'], '.1f')} ({_f(r['paper_max_fuel_pct'], 'g')}) "
-                   f"| {_f(r['min_fuel_pct'], '.2f')} ({_f(r['paper_min_fuel_pct'], 'g')}) | {r['winner']} |")
+        out.append(f"| {key[1:]} | {r['status']} | {fmt.num(r['jr_max'], '.6g')} | {fmt.num(r['t_final'], '.4f')} "
+                   f"| {fmt.num(r['eps_ol'], '.1e')} | {fmt.num(r['ol_qnorm_drift_max'], '.1e')} | {fmt.num(r.get('min_sample_speed'), '.4f')} "
+                   f"| {fmt.num(r['max_fuel_pct'], '.1f')} ({fmt.num(r['paper_max_fuel_pct'], 'g')}) "
+                   f"| {fmt.num(r['min_fuel_pct'], '.2f')} ({fmt.num(r['paper_min_fuel_pct'], 'g')}) | {r['winner']} |")
     out += ["", f"Samples are held at speed >= {cfg['speed_floor']:g} (the touchdown speed): without the floor J_r "
             "is unbounded for p >= 3, since the drag ||v|| v makes x^(p+1) grow like ||v||^(2-p) as a sample's "
             "speed goes to zero (tests/test_adversary.py). A slowest sample speed at the floor means the maximizer "
             "leans on that near-singularity. The best-known max-fuel and min-fuel landings never fly slower than "
             "their touchdown speed.", "", "J_r (exact samples) of the best-known answers: " + "; ".join(
-                f"p = {k[1:]}: max-fuel {_f(r['jr_max_fuel'], '.6g')}, min-fuel {_f(r['jr_min_fuel'], '.6g')}"
+                f"p = {k[1:]}: max-fuel {fmt.num(r['jr_max_fuel'], '.6g')}, min-fuel {fmt.num(r['jr_min_fuel'], '.6g')}"
                 for k, r in summary.items() if k.startswith("p")), "",
             "Starts (J_r as the NLP sees it, lifted stage samples):", ""]
     for key, r in summary.items():
         if key.startswith("p"):
             for s, st in r["starts"].items():
-                out.append(f"- p = {key[1:]}, {s}: {st['status']}, J_r = {_f(st['J_r_nlp'], '.6g')}, "
+                out.append(f"- p = {key[1:]}, {s}: {st['status']}, J_r = {fmt.num(st['J_r_nlp'], '.6g')}, "
                            f"{st['iterations']} iterations, {st['wall_s']:.1f} s")
     out += ["", "Build times (seconds): Lie derivatives alone / GL3 transcription with J_r / Ipopt solver objects "
             "(Hessian of the Lagrangian):", ""]
@@ -403,10 +399,10 @@ def study_markdown(records: list, p: int, results_dir: Path = Path("results")) -
     for r in records:
         mf = _max_fuel_marks(results_dir, r["method"])
         same += mf == (bool(r.get("ol")), bool(r.get("ref_ol")))
-        out.append(f"| {r.get('name', r['method'])} | {r['status']} | {_f(_jr_of(r), '.6g')} "
-                   f"| {_f(r.get('eps_ol'), '.1e')} | {validate_mark(r.get('ol'))} | {_f(r.get('eps_ref_ol'), '.1e')} "
-                   f"| {validate_mark(r.get('ref_ol'))} | {validate_mark(r.get('optim'))} "
-                   f"| {_f(r.get('solution_qnorm_drift_max'), '.1e')} | {validate_mark(mf[0])} / {validate_mark(mf[1])} |")
+        out.append(f"| {r.get('name', r['method'])} | {r['status']} | {fmt.num(_jr_of(r), '.6g')} "
+                   f"| {fmt.num(r.get('eps_ol'), '.1e')} | {fmt.mark(r.get('ol'))} | {fmt.num(r.get('eps_ref_ol'), '.1e')} "
+                   f"| {fmt.mark(r.get('ref_ol'))} | {fmt.mark(r.get('optim'))} "
+                   f"| {fmt.num(r.get('solution_qnorm_drift_max'), '.1e')} | {fmt.mark(mf[0])} / {fmt.mark(mf[1])} |")
     passed = [r.get("name", r["method"]) for r in records if r.get("ol") and r.get("ref_ol")]
     out += ["", f"Pass both OL and Ref OL: {len(passed)}/{len(records)} ({', '.join(passed) or 'none'}). "
             f"Same OL and Ref OL marks as under max-fuel: {same}/{len(records)} schemes."]
@@ -417,10 +413,6 @@ def _jr_of(rec):
     info = (rec.get("solution") or {}).get("transcription", {}).get("objective_info")
     f = rec.get("objective_value")
     return None if f is None or info is None else A.jr_from_objective(f, info)
-
-
-def validate_mark(v):
-    return "-" if v is None else ("✓" if v else "×")
 
 
 def figure(path: Path, trajectories: dict) -> None:

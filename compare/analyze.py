@@ -20,6 +20,7 @@ from ocp.solution import versions
 from ocp.transcription import Transcription
 
 from . import analysis_figures as figs
+from . import fmt
 from . import executor, provenance
 from . import mechanisms as mech
 from .projection import STARTS, compare_case, projected_path, projection_cases
@@ -283,8 +284,8 @@ def projection(problem, results: Path, out: Path, solve_for: tuple, methods, sta
 
 
 # --- claims ------------------------------------------------------------------------------------------
-def _fmt(v, spec=".2e"):
-    return "—" if v is None else format(v, spec)
+# the analysis writes a missing number as an em dash
+NONE = "—"
 
 
 def claims(a: dict) -> list:
@@ -322,11 +323,11 @@ def claims(a: dict) -> list:
         if c and c.get("projected"):
             p = c["projected"]
             add(f"proj-{mid}", f"Projection does not remedy {M.get(mid).name} (OL still fails)", "no remedy",
-                f"projected: OL {'✓' if p['ol'] else '×'} (ε_OL = {_fmt(p['eps_ol'])}), "
-                f"Optim {'✓' if p['optim'] else '×'}, Ref OL ε = {_fmt(p['eps_ref_ol'])}",
+                f"projected: OL {'✓' if p['ol'] else '×'} (ε_OL = {fmt.num(p['eps_ol'], '.2e', NONE)}), "
+                f"Optim {'✓' if p['optim'] else '×'}, Ref OL ε = {fmt.num(p['eps_ref_ol'], '.2e', NONE)}",
                 bool(not p["ol"]),
                 f"OL still fails, but Optim is remedied: the scheme's own minimizer in the best-known basin moves from "
-                f"{_fmt(c['unprojected'].get('basin_state_distance'), '.3f')} to {_fmt(p.get('basin_state_distance'), '.3f')} "
+                f"{fmt.num(c['unprojected'].get('basin_state_distance'), '.3f', NONE)} to {fmt.num(p.get('basin_state_distance'), '.3f', NONE)} "
                 "(max node distance) of the best-known one")
     r4, g2l, r5 = (np.array(lte[m]["per_step"]) for m in ("rk4", "gl2", "dopri5"))
     early = r4[:3] / g2l[:3]
@@ -393,10 +394,10 @@ def markdown(a: dict) -> str:
             u, p = c.get("unprojected") or {}, c.get("projected") or {}
 
             def pair(k, spec=".2e"):
-                return f"{_fmt(u.get(k), spec)} → {_fmt(p.get(k), spec)}"
+                return f"{fmt.num(u.get(k), spec, NONE)} → {fmt.num(p.get(k), spec, NONE)}"
 
             def om(d):
-                return "—" if d.get("optim") is None else ("✓" if d["optim"] else "×")
+                return fmt.mark(d.get("optim"), empty=NONE)
 
             L.append(f"| {solver} | {key} | {c['start']} | {pair('m_final', '.6f')} | {pair('fuel_used', '.6f')} | "
                      f"{pair('objective_gap')} | {pair('basin_state_distance', '.3f')} | {pair('eps_ol')} | {om(u)} → {om(p)} | {pair('eps_ref_ol')} |")
@@ -448,7 +449,7 @@ def markdown(a: dict) -> str:
     for o in ("min-fuel", "max-fuel"):
         d = st[o]
         L.append(f"| {o} | {d['max_ratio']:.1f} | {d['max_ratio_best_known']:.1f} | "
-                 f"{_fmt(d['max_ratio_decaying_best_known'], '.1f')} | {d['max_h_lambda']:.2f} | {d['max_real_part']:.3f} |")
+                 f"{fmt.num(d['max_ratio_decaying_best_known'], '.1f', NONE)} | {d['max_h_lambda']:.2f} | {d['max_real_part']:.3f} |")
     g = a["gte"]
     L += ["", "## Global-error amplification (`gte.png`)", "",
           "| scheme | predicted miss | nonlinear miss | Ref OL (study) | coherence | ‖P_r T_1‖ | miss from r, v, q, ω defects |",
@@ -457,7 +458,7 @@ def markdown(a: dict) -> str:
         d = g[mid]
         mg = d["miss_by_group"]
         L.append(f"| {M.get(mid).name} | {d['predicted_eps']:.2e} | {d['nonlinear_eps']:.2e} | "
-                 f"{_fmt(d['measured_eps'])} | {d['coherence']:.2f} | {d['amplification'][0]:.1f} | "
+                 f"{fmt.num(d['measured_eps'], '.2e', NONE)} | {d['coherence']:.2f} | {d['amplification'][0]:.1f} | "
                  f"{mg['r']:.1e}, {mg['v']:.1e}, {mg['q']:.1e}, {mg['omega']:.1e} |")
     L += ["", "Coherence = |Σ_k P_r T_k δ_k| / Σ_k |P_r T_k δ_k| (1: every defect pushes the landing point the same "
           f"way). The best-known node and the true flow differ by {g['best_known_vs_true_terminal']:.1e} at touchdown "

@@ -27,7 +27,7 @@ from ocp.problem import IM, IR, IV
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import executor, provenance, reuse, solvers, validate
+from . import executor, fmt, provenance, reuse, solvers, validate
 
 COMMAND = "dispersion"
 HELP = "Monte-Carlo dispersions of the initial state: convergence and OL pass rates per scheme"
@@ -325,7 +325,7 @@ def sweep(problem, cfg: dict, out: Path, results: Path, vcfg: dict, force: bool 
         provenance.write_json(case_path(out, cfg["seed"], s, m, o, i), rec, indent=None)
         records[task.key] = rec
         bar.step(f"{s} {m} {o} #{i}: {rec['status']}, OL {'pass' if rec.get('ol') else 'fail'}, "
-                 f"eps_OL = {_fmt(rec.get('eps_ol'))}, {_fmt(rec.get('wall_s'))} s")
+                 f"eps_OL = {fmt.num(rec.get('eps_ol'), '.3g')}, {fmt.num(rec.get('wall_s'), '.3g')} s")
 
     try:
         info = executor.run(tasks, done, workers=workers, scheduler=scheduler)
@@ -338,10 +338,6 @@ def sweep(problem, cfg: dict, out: Path, results: Path, vcfg: dict, force: bool 
     return {"samples": samples, "records": ordered, "solved": len(tasks), "reused": reused, "wall_s": wall,
             "nominals": {f"{s}/{m}/{o}": (n or {}).get("source") for (s, m, o), n in nominals.items()},
             "options": opts}
-
-
-def _fmt(v):
-    return "-" if v is None else f"{v:.3g}"
 
 
 # --- CLI ------------------------------------------------------------------------------------------------

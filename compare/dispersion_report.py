@@ -14,7 +14,7 @@ import numpy as np
 from ocp import methods as M
 from ocp.solution import versions
 
-from . import solvers
+from . import fmt, solvers
 from .provenance import save_figure, write_json, write_text
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: a two-sided 95 % interval
@@ -85,23 +85,11 @@ def _count(values) -> dict:
 
 
 def _pct(x):
-    return "-" if x is None else f"{100 * x:.1f} %"
+    return fmt.DASH if fmt.missing(x) else f"{100 * x:.1f} %"
 
 
 def _ci(ci):
     return f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}] %"
-
-
-def _e(v):
-    return "-" if v is None else f"{v:.2e}"
-
-
-def _i(v):
-    return "-" if v is None else f"{v:.0f}"
-
-
-def _s(v):
-    return "-" if v is None else f"{v:.3f}"
 
 
 def markdown(rows_: list, meta: dict) -> str:
@@ -139,8 +127,8 @@ def markdown(rows_: list, meta: dict) -> str:
         lines.append(f"| {x['objective']} | {x['name']} | {solvers.get(x['solver']).label} "
                      f"| {x['converged']}/{x['samples']} ({_pct(x['converged_rate'])}) "
                      f"| {x['passed_ol']}/{x['samples']} ({_pct(x['pass_rate'])}) | {_ci(x['pass_ci95'])} "
-                     f"| {_e(x['median_eps_ol'])} | {_e(x['p90_eps_ol'])} | {_i(x['median_iterations'])} "
-                     f"| {_s(x['median_wall_s'])} |" if x["samples"] else
+                     f"| {fmt.sci(x['median_eps_ol'])} | {fmt.sci(x['p90_eps_ol'])} | {fmt.fixed(x['median_iterations'], 0)} "
+                     f"| {fmt.fixed(x['median_wall_s'])} |" if x["samples"] else
                      f"| {x['objective']} | {x['name']} | {x['solver']} | no samples | | | | | | |")
     fails = [x for x in rows_ if x["samples"] and x["converged"] < x["samples"]]
     if fails:
@@ -244,6 +232,6 @@ def write_report(problem, cfg: dict, vcfg: dict, res: dict, out: Path, command=N
     figure_eps(res["records"], cfg, vcfg["ol_tol"], out / "eps_ol.png")
     text = "\n".join(f"  {x['objective']:9s} {x['name']:24s} {x['solver']:6s} converged {x['converged']}/{x['samples']}"
                      f"  pass {x['passed_ol']}/{x['samples']} = {_pct(x['pass_rate'])} {_ci(x['pass_ci95'])}"
-                     f"  median eps_OL {_e(x['median_eps_ol'])}  median wall {_s(x['median_wall_s'])} s"
+                     f"  median eps_OL {fmt.sci(x['median_eps_ol'])}  median wall {fmt.fixed(x['median_wall_s'])} s"
                      for x in rs)
     return {"rows": rs, "meta": meta, "text": text}

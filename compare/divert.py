@@ -31,7 +31,7 @@ from ocp.transcription import Transcription
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
-from . import executor, provenance, reuse, solvers
+from . import executor, fmt, provenance, reuse, solvers
 from .divert_report import write_report
 from .divert_sites import check_limit, site_problem
 from .replay import open_loop
@@ -220,17 +220,13 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
         provenance.write_json(case_path(out, *task.key), rec)
         records[task.key] = rec
         bar.step(f"{site['site']} ({site['distance']:g}) {task.key[1]:12s} {task.key[2]:7s} {rec['status'][:40]:40s} "
-                 f"it={rec.get('iterations')} wall={_fmt(rec.get('wall_s'))} eps_ol={_fmt(rec.get('eps_ol'))}")
+                 f"it={rec.get('iterations')} wall={fmt.num(rec.get('wall_s'), '.3g')} eps_ol={fmt.num(rec.get('eps_ol'), '.3g')}")
 
     try:
         executor.run(tasks, done, workers=workers, scheduler=scheduler)
     finally:
         bar.close()
     return [records[key] for key in cases]
-
-
-def _fmt(v):
-    return "-" if v is None else f"{v:.3g}"
 
 
 # --- the feasibility limit ----------------------------------------------------------------------------

@@ -10,7 +10,7 @@ import numpy as np
 from ocp import methods as M
 from ocp.transcription import Transcription
 
-from . import provenance, solvers
+from . import fmt, provenance, solvers
 from .divert_sites import check_limit, site_problem
 from .replay import open_loop
 from .validate import load_validation
@@ -80,10 +80,6 @@ def _mean(v):
     return float(np.mean(v)) if v else None
 
 
-def _f(v, fmt=".3f"):
-    return "-" if v is None else format(v, fmt)
-
-
 # --- claims --------------------------------------------------------------------------------------------
 def footprints(problem, methods=("rk6", "gl2")) -> dict:
     """NNZ (Jacobian + lower Hessian) of the nominal transcription, as in Table I."""
@@ -137,8 +133,8 @@ def claims(recs: list, problem, solver_names) -> list:
         ge, re_ = _mean([r.get("eval_s") for r in g]), _mean([r.get("eval_s") for r in r6])
         fewer = "fewer" if gi < ri else "more"
         less = "less" if (ge is not None and re_ is not None and ge < re_) else "more"
-        return (f"mean iterations GL2 {gi:.1f} vs RK6 {ri:.1f} ({fewer}); mean eval s GL2 {_f(ge, '.4f')} vs RK6 "
-                f"{_f(re_, '.4f')} ({less}); NNZ GL2/RK6 = {fp['gl2'] / fp['rk6']:.2f}")
+        return (f"mean iterations GL2 {gi:.1f} vs RK6 {ri:.1f} ({fewer}); mean eval s GL2 {fmt.num(ge, '.4f')} vs RK6 "
+                f"{fmt.num(re_, '.4f')} ({less}); NNZ GL2/RK6 = {fp['gl2'] / fp['rk6']:.2f}")
 
     out.append(("GL2: fewer iterations and less evaluation time than RK6 despite a 3x footprint",
                 "fewer iterations, significantly less function-evaluation time, 3x the derivative footprint",
@@ -262,9 +258,9 @@ def markdown(recs: list, problem, cfg: dict, limit: dict | None, command: str = 
                 cells += ["not taken", "-", "-"]
                 continue
             nf = sum(1 for r in rr if r.get("feasible"))
-            w, e, o = (_mean([r.get(k) for r in rr]) for k in ("wall_s", "eval_s", "other_s"))
+            w, e, o = (fmt.num(_mean([r.get(k) for r in rr]), ".3f") for k in ("wall_s", "eval_s", "other_s"))
             it = _mean([r.get("iterations") for r in rr])
-            cells += [f"{nf}/{len(rr)}", f"{_f(w)} ({_f(e)} + {_f(o)})", _f(it, ".1f")]
+            cells += [f"{nf}/{len(rr)}", f"{w} ({e} + {o})", fmt.num(it, ".1f")]
         L.append(f"| {m} | " + " | ".join(cells) + " |")
     tol = load_validation()["ol_tol"]
     far = sites[-1][1] if sites else None
@@ -282,7 +278,7 @@ def markdown(recs: list, problem, cfg: dict, limit: dict | None, command: str = 
                 continue
             ok = sum(1 for r in rr if r.get("feasible") and r.get("eps_ol") is not None and r["eps_ol"] <= tol)
             at = [r.get("eps_ol") for r in rr if r["site"] == far]
-            cells += [f"{ok}/{len(rr)}", _f(at[0] if at else None, ".2e")]
+            cells += [f"{ok}/{len(rr)}", fmt.num(at[0] if at else None, ".2e")]
         L.append(f"| {m} | " + " | ".join(cells) + " |")
     reasons = {(r["method"], r["solver"]): r["status"] for r in recs if r["status"].startswith("structure:")}
     if reasons:
@@ -293,12 +289,12 @@ def markdown(recs: list, problem, cfg: dict, limit: dict | None, command: str = 
           "| site | distance | scheme | solver | status | feasible | iterations | wall s (min-max) | eval s | rest s "
           "| build s (transcription + solver) | eps_OL | t_f |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in recs:
-        spread = f"{_f(r.get('wall_s'), '.4f')} ({_f(r.get('wall_min_s'), '.4f')}-{_f(r.get('wall_max_s'), '.4f')})"
+        spread = f"{fmt.num(r.get('wall_s'), '.4f')} ({fmt.num(r.get('wall_min_s'), '.4f')}-{fmt.num(r.get('wall_max_s'), '.4f')})"
         L.append(f"| {r['site']} | {r['distance']:g} | {r['method']} | {r['solver']} | {r['status'][:60]} "
                  f"| {'yes' if r.get('feasible') else 'no'} | {r.get('iterations', '-')} | {spread} "
-                 f"| {_f(r.get('eval_s'), '.4f')} | {_f(r.get('other_s'), '.4f')} "
-                 f"| {_f(r.get('transcription_build_s'), '.2f')} + {_f(r.get('build_s'), '.2f')} "
-                 f"| {_f(r.get('eps_ol'), '.2e')} | {_f(r.get('t_final'), '.3f')} |")
+                 f"| {fmt.num(r.get('eval_s'), '.4f')} | {fmt.num(r.get('other_s'), '.4f')} "
+                 f"| {fmt.num(r.get('transcription_build_s'), '.2f')} + {fmt.num(r.get('build_s'), '.2f')} "
+                 f"| {fmt.num(r.get('eps_ol'), '.2e')} | {fmt.num(r.get('t_final'), '.3f')} |")
     return "\n".join(L) + "\n"
 
 

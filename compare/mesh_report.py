@@ -4,18 +4,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from . import provenance
+from . import fmt, provenance
 
 OBJ_KEYS = (("min-fuel", "min_fuel", ("optim", "ol")), ("max-fuel", "max_fuel", ("optim", "ol", "ref_ol")))
 LABELS = {"optim": "Optim", "ol": "OL", "ref_ol": "Ref OL"}
-
-
-def _yn(v) -> str:
-    return "-" if v is None else ("✓" if v else "×")
-
-
-def _e(v) -> str:
-    return "-" if v is None else f"{v:.1e}"
 
 
 def _by(data):
@@ -63,7 +55,7 @@ def markdown(data: dict, table1: dict | None) -> str:
         cells = []
         for o in ("min-fuel", "max-fuel"):
             x = r.get(o) or {}
-            cells += [_f(x.get("m_final"), 6), _f(x.get("t_final"), 4), _yn(x.get("agreed"))]
+            cells += [fmt.fixed(x.get("m_final"), 6), fmt.fixed(x.get("t_final"), 4), fmt.mark(x.get("agreed"))]
         out.append(f"| {n} | " + " | ".join(cells) + " |")
     for obj, key, marks in OBJ_KEYS:
         if not any(key in r and r[key] and "status" in r[key] for r in data["rows"]):
@@ -79,7 +71,7 @@ def markdown(data: dict, table1: dict | None) -> str:
                 elif not c:
                     cells.append("-")
                 else:
-                    cells.append(" ".join(_yn(c.get(k)) for k in marks))
+                    cells.append(" ".join(fmt.mark(c.get(k)) for k in marks))
             out.append(f"| {i} | {by[m][nodes[0]]['name'] if nodes[0] in by[m] else m} | " + " | ".join(cells) + " |")
         out += ["", f"{obj} eps_OL" + (" / eps_RefOL" if key == "max_fuel" else "") + ":", "",
                 "| Method | " + " | ".join(f"N = {n}" for n in nodes) + " |", "|---|" + "---|" * len(nodes)]
@@ -87,7 +79,7 @@ def markdown(data: dict, table1: dict | None) -> str:
             cells = []
             for n in nodes:
                 c = (by[m].get(n) or {}).get(key) or {}
-                cells.append(_e(c.get("eps_ol")) + (f" / {_e(c.get('eps_ref_ol'))}" if key == "max_fuel" else ""))
+                cells.append(fmt.sci(c.get("eps_ol"), 1) + (f" / {fmt.sci(c.get('eps_ref_ol'), 1)}" if key == "max_fuel" else ""))
             out.append(f"| {_name(by, m)} | " + " | ".join(cells) + " |")
     mins = min_passing_nodes(data)
     out += ["", "## Smallest N at which max-fuel OL passes", "",
@@ -98,10 +90,10 @@ def markdown(data: dict, table1: dict | None) -> str:
     never = f"never (N ≤ {nodes[-1]})"
     mins_min = min_passing_nodes(data, "min_fuel")
     for m, v in mins.items():
-        slopes = [_f(eps_slope(by, m, nodes, k), 1) for k in ("min_fuel", "max_fuel")]
+        slopes = [fmt.fixed(eps_slope(by, m, nodes, k), 1) for k in ("min_fuel", "max_fuel")]
         first_min = mins_min[m]["first"]
         out.append(f"| {v['name']} | {v['first'] if v['first'] is not None else never} | "
-                   f"{_yn(v['stays']) if v['first'] is not None else '-'} | {', '.join(map(str, v['fails'])) or '-'} "
+                   f"{fmt.mark(v['stays']) if v['first'] is not None else '-'} | {', '.join(map(str, v['fails'])) or '-'} "
                    f"| {first_min if first_min is not None else never}"
                    f"{'' if first_min is None or mins_min[m]['stays'] else ' (fails again later)'} "
                    f"| {slopes[0]} | {slopes[1]} |")
@@ -123,17 +115,13 @@ def markdown(data: dict, table1: dict | None) -> str:
             "schemes and objectives of each N: the multi-start solve, and the whole case (transcription build, "
             "multi-start, warm solve from the best-known minimizer, replay and checks):", "",
             "| N | " + " | ".join(str(n) for n in nodes) + " |", "|---|" + "---|" * len(nodes),
-            "| multi-start s | " + " | ".join(_f(_sum_wall(data, n), 0) for n in nodes) + " |",
-            "| whole case s | " + " | ".join(_f(_sum_wall(data, n, "case_wall_s"), 0) for n in nodes) + " |"]
+            "| multi-start s | " + " | ".join(fmt.fixed(_sum_wall(data, n), 0) for n in nodes) + " |",
+            "| whole case s | " + " | ".join(fmt.fixed(_sum_wall(data, n, "case_wall_s"), 0) for n in nodes) + " |"]
     return "\n".join(out) + "\n"
 
 
 def _name(by, m):
     return next(iter(by[m].values()))["name"]
-
-
-def _f(v, k):
-    return "-" if v is None else f"{v:.{k}f}"
 
 
 def _sum_wall(data, n, field="wall_s"):
@@ -176,7 +164,7 @@ def _optim_reasons(data) -> list:
             cells.append(f"{len(bad)} of {len(judged)} ({bad.count('basin')} / {bad.count('other')} / "
                          f"{bad.count('no basin')})")
             ref = (data["meta"]["references"].get(str(n)) or {}).get(obj) or {}
-            cells.append(_yn(ref.get("agreed")))
+            cells.append(fmt.mark(ref.get("agreed")))
         out.append(f"| {n} | " + " | ".join(cells) + " |")
     return out
 
@@ -201,11 +189,11 @@ def _table1_check(data, table1) -> list:
                 total += 1
                 if ours != theirs:
                     t = table1[r["method"]][key]
-                    diffs.append(f"- {r['name']}, {obj} {LABELS[k]}: mesh {_yn(ours)}, Table I {_yn(theirs)}. "
-                                 f"m_N mesh {_f(c.get('m_final'), 6)}, Table I {_f(t.get('m_final'), 6)}; answer to "
+                    diffs.append(f"- {r['name']}, {obj} {LABELS[k]}: mesh {fmt.mark(ours)}, Table I {fmt.mark(theirs)}. "
+                                 f"m_N mesh {fmt.fixed(c.get('m_final'), 6)}, Table I {fmt.fixed(t.get('m_final'), 6)}; answer to "
                                  f"the scheme's own basin minimizer (max node distance) mesh "
-                                 f"{_e(c.get('answer_vs_basin_distance'))}, Table I {_e(t.get('answer_vs_basin_distance'))}; "
-                                 f"eps_OL mesh {_e(c.get('eps_ol'))}, Table I {_e(t.get('eps_ol'))}; mesh answer from "
+                                 f"{fmt.sci(c.get('answer_vs_basin_distance'), 1)}, Table I {fmt.sci(t.get('answer_vs_basin_distance'), 1)}; "
+                                 f"eps_OL mesh {fmt.sci(c.get('eps_ol'), 1)}, Table I {fmt.sci(t.get('eps_ol'), 1)}; mesh answer from "
                                  f"{c.get('start') or '-'}, Table I's from {t.get('start') or '-'}"
                                  + (" (a start the mesh's reduced set does not hold: the mesh's best start ends "
                                     "at another local minimizer)" if k == "optim" and t.get("start")

@@ -18,6 +18,7 @@ from pathlib import Path
 from ocp import methods as M
 from ocp.config import check_keys, load_checked, number
 
+from . import fmt
 from .provenance import read_json, write_text
 from .validate import CONVERGED_STATUSES
 
@@ -195,16 +196,9 @@ def _distance(r: dict):
 
 
 # --- output --------------------------------------------------------------------------------------------
-def _mark(v):
-    return "-" if v is None else ("✓" if v else "×")
-
-
-def _e(v):
-    return "-" if v is None else f"{v:.2e}"
-
-
 def _ms(v):
-    return "-" if v is None else f"{1000 * v:.1f}"
+    """Seconds as milliseconds."""
+    return fmt.fixed(None if fmt.missing(v) else 1000 * v, 1)
 
 
 def _short_source(path: str | None, sources: dict) -> str:
@@ -229,8 +223,8 @@ def table(ev: dict, res: dict) -> str:
                    else "fails: " + "; ".join(r["fails"]))
         src = ", ".join(_short_source(r["sources"][k], ev["sources"]) for k in ("marks", "dispersion", "warm_solve_s"))
         maxfuel = ev["objective"] == "max-fuel"
-        ref = f"{_mark(r['ref_ol'])} ({_e(r['eps_ref_ol'])})" if maxfuel else "-"
-        lines.append(f"| {r['name']} | {verdict} | {_mark(r['converged'])} | {_mark(r['ol'])} ({_e(r['eps_ol'])}) "
+        ref = f"{fmt.mark(r['ref_ol'])} ({fmt.sci(r['eps_ref_ol'])})" if maxfuel else "-"
+        lines.append(f"| {r['name']} | {verdict} | {fmt.mark(r['converged'])} | {fmt.mark(r['ol'])} ({fmt.sci(r['eps_ol'])}) "
                      f"| {ref} | {dtext} | {_ms(t.get('median'))} / {_ms(t.get('min'))} / {_ms(t.get('max'))} "
                      f"| {src} |")
     return "\n".join(lines)

@@ -10,12 +10,8 @@ from ocp import methods as M
 from ocp import properties as P
 from ocp.transcription import Transcription
 
-from . import paper
+from . import fmt, paper
 from .validate import CONVERGED_STATUSES, relative_gap, same_point, state_distance
-
-
-def _yn(v) -> str:
-    return "-" if v is None else ("✓" if v else "×")
 
 
 @functools.lru_cache(maxsize=None)
@@ -45,12 +41,12 @@ def methods_markdown(rows: list) -> str:
     out = ["| # | Method | Type | Order | Stages | Symplectic | A-stable | Vars | NNZ (Jac + Hess lower) |",
            "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        a = _yn(r["a_stable"])
+        a = fmt.mark(r["a_stable"])
         if r["a_alpha_deg"] is not None and not r["a_stable"]:
             a = f"× (A({r['a_alpha_deg']:.1f}°))"
         if r["l_stable"]:
             a += " (L)"
-        out.append(f"| {r['#']} | {r['name']} | {r['type']} | {r['order']} | {r['stages']} | {_yn(r['symplectic'])} "
+        out.append(f"| {r['#']} | {r['name']} | {r['type']} | {r['order']} | {r['stages']} | {fmt.mark(r['symplectic'])} "
                    f"| {a} | {r['vars']} | {r['nnz']:,} ({r['jac_nnz']:,} + {r['hess_nnz_lower']:,}) |")
     diffs = []
     for r in rows:
@@ -68,9 +64,7 @@ def methods_markdown(rows: list) -> str:
 
 
 def _cell(c: dict | None, key: str) -> str:
-    if not c:
-        return "-"
-    return _yn(c.get(key))
+    return fmt.mark(c.get(key)) if c else fmt.DASH
 
 
 def table1(records: list, problem) -> list:
@@ -95,10 +89,6 @@ def table1(records: list, problem) -> list:
             row[obj.replace("-", "_")] = cell
         rows.append(row)
     return rows
-
-
-def _e(v) -> str:
-    return "-" if v is None else f"{v:.1e}"
 
 
 def table1_markdown(rows: list, solver: str, refs: dict) -> str:
@@ -126,17 +116,14 @@ def table1_markdown(rows: list, solver: str, refs: dict) -> str:
             c = r.get(obj)
             if not c:
                 continue
-            out.append(f"| {r['name']} | {obj.replace('_', '-')} | {c['status']} | {_f(c['m_final'], 6)} | "
-                       f"{_f(c['t_final'], 4)} | {c['iterations']} | {_f(c['wall_s'], 2)} | {_e(c['objective_gap'])} | "
-                       f"{_e(c['state_distance'])} | {_e(c.get('basin_objective_gap'))} / {_e(c.get('basin_state_distance'))} | "
-                       f"{_e(c.get('answer_vs_basin_gap'))} / {_e(c.get('answer_vs_basin_distance'))} | "
-                       f"{_e(c['eps_ol'])} | {_e(c.get('eps_ref_ol'))} | "
-                       f"{_e(c.get('ol_qnorm_drift_max'))} |")
+            e = [fmt.sci(c.get(k), 1) for k in ("objective_gap", "state_distance", "basin_objective_gap",
+                                                 "basin_state_distance", "answer_vs_basin_gap",
+                                                 "answer_vs_basin_distance", "eps_ol", "eps_ref_ol",
+                                                 "ol_qnorm_drift_max")]
+            out.append(f"| {r['name']} | {obj.replace('_', '-')} | {c['status']} | {fmt.fixed(c['m_final'], 6)} | "
+                       f"{fmt.fixed(c['t_final'], 4)} | {c['iterations']} | {fmt.fixed(c['wall_s'], 2)} | {e[0]} | "
+                       f"{e[1]} | {e[2]} / {e[3]} | {e[4]} / {e[5]} | {e[6]} | {e[7]} | {e[8]} |")
     return "\n".join(out)
-
-
-def _f(v, n) -> str:
-    return "-" if v is None else f"{v:.{n}f}"
 
 
 def paper_comparison(rows: list) -> tuple[str, dict]:
@@ -151,11 +138,11 @@ def paper_comparison(rows: list) -> tuple[str, dict]:
             obj, key = col.split(".")
             ours = (r.get(obj) or {}).get(key)
             if ours is None:
-                cells.append(f"- / {_yn(pv)}")
+                cells.append(f"- / {fmt.mark(pv)}")
                 continue
             total += 1
             agree += ours == pv
-            cells.append(f"{_yn(ours)} / {_yn(pv)}" + ("" if ours == pv else " ≠"))
+            cells.append(f"{fmt.mark(ours)} / {fmt.mark(pv)}" + ("" if ours == pv else " ≠"))
         lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     summary = {"cells": total, "agree": agree}
     lines.insert(0, f"Ours / paper, {agree} of {total} cells agree:\n")
@@ -199,7 +186,7 @@ def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
             if recs[0] is None:
                 continue
             keys = ("optim", "ol", "ref_ol") if obj == "max-fuel" else ("optim", "ol")
-            marks = [" / ".join(_yn(r.get(k)) for k in keys) if r else "-" for r in recs]
+            marks = [" / ".join(fmt.mark(r.get(k)) for k in keys) if r else "-" for r in recs]
             sames, dists = [], []
             a = recs[0]
             for b in recs[1:]:
@@ -208,13 +195,13 @@ def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
                     sa, sb = a["solution"], b["solution"]
                     dist = state_distance(np.array(sa["X"]), np.array(sa["U"]), np.array(sb["X"]), np.array(sb["U"]))
                     gap = relative_gap(b["objective_value"], a["objective_value"])
-                    same = _yn(same_point(gap, dist, tol))
+                    same = fmt.mark(same_point(gap, dist, tol))
                 sames.append(same)
-                dists.append(_e(dist))
+                dists.append(fmt.sci(dist, 1))
             at_best = " / ".join("-" if c is None else f"{c[0]}/{c[1]}"
                                  for c in starts_at_best(recs, tol["optim_same_objective_rtol"]))
             out.append(f"| {M.get(mid).name} | {obj} | " + " | ".join(marks) + " | "
-                       + " | ".join(_f(r.get("m_final"), 6) if r else "-" for r in recs) + f" | {' / '.join(sames)} | "
+                       + " | ".join(fmt.fixed(r.get("m_final"), 6) if r else "-" for r in recs) + f" | {' / '.join(sames)} | "
                        f"{' / '.join(dists)} | {at_best} | "
-                       + " | ".join(_f(r.get("wall_s"), 2) if r else "-" for r in recs) + " |")
+                       + " | ".join(fmt.fixed(r.get("wall_s"), 2) if r else "-" for r in recs) + " |")
     return "\n".join(out)

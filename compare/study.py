@@ -17,7 +17,7 @@ from ocp.transcription import Transcription
 
 from ocp import interrupt
 
-from . import executor, provenance, reuse, solvers, validate
+from . import executor, fmt, provenance, reuse, solvers, validate
 from .reference import reference_arrays
 
 
@@ -135,9 +135,9 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
         path = case_path(out, solver, m, o)
         provenance.write_json(path, rec)
         records[(m, o)] = rec
-        bar.step(f"{solver} {m} {o}: {rec['status']}, m_N = {_num6(rec.get('m_final'))}"
-                 f", optim={_mark(rec.get('optim'))} eps_OL={_num(rec.get('eps_ol'))}"
-                 + (f" eps_refOL={_num(rec.get('eps_ref_ol'))}" if o == "max-fuel" else "")
+        bar.step(f"{solver} {m} {o}: {rec['status']}, m_N = {fmt.fixed(rec.get('m_final'), 6)}"
+                 f", optim={fmt.mark(rec.get('optim'), 'Y', 'N')} eps_OL={fmt.sci(rec.get('eps_ol'))}"
+                 + (f" eps_refOL={fmt.sci(rec.get('eps_ref_ol'))}" if o == "max-fuel" else "")
                  + (f" ({rec['case_wall_s']:.1f} s)" if rec.get("case_wall_s") is not None else ""))
 
     try:
@@ -161,15 +161,3 @@ def _reusable(path: Path, fp: dict, problem, opts, vcfg, method, objective, solv
 
     return reuse.stored(path, fp, None, say, parse=lambda p: provenance.check_case(p, method, objective, solver),
                         legacy_diff=legacy_diff)
-
-
-def _mark(v):
-    return "-" if v is None else ("Y" if v else "N")
-
-
-def _num(v):
-    return "-" if v is None else f"{v:.2e}"
-
-
-def _num6(v):
-    return "-" if v is None else f"{v:.6f}"
