@@ -32,6 +32,7 @@ from . import executor, fmt, provenance, reuse, solvers, validate
 from .reference import load_reference, save_reference
 from .study import case_path
 from .study import run_case as study_case
+from .summary import write_summary
 from .provenance import read_json, save_figure, write_text
 
 COMMAND = "adversarial"
@@ -559,7 +560,7 @@ def run(args, problem) -> int:
                                    "ref_ol", "optim", "ol_qnorm_drift_max", "solution_qnorm_drift_max", "wall_s")} for r in records]}
     summary["meta"] = {"config": cfg, "validation": vcfg, "versions": versions(), "problem": problem.to_dict()}
     d = out / "adversarial"
-    provenance.write_json(d / "adversarial.json", summary)
+    write_summary(d / "adversarial.json", summary)
     write_text(d / "adversarial.md", markdown(summary, cfg, study_md))
     if not args.no_figure:
         trajs = {}

@@ -20,12 +20,12 @@ from ocp.solution import versions
 from ocp.transcription import Transcription
 
 from . import analysis_figures as figs
-from . import fmt
-from . import executor, provenance
+from . import executor, fmt, provenance
 from . import mechanisms as mech
 from .projection import STARTS, compare_case, projected_path, projection_cases
 from .reference import load_reference, reference_arrays
 from .study import case_path
+from .summary import write_summary
 from .validate import load_validation, same_point, state_distance
 from .provenance import write_text
 from .provenance import read_json
@@ -251,6 +251,10 @@ def projection(problem, results: Path, out: Path, solve_for: tuple, methods, sta
                     recs[key] = recs.pop(m)
                 elif p.is_file():
                     recs[key] = read_json(p)
+        # one order, whichever family this run solved: the multi-start cases, then the warm ones, each in
+        # `methods` order (the report and figures of a rerun that solves the other family stay the same)
+        order = [*methods, *(f"{m} (warm)" for m in methods)]
+        recs = {k: recs[k] for k in sorted(recs, key=lambda k: order.index(k) if k in order else len(order))}
         if recs:
             res[solver] = {}
             for key, rec in recs.items():
@@ -486,7 +490,7 @@ def run(args, problem) -> int:
     a["claims"] = claims(a)
     a["meta"] = {"config": cfg, "problem": problem.to_dict(), "versions": versions(),
                  "command": "python -m compare analyze", "reference": "results/reference/max-fuel.json, min-fuel.json"}
-    provenance.write_json(out / "analysis.json", _clean(a))
+    write_summary(out / "analysis.json", _clean(a))
     written = [figs.qnorm_drift(a["qnorm_drift"], cfg["log_floor"], out / "qnorm_drift.png"),
                figs.lte(a["lte"], out / "lte.png"),
                figs.stiffness(a["stiffness"], cfg["paper_bound"], out / "stiffness.png"),

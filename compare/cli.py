@@ -36,6 +36,7 @@ from .validate import load_study, load_validation
 import importlib
 
 from . import executor, provenance, solvers
+from .summary import write_summary
 
 # Subcommands defined in their own modules (see the module docstring).
 PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp",
@@ -179,7 +180,7 @@ def cmd_study(args, problem) -> int:
         meta = {"solver": solver, "versions": versions(), "problem": problem.to_dict(), "validation": vcfg,
                 "machine": platform.platform(), "cores": executor.available_cores(),
                 "executor": executor.describe(ex["workers"], ex["scheduler"]), "wall_s": time.perf_counter() - t0}
-        _write(args.out / solver / "table1.json", json.dumps({"meta": meta, "rows": rows}, indent=1))
+        write_summary(args.out / solver / "table1.json", {"meta": meta, "rows": rows})
         print(f"\n{md}\n\nwrote {args.out / solver / 'table1.md'} and table1.json")
         all_records[solver], all_rows[solver] = records, rows
     if len(names) >= 2:

@@ -15,7 +15,8 @@ from ocp import methods as M
 from ocp.solution import versions
 
 from . import fmt, solvers
-from .provenance import save_figure, write_json, write_text
+from .provenance import save_figure, write_text
+from .summary import write_summary
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: a two-sided 95 % interval
 
@@ -226,7 +227,7 @@ def write_report(problem, cfg: dict, vcfg: dict, res: dict, out: Path, command=N
             "case_folder": f"cases/seed{cfg['seed']}",
             "cases_wall_s": float(sum(r.get("case_wall_s") or 0.0 for r in res["records"])), "interval": "Wilson score, 95 %",
             "sample_offsets": [s["offsets"] for s in res["samples"]]}
-    write_json(out / "dispersion.json", {"meta": meta, "rows": rs})
+    write_summary(out / "dispersion.json", {"meta": meta, "rows": rs})
     write_text(out / "dispersion.md", markdown(rs, meta))
     figure_pass_rate(rs, cfg, vcfg["ol_tol"], out / "pass_rate.png")
     figure_eps(res["records"], cfg, vcfg["ol_tol"], out / "eps_ol.png")

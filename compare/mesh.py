@@ -26,6 +26,7 @@ from ocp.transcription import Transcription, check_grid
 from . import executor, mesh_report, provenance, reuse, solvers
 from .reference import ensure_references, reference_config
 from .study import case_path, run_study
+from .summary import write_summary
 from .validate import load_study, load_validation
 
 COMMAND = "mesh"
@@ -264,13 +265,13 @@ def run(args, problem) -> int:
             "skipped": {str(n): s for n, s in skipped.items() if s}, "wall_s": time.perf_counter() - t0}
     rows = build_rows(cfg, solver, records, timings, problem)
     data = {"meta": meta, "rows": rows}
-    provenance.write_json(root / "mesh.json", data)
+    write_summary(root / "mesh.json", data)
     meta["wall_s"] = time.perf_counter() - t0
     md = mesh_report.markdown(data, table1_marks(Path(args.out), solver))
     provenance.write_text(root / "mesh.md", md)
     figs = mesh_report.figures(data, root)
     meta["wall_s"] = time.perf_counter() - t0
-    provenance.write_json(root / "mesh.json", data)
+    write_summary(root / "mesh.json", data)
     print(f"\n{md}\n\nwrote {root / 'mesh.md'}, mesh.json, " + ", ".join(f.name for f in figs))
     print(f"mesh wall time {meta['wall_s']:.1f} s")
     return 0
