@@ -1,5 +1,8 @@
 """The mesh study end to end on a reduced mesh (two small N, two schemes, max-fuel, one start, serial): files written,
-marks present, every stored case reused by a rerun, bad node lists refused with one line."""
+marks present, every stored case reused by a rerun that leaves every file as it was, the references' disagreement
+said once, bad node lists refused with one line."""
+import contextlib
+import io
 import json
 
 import pytest
@@ -36,13 +39,15 @@ def run(tmp_path_factory):
     configs = _configs(root / "configs", REFERENCE)
     (configs / "mesh.toml").write_text(MESH_TOML)
     out = root / "out"
-    argv = ["--configs", str(configs), "mesh", "--workers", "0", "--quiet", "--out", str(out)]
-    assert cli.main(argv) == 0
-    return argv, out
+    argv = ["--configs", str(configs), "mesh", "--workers", "0", "--out", str(out)]
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said):
+        assert cli.main(argv) == 0
+    return argv, out, said.getvalue()
 
 
 def test_files_and_marks(run):
-    _, out = run
+    _, out, _ = run
     folder = out / "mesh"
     for name in ("mesh.md", "mesh.json", "mesh_min_nodes.png", "mesh_eps_ol.png", "mesh_warm_time.png"):
         assert (folder / name).is_file(), name
@@ -74,9 +79,22 @@ def test_files_and_marks(run):
     assert "N = 5" in md and "Smallest N at which max-fuel OL passes" in md and "n/a" in md
 
 
-def test_rerun_reuses_every_case(run, monkeypatch):
-    argv, out = run
-    before = json.loads((out / "mesh" / "mesh.json").read_text())["rows"]
+def test_reference_disagreement_is_said_once_when_solved(run):
+    """gl3 and gl2 disagree on both grids: one plain line each when the reference is solved, no WARNING."""
+    _, _, said = run
+    notes = [line for line in said.splitlines() if "disagree" in line]
+    assert len(notes) == 2, notes
+    assert all(line.startswith("note: the max-fuel reference methods gl3 and gl2 disagree: objective gap ")
+               and "stored with agreed = false" in line for line in notes)
+    assert "WARNING" not in said
+
+
+def test_rerun_reuses_every_case(run, monkeypatch, capsys):
+    """Nothing solved: mesh.json and mesh.md keep their bytes (the run facts of the run that solved the
+    cases), and the references' known disagreement is not said again."""
+    argv, out, _ = run
+    files = sorted((out / "mesh").glob("mesh.*"))
+    before = {f: f.read_bytes() for f in files}
 
     def never(*a, **k):
         pytest.fail("a stored case was solved again")
@@ -84,9 +102,10 @@ def test_rerun_reuses_every_case(run, monkeypatch):
     monkeypatch.setattr(reference, "reference_solve", never)
     monkeypatch.setattr(study, "study_case", never)
     monkeypatch.setattr(mesh, "warm_case", never)
-    assert cli.main(argv) == 0
-    after = json.loads((out / "mesh" / "mesh.json").read_text())["rows"]
-    assert after == before
+    capsys.readouterr()
+    assert cli.main([*argv, "--workers", "1"]) == 0  # another executor: a run fact, kept
+    assert {f: f.read_bytes() for f in files} == before
+    assert "disagree" not in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("nodes, match", [("2,7", r"'--nodes\[0\]' = 2 must be an integer in \[3, 200\]"),

@@ -98,6 +98,17 @@ def test_split_study_gives_the_table_of_one_run(reduced, tmp_path):
     assert rows == _rows(reduced[1])
 
 
+def test_rerun_that_solves_nothing_leaves_every_file_as_it_was(reduced, tmp_path):
+    """Every case and the reference reused, on another executor: table1.json and table1.md keep their bytes
+    (the machine, executor and wall time they record are the solving run's), and so does every other file."""
+    cfg, out = _copy(reduced, tmp_path)
+    before = {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+    rc, text, err = _compare("--configs", cfg, *ARGS, "--methods", "rk4,trapezoidal", "--out", out, workers="1")
+    assert rc == 0, err
+    assert "Dask LocalCluster, 1 worker process" in text and "solved" not in text and "solving" not in text
+    assert {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()} == before
+
+
 def test_stale_case_and_reference_are_recomputed_naming_what_changed(reduced, tmp_path):
     """The problem changes (T_max): the reference and the case say 'problem changed' and are solved
     again, and the new table and files record the new problem."""
