@@ -14,7 +14,6 @@ GL3 maximizer; OL and Ref OL (the GL3 maximizer's controls through the scheme's 
 """
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path

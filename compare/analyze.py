@@ -8,7 +8,6 @@ stored projected cases of the other family are still read and shown.
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 

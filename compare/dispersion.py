@@ -16,7 +16,6 @@ import itertools
 import math
 import sys
 import time
-import traceback
 from pathlib import Path
 
 import numpy as np

@@ -7,7 +7,6 @@ the case (same stem) unless --out.
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 

@@ -8,7 +8,6 @@ of the multi-start set (used for SCvx, whose max-fuel multi-start is slow); the 
 """
 from __future__ import annotations
 
-import json
 import time
 import traceback
 from pathlib import Path
