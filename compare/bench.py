@@ -27,7 +27,7 @@ from ocp.transcription import Transcription
 from pathlib import Path
 
 from ocp.solution import versions
-from scvx.options import CONIC_SOLVERS
+from scvx.options import CONIC_SOLVERS, Options
 
 from .provenance import write_json, write_text
 
@@ -37,12 +37,12 @@ COMMAND = "bench"
 HELP = "repeated warm solves of one or more solvers, side by side (median, min, max)"
 
 
-def _scvx_options(opts: dict) -> dict | None:
+def _scvx_options(opts):
     """The SCvx options inside a solver's options (the pipeline keeps them under "scvx"), None if none."""
-    if "conic_solver" in opts:
+    if isinstance(opts, Options):
         return opts
-    inner = opts.get("scvx")
-    return inner if isinstance(inner, dict) and "conic_solver" in inner else None
+    inner = opts.get("scvx") if isinstance(opts, dict) else None
+    return inner if isinstance(inner, Options) else None
 
 
 def entries(solver_names, conics=None, options=None) -> list:
@@ -56,7 +56,7 @@ def entries(solver_names, conics=None, options=None) -> list:
         if inner is None or not conics:
             out.append((name, solver, opts))
             continue
-        key = "conic_solver" if "conic_solver" in opts else "scvx.conic_solver"  # the pipeline nests SCvx's
+        key = "conic_solver" if isinstance(opts, Options) else "scvx.conic_solver"  # the pipeline nests SCvx's
         for c in conics:
             out.append((f"{name}[{c}]", solver, solver.load_options(**{key: c})))
     return out

@@ -280,7 +280,7 @@ def _check_outputs(args) -> None:
 
 
 # the options file of each solver module (for naming it in an error; the modules' own messages name the key)
-OPTIONS_FILE = {"nlp.solver": "ipopt.toml", "scvx.solver": "scvx.toml", "nlp.fatrop": "fatrop.toml",
+OPTIONS_FILE = {"nlp.solver": "ipopt.toml", "scvx.recipes": "scvx.toml", "nlp.fatrop": "fatrop.toml",
                 "compare.pipeline": "pipeline.toml"}
 
 
@@ -288,7 +288,8 @@ def _check_configs(args, problem) -> None:
     """Every config the command will read, validated before any solve (each error names file and key)."""
     if args.command in COMMAND_CONFIGS:
         names = COMMAND_CONFIGS[args.command](args)
-        _check_solver_options(names, getattr(args, "_overrides", {}))
+        # validated once here; a command that takes them (scp) solves with these very values
+        args.solver_options = _check_solver_options(names, getattr(args, "_overrides", {}))
         return
     if args.command not in ("study", "reference"):
         return
@@ -309,15 +310,18 @@ def _check_configs(args, problem) -> None:
     _check_solver_options(names | {reference_config()["solver"]})
 
 
-def _check_solver_options(names, overrides=None) -> None:
-    """Load the options of each named solver (with its command-line overrides), naming file and key."""
+def _check_solver_options(names, overrides=None) -> dict:
+    """The options of each named solver (with its command-line overrides), loaded and validated; an error
+    names file and key."""
+    out = {}
     for name in sorted(set(names)):
         try:
-            solvers.get(name).load_options(**(overrides or {}).get(name, {}))
+            out[name] = solvers.get(name).load_options(**(overrides or {}).get(name, {}))
         except ConfigError as exc:
             module = solvers.REGISTRY[name].split(":")[0]
             file = config_path(OPTIONS_FILE[module]) if module in OPTIONS_FILE else f"options of solver '{name}'"
             raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
+    return out
 
 
 # The plugin commands: each reads its own config (validated here, before any solve) and returns the
@@ -360,8 +364,12 @@ def _analyze_configs(args) -> set:
 
 
 def _scp_configs(args) -> set:
+    from .scp import check_max_iter
+
     load_validation()
-    return {"scvx"}
+    check_max_iter(args.max_iter)
+    args._overrides = {v: {"max_iter": args.max_iter} for v in args.variants}
+    return set(args.variants)
 
 
 def _bench_configs(args) -> set:

@@ -73,8 +73,13 @@ class PipelineSolver:
         stats["stages"] = {"scvx": stage1, "ipopt": stage2}
         return Solution(method=sol.method, solver=self.name, objective_name=sol.objective_name, status=sol.status,
                         success=sol.success, X=sol.X, U=sol.U, s=sol.s, Y=sol.Y, objective=sol.objective,
-                        stats=stats, history=first.history, options=copy.deepcopy(o),
+                        stats=stats, history=first.history, options=_recorded(o),
                         transcription=sol.transcription, guess=label)
+
+
+def _recorded(o: dict) -> dict:
+    """The pipeline's options as a Solution records them (SCvx's frozen options as their dict)."""
+    return {k: (v.to_dict() if hasattr(v, "to_dict") else copy.deepcopy(v)) for k, v in o.items()}
 
 
 PIPELINE = PipelineSolver()

@@ -23,6 +23,8 @@ import numpy as np
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
+from . import stored_options
+
 # validation settings that only decide marks from stored numbers (validate.rejudge applies them without a
 # solve); the others (replay and map tolerances) change the stored numbers themselves
 JUDGE_ONLY = ("ol_tol", "ref_ol_tol", "optim_basin_objective_rtol", "optim_basin_state_tol",
@@ -54,7 +56,10 @@ def write_text(path: str | Path, text: str | bytes) -> Path:
 
 def plain(v):
     """A record as plain JSON values: numpy scalars as Python ones, tuples as lists, and a non-finite float
-    as None (JSON has no NaN; a stored NaN would make the file bad by the schema check)."""
+    as None (JSON has no NaN; a stored NaN would make the file bad by the schema check). A solver's options
+    value is stored as the dict it records."""
+    if hasattr(v, "to_dict"):
+        v = v.to_dict()
     if isinstance(v, dict):
         return {k: plain(w) for k, w in v.items()}
     if isinstance(v, (list, tuple)):
@@ -121,7 +126,12 @@ def read_json(path: str | Path):
 
 def canonical(obj) -> str:
     """Canonical JSON (sorted keys, tuples as lists, no whitespace)."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_json_default)
+
+
+def _json_default(obj):
+    """Options objects hash as the dict they record; anything else as its string (numpy scalars)."""
+    return obj.to_dict() if hasattr(obj, "to_dict") else str(obj)
 
 
 def _sha(obj) -> str:
@@ -131,7 +141,7 @@ def _sha(obj) -> str:
 def fingerprint(**parts) -> dict:
     """{"sha256": of all parts, "parts": {name: sha256 of that part}}. An SCvx options dict in the
     "options" part (itself, or one level down as in the pipeline's) is hashed as
-    `scvx.options.fingerprint_view` shows it."""
+    `compare.stored_options.fingerprint_view` shows it."""
     if "options" in parts:
         parts = {**parts, "options": _options_view(parts["options"])}
     return {"sha256": _sha(parts), "parts": {k: _sha(v) for k, v in sorted(parts.items())}}
@@ -144,13 +154,18 @@ def answer_digest(answer: dict) -> str:
 
 
 def _options_view(options):
+    options = _plain(options)
     if not isinstance(options, dict):
         return options
-    from scvx.options import ALGORITHMS, fingerprint_view
-    if options.get("algorithm") in ALGORITHMS:
-        return fingerprint_view(options)
-    return {k: (fingerprint_view(v) if isinstance(v, dict) and v.get("algorithm") in ALGORITHMS else v)
-            for k, v in options.items()}
+    if stored_options.is_scvx(options):
+        return stored_options.fingerprint_view(options)
+    inner = {k: _plain(v) for k, v in options.items()}
+    return {k: (stored_options.fingerprint_view(v) if stored_options.is_scvx(v) else v) for k, v in inner.items()}
+
+
+def _plain(value):
+    """A solver's options value as the dict a record stores (an `Options` object gives its to_dict)."""
+    return value.to_dict() if hasattr(value, "to_dict") else value
 
 
 def case_parts(problem, options, vcfg: dict, method: str, objective: str, solver: str, reference=None) -> dict:
@@ -260,9 +275,6 @@ def read_record(path: Path) -> dict:
     if not isinstance(rec, dict):
         raise BadFile("not a JSON object")
     return rec
-
-
-_parse = read_record  # the former name, still imported by scp.py
 
 
 # What the tables, the re-judging and the reuse rule read from a stored record, with the type each must have

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import provenance
+from . import provenance, stored_options
 
 
 # parts compared on the keys the legacy record has: settings added to a config since (with the value the
@@ -29,15 +29,14 @@ REMOVED_OPTIONS = {"sigma_active": 0.0}
 
 def _without_removed(options):
     """A recorded options dict without the removed no-op options and, for an SCvx solve that records its
-    variant, without the options that variant never reads (`scvx.options.VARIANT_ONLY`): retuning the
+    variant, without the options that variant never reads (`compare.stored_options.VARIANT_ONLY`): retuning the
     second-order model's sigma does not make a first-order solve stale."""
     if not isinstance(options, dict):
         return options
     unread = set()
     if isinstance(options.get("algorithm"), str):
-        from scvx.options import ALGORITHMS, unread_by
-        if options["algorithm"] in ALGORITHMS:
-            unread = unread_by(options["algorithm"])
+        if stored_options.is_scvx(options):
+            unread = stored_options.unread_by(options["algorithm"])
     return {k: v for k, v in options.items()
             if not (k in REMOVED_OPTIONS and v == REMOVED_OPTIONS[k]) and k not in unread}
 

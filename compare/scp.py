@@ -1,6 +1,6 @@
 """`python -m compare scp`: the SCP variants side by side on the same transcriptions and starts.
 
-Per variant ([algorithm] variant of configs/scvx.toml) x scheme x objective, every start of the study's
+Per recipe (the SCvx solvers of the registry, scvx/recipes.py) x scheme x objective, every start of the study's
 multi-start set is solved with an iteration cap (default 300, the bar a variant must clear); the table
 gives converged starts out of the set, median iterations and wall time over the starts, the best
 converged objective, and whether that answer is the same point as Ipopt's stored answer for the case
@@ -24,54 +24,37 @@ from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
 from . import executor, kkt, provenance, reuse, solvers
-from .study import _write_json
 from .validate import load_validation, relative_gap, same_point, state_distance
 from .provenance import is_failed, write_text
 
 COMMAND = "scp"
-HELP = ("the SCP variants (scvx, ptr, second-order, augmented; -aa accelerated, -polish with the Newton polish, "
-        "-cs with the adaptive curvature scale; default: configs/scvx.toml as it stands, default-aa: with Anderson) "
-        "side by side: converged starts, iterations, time, same point as Ipopt")
-VARIANTS = ("scvx", "ptr", "second-order", "augmented", "scvx-aa", "second-order-aa", "scvx-polish",
-            "second-order-aa-polish", "second-order-aa-polish-cs", "default", "default-aa")
-# A variant of the table is an [algorithm] variant, or a registered solver that pins further options
-# ("-aa": Anderson acceleration, scvx/anderson.py; "-polish": the Newton polish, scvx/polish.py; "-cs": the
-# adaptive curvature scale, curvature_scaling in configs/scvx.toml): the registry holds what each pins.
-# "default" is the solver `scvx`: configs/scvx.toml as it stands, its subproblem included (docs/scp.md).
-REGISTERED = {"scvx-aa": "scvx-aa", "second-order-aa": "scvx-so-aa", "scvx-polish": "scvx-polish",
-              "second-order-aa-polish": "scvx-so-aa-polish", "second-order-aa-polish-cs": "scvx-so-aa-polish-cs",
-              "default": "scvx"}
+HELP = ("the SCP recipes (scvx: the default, scvx-aa: with Anderson acceleration, scvx-fo: first-order SCvx, "
+        "ptr) side by side: converged starts, iterations, time, same point as Ipopt")
+# Every SCvx recipe of the solver registry (scvx/recipes.py), under its registry name.
+VARIANTS = ("scvx-fo", "ptr", "scvx", "scvx-aa")
 
 
-# Rows that are the default with one option changed: the trade that option makes, on the same subproblem.
-DEFAULT_WITH = {"default-aa": {"acceleration": "anderson"}}
-
-
-def variant_options(variant: str, max_iter: int) -> dict:
-    """The SCvx options of a table variant at an iteration cap."""
-    if variant in DEFAULT_WITH:
-        return solvers.get("scvx").load_options(max_iter=max_iter, **DEFAULT_WITH[variant])
-    if variant in REGISTERED:
-        return solvers.get(REGISTERED[variant]).load_options(max_iter=max_iter)
-    return solvers.get("scvx-fo").load_options(algorithm=variant, max_iter=max_iter)
+def variant_options(variant: str, max_iter: int):
+    """The SCvx options of a table variant at an iteration cap (validated once for the whole case)."""
+    return solvers.get(variant).load_options(max_iter=max_iter)
 
 
 def case_file(out: Path, variant: str, method: str, objective: str) -> Path:
     return Path(out) / "scvx" / "variants" / "cases" / f"{variant}_{method}_{objective}.json"
 
 
-def case_setup(problem, variant, method, objective, max_iter):
+def case_setup(problem, variant, method, objective, max_iter, options=None):
     """(fingerprint, legacy comparison) a stored variants case must match to be reused. The Ipopt comparison
     columns are not part of it: the SCP starts do not depend on Ipopt's answer, so a reused case keeps its
     starts and only its comparison columns are judged again, against the Ipopt case stored now
-    (`rejudge_against_ipopt`)."""
-    o = variant_options(variant, max_iter)
+    (`rejudge_against_ipopt`). options: the variant's, validated by the caller (None: loaded here)."""
+    o = options if options is not None else variant_options(variant, max_iter)
     scheme = {"variant": variant, "method": method, "objective": objective, "max_iter": max_iter}
     fp = provenance.fingerprint(problem=problem.to_dict(), options=o, scheme=scheme,
                                 code={"transcription": TRANSCRIPTION_VERSION})
 
     def legacy(rec: dict) -> dict:
-        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("options"), o),
+        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("options"), o.to_dict()),
                 "scheme": ({k: rec.get(k) for k in scheme}, scheme)}
     return fp, legacy
 
@@ -83,13 +66,14 @@ def run_case(problem, variant, method, objective, max_iter, out, vcfg) -> dict:
     return kkt_columns(rec, problem, vcfg)[0]
 
 
-def solve_case(problem, variant, method, objective, max_iter) -> dict:
-    """Every start of the multi-start set under one variant (a sweep case: no file is read or written)."""
-    S = solvers.get("scvx")
-    o = variant_options(variant, max_iter)
+def solve_case(problem, variant, method, objective, max_iter, options=None) -> dict:
+    """Every start of the multi-start set under one variant (a sweep case: no file is read or written);
+    every start solves with the same validated options."""
+    S = solvers.get(variant)
+    o = options if options is not None else variant_options(variant, max_iter)
     tr = Transcription(problem, method, objective=objective)
     runs = []
-    for label, g in starting_set(problem, o["multistart_s"], o["multistart_lateral"]):
+    for label, g in starting_set(problem, list(o.multistart_s), list(o.multistart_lateral)):
         sol = S.solve(tr, g, o)
         runs.append({"guess": label, "status": sol.status, "success": sol.success,
                      "iterations": sol.stats["iterations"], "solves": sol.stats["solves"], "wall_s": sol.stats["wall_s"],
@@ -108,7 +92,7 @@ def solve_case(problem, variant, method, objective, max_iter) -> dict:
            "runs": [{k: v for k, v in r.items() if k not in ("X", "U", "s")} for r in runs],
            "best_X": best["X"] if best else None, "best_U": best["U"] if best else None,
            "best_s": best["s"] if best else None,
-           "options": o, "problem": problem.to_dict(), "versions": versions()}
+           "options": o.to_dict(), "problem": problem.to_dict(), "versions": versions()}
     if best is not None:  # in the worker: the check is one more solve of this case
         rec.update(kkt.measure(tr, best["X"], best["U"], best["s"], best["objective"]))
         rec["kkt_fingerprint"] = kkt.fingerprint(problem, method, objective, best["X"], best["U"], best["s"])
@@ -232,8 +216,8 @@ def markdown(records: list, max_iter: int, kkt_tol: float) -> str:
            "and Ipopt's stored answer of the case. 'Dist. to own KKT point' is the node distance from that "
            "answer to the KKT point Ipopt reaches warm-started from it on the same transcription (the study's "
            f"basin solve); ✓ when at most {kkt_tol:g} ([validation] kkt_node_tol). 'Polished' counts the "
-           "starts whose answer the Newton polish certified a strict local minimizer (-polish variants; "
-           "scvx/polish.py).", "",
+           "starts whose answer the Newton polish certified a strict local minimizer (the recipes with "
+           "[polish] method = \"newton\"; scvx/polish.py).", "",
            "| variant | method | objective | converged | polished | median iterations | median wall s | best objective "
            f"| Ipopt objective | node dist. to Ipopt | same as Ipopt | dist. to own KKT point | within {kkt_tol:g} |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -273,11 +257,15 @@ def _table_records(out, problem, max_iter: int, vcfg: dict) -> list:
     records, current = [], provenance.canonical(problem.to_dict())
     for path in sorted((Path(out) / "scvx" / "variants" / "cases").glob("*.json")):
         try:
-            rec = provenance._parse(path)
+            rec = provenance.read_record(path)
         except (OSError, provenance.BadFile) as exc:
             print(f"left out of the table: {path} ({exc})")
             continue
         if is_failed(rec) or rec.get("max_iter") != max_iter or provenance.canonical(rec.get("problem")) != current:
+            continue
+        if rec.get("variant") not in VARIANTS:
+            print(f"left out of the table: {path} (variant {str(rec.get('variant'))[:40]!r} is not a recipe: "
+                  f"{', '.join(VARIANTS)})")
             continue
         missing = [k for k in ("variant", "method", "objective", "converged", "starts", "median_iterations",
                                "median_wall_s", "best_objective", "runs", "best_X", "best_U") if k not in rec]
@@ -289,7 +277,7 @@ def _table_records(out, problem, max_iter: int, vcfg: dict) -> list:
         if checked:
             print(f"{path.name}: own KKT point {_kkt_note(rec)}")
         if changed or checked:
-            _write_json(path, rec)
+            provenance.write_json(path, rec)
         records.append(rec)
     return records
 
@@ -304,9 +292,16 @@ def add_arguments(p, csv) -> None:
     executor.add_arguments(p)
 
 
-def run(args, problem) -> int:
-    if not 1 <= args.max_iter <= 100000:
+def check_max_iter(max_iter: int) -> None:
+    if not 1 <= max_iter <= 100000:
         raise ValueError("--max-iter must be in [1, 100000]")
+
+
+def run(args, problem) -> int:
+    check_max_iter(args.max_iter)
+    # each variant's options validated once for the whole command (by the CLI's pre-check when it ran)
+    checked = getattr(args, "solver_options", None) or {}
+    opts = {v: checked.get(v) or variant_options(v, args.max_iter) for v in args.variants}
     vcfg = load_validation()
     t0 = time.perf_counter()
     ex = executor.from_args(args)
@@ -315,19 +310,19 @@ def run(args, problem) -> int:
     tasks, fps = [], {}
     for v, m, o in cases:
         path = case_file(args.out, v, m, o)
-        fp, legacy = case_setup(problem, v, m, o, args.max_iter)
+        fp, legacy = case_setup(problem, v, m, o, args.max_iter, opts[v])
         stored = None if args.force else reuse.stored(path, fp, legacy, bar.note)
         if stored is not None:
             rec, changed = rejudge_against_ipopt(args.out, stored, vcfg)
             if changed:  # Ipopt's case (or the same-point tolerances) changed since: only the columns move
-                _write_json(path, rec)
+                provenance.write_json(path, rec)
                 bar.step(f"{v} {m} {o}: reused {path}; 'same as Ipopt' judged again against the current "
                          f"Ipopt case: {stored.get('same_as_ipopt')} -> {rec['same_as_ipopt']}")
             else:
                 bar.step(f"{v} {m} {o}: reused {path}")
             continue
         fps[(v, m, o)] = fp
-        tasks.append(executor.Task((v, m, o), solve_case, (problem, v, m, o, args.max_iter), label=f"{v} {m} {o}"))
+        tasks.append(executor.Task((v, m, o), solve_case, (problem, v, m, o, args.max_iter, opts[v]), label=f"{v} {m} {o}"))
 
     def done(task, rec):
         v, m, o = task.key
@@ -342,7 +337,7 @@ def run(args, problem) -> int:
                      f"{rec['median_iterations']:g} iterations, same as Ipopt {rec['same_as_ipopt']}")
         rec["fingerprint"] = fps[task.key]
         rec["executor"] = executor.describe(ex["workers"], ex["scheduler"])  # wall times beside other cases
-        _write_json(case_file(args.out, v, m, o), rec)
+        provenance.write_json(case_file(args.out, v, m, o), rec)
 
     try:
         executor.run(tasks, done, workers=ex["workers"], scheduler=ex["scheduler"])
@@ -351,7 +346,7 @@ def run(args, problem) -> int:
     records = _table_records(args.out, problem, args.max_iter, vcfg)
     md = markdown(records, args.max_iter, vcfg["kkt_node_tol"])
     base = Path(args.out) / "scvx" / "variants"
-    _write_json(base.parent / "variants.json", {"max_iter": args.max_iter, "versions": versions(),
+    provenance.write_json(base.parent / "variants.json", {"max_iter": args.max_iter, "versions": versions(),
                                                 "records": [{k: v for k, v in r.items() if k not in ("best_X", "best_U", "options", "problem")}
                                                             for r in records]})
     write_text(base.parent / "variants.md", md + "\n")

@@ -10,19 +10,13 @@ import importlib
 
 from ocp.solver import Solver
 
-# name -> "module:attribute" of a Solver instance
+# name -> "module:attribute" of a Solver instance ("module:TABLE.key": an entry of a dict of them)
 REGISTRY = {
     "ipopt": "nlp.solver:IPOPT",
-    "scvx": "scvx.solver:SCVX",
-    "scvx-fo": "scvx.solver:SCVX_FIRST_ORDER",
-    "scvx-so": "scvx.solver:SCVX_SECOND_ORDER",
-    "scvx-aug": "scvx.solver:SCVX_AUGMENTED",
-    "scvx-aa": "scvx.solver:SCVX_AA",
-    "scvx-so-aa": "scvx.solver:SCVX_SECOND_ORDER_AA",
-    "scvx-polish": "scvx.solver:SCVX_POLISH",
-    "scvx-so-aa-polish": "scvx.solver:SCVX_SECOND_ORDER_AA_POLISH",
-    "scvx-so-aa-polish-cs": "scvx.solver:SCVX_SECOND_ORDER_AA_POLISH_CS",
-    "ptr": "scvx.solver:PTR",
+    "scvx": "scvx.recipes:SOLVERS.scvx",
+    "scvx-aa": "scvx.recipes:SOLVERS.scvx-aa",
+    "scvx-fo": "scvx.recipes:SOLVERS.scvx-fo",
+    "ptr": "scvx.recipes:SOLVERS.ptr",
     "fatrop": "nlp.fatrop:FATROP",
     "pipeline": "compare.pipeline:PIPELINE",
 }
@@ -36,7 +30,9 @@ def get(name: str) -> Solver:
     if name not in REGISTRY:
         raise ValueError(f"unknown solver {name!r}; known: {', '.join(REGISTRY)}")
     module, attr = REGISTRY[name].split(":")
-    solver = getattr(importlib.import_module(module), attr)
+    table, _, key = attr.partition(".")
+    solver = getattr(importlib.import_module(module), table)
+    solver = solver[key] if key else solver
     if not isinstance(solver, Solver):
         raise TypeError(f"registry entry {name!r} ({REGISTRY[name]}) does not implement ocp.solver.Solver")
     return solver

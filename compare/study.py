@@ -32,9 +32,6 @@ def case_path(out: Path, solver: str, method: str, objective: str) -> Path:
     return Path(out) / solver / "cases" / f"{method}_{objective}.json"
 
 
-_write_json = provenance.write_json  # the former name, still imported by scp.py
-
-
 def run_case(problem, solver: str, solve, method: str, objective: str, refs: dict, vcfg: dict) -> dict:
     t0 = time.perf_counter()
     tr = Transcription(problem, method, objective=objective)

@@ -11,7 +11,7 @@ pairs (z_i, F(z_i)) removes such a dominant linear mode:
 
 with dF, dG the differences of consecutive f_i and F(z_i). Everything is in scaled units (z / scale), so
 that no variable dominates the least squares. The solver keeps z+ only when the merit function says it is
-better than F(z_k) and it violates the path constraints no more (scvx/solver.py `_accelerate`).
+better than F(z_k) and it violates the path constraints no more (scvx/accelerate.py).
 """
 from __future__ import annotations
 

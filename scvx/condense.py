@@ -69,13 +69,10 @@ class ReducedLayout:
 
     def __init__(self, L):
         t = L.t
-        if L.augmented:
-            raise SubproblemError("condense_stages does not take algorithm.variant = 'augmented' (its tangent-cone "
-                                  "model is written on the lifted columns)")
         if L.hessian is not None and np.any(L.hessian.objective_cols >= t.ix_Y):
             raise SubproblemError("condense_stages needs an objective without curvature in the lifted stages "
                                   f"(objective '{t.objective_name}' has some)")
-        self.t, self.tr_norm, self.augmented, self.curvature = t, L.tr_norm, False, L.curvature
+        self.t, self.tr_norm, self.curvature = t, L.tr_norm, L.curvature
         keep = L.free < t.ix_Y
         self.keep_pos = np.nonzero(keep)[0]
         self.free = L.free[keep]
@@ -116,7 +113,6 @@ class ReducedLayout:
         self.n_dyn = NX * len(blocks)
         self.d_global = np.concatenate([iv.d_global for iv in self.intervals])
         self.curvature_sets = [b.cols_free for b in blocks]
-        self.cone_sites, self.cone_block = [], []
 
     def full(self, wf: np.ndarray) -> np.ndarray:
         """z with the reduced variables in place and the stages zero (the caller fills them)."""
@@ -140,7 +136,6 @@ class CondensedSubproblem:
         self.inner = ClarabelSubproblem(self.R, conic_solver, dense_blocks)
         self.conic_solver = conic_solver
         self.build_s = self.inner.build_s
-        self.cone_sites = []
         self._lifted = None  # per interval (R_k, r_k, LU of G_y, D_y) of the last set()
 
     @property

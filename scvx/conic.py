@@ -33,50 +33,6 @@ from .subproblem import Layout, SubResult, SubproblemError
 
 
 
-class ConeSite:
-    """One second-order-cone path constraint at one site, in the free variables (the augmented model).
-
-    Every cone path constraint compiles to t <= (b_n - a_n . v) / c_n (a nonnegative row) and
-    ||b_m - A_m v|| <= c_0 t (the cone, t an auxiliary), so with v = z_free[cols]
-
-        phi(v) = ||b_m - A_m v|| - c_0 (b_n - a_n . v) / c_n  <= 0
-
-    is the constraint (a positive multiple of the paper's residual: 1 / cos(gimbal) for the gimbal cone as
-    CVXPY compiles it, 1 for the others); its multiplier is the cone dual's first entry. The augmented
-    model adds to a predicted-active cone its tangent half-space grad phi . dv + phi <= 0, shifts the
-    cone out by an O(eta^2) margin and puts mu * Hessian(phi) into P: the SQP subproblem, where the exact
-    cone would add its curvature a second time."""
-
-    def __init__(self, name, k, cols, b_m, A_m, b_n, a_n, c_n, c_0, row_n, row_soc, row_tan, ids_tan, ids_rev):
-        self.name, self.k, self.cols = name, k, cols
-        self.b_m, self.A_m, self.b_n, self.a_n, self.scale = b_m, A_m, b_n, a_n, c_0 / c_n
-        self.row_n, self.row_soc, self.row_tan, self.ids_tan = row_n, row_soc, row_tan, ids_tan
-        self.row_rev, self.ids_rev = row_tan + 1, ids_rev  # the reverse row: the tangent row as an equation
-
-    def phi(self, zf):
-        v = zf[self.cols]
-        return float(np.linalg.norm(self.b_m - self.A_m @ v)) - self.scale * (self.b_n - self.a_n @ v)
-
-    def grad(self, zf):
-        r = self.b_m - self.A_m @ zf[self.cols]
-        n = float(np.linalg.norm(r))
-        g = self.scale * self.a_n
-        return g - self.A_m.T @ (r / n) if n > 0 else g
-
-    def curvature_bound(self, zf):
-        """An upper bound on the largest eigenvalue of Hessian(phi): |A_m|_F^2 / |r| (inf at r = 0)."""
-        n = float(np.linalg.norm(self.b_m - self.A_m @ zf[self.cols]))
-        return float(np.sum(self.A_m ** 2)) / n if n > 0 else np.inf
-
-    def hess(self, zf):
-        r = self.b_m - self.A_m @ zf[self.cols]
-        n = float(np.linalg.norm(r))
-        if n == 0.0:
-            return np.zeros((self.cols.size, self.cols.size))
-        e = r / n
-        return self.A_m.T @ ((np.eye(e.size) - np.outer(e, e)) / n) @ self.A_m
-
-
 def _local_rendering(con, p, ref_value=None):
     """Clarabel data (dense A, b, cones) of one constraint on local variables, and each column's meaning."""
     x, u, s = cp.Variable(NX), cp.Variable(NU), cp.Variable()
@@ -180,11 +136,8 @@ class ClarabelSubproblem:
         self._rows = {"zero": _Rows(), "nonneg": _Rows(), "soc": _Rows()}
         self._dynamics_rows()
         self._trust_region_rows()
-        self._cone_pending = []
         self._path_rows()
         self._assemble()
-        self.cone_sites = self._cone_sites() if layout.augmented else []
-        layout.cone_sites, layout.cone_block = self.cone_sites, [self._block_of(c) for c in self.cone_sites]
         self.q = np.zeros(self.n_var)
         self.q[:nf] = layout.grad_free
         self.P = self._curvature_pattern() if layout.curvature else sps.csc_matrix((self.n_var, self.n_var))
@@ -263,7 +216,6 @@ class ClarabelSubproblem:
         # per thrust site: (k, entry ids, DA entries (n,3), A0 entries, family, first row, Db (m,3), b0,
         #                   u component of each entry (-1: not a u column))
         self._thrust = []
-        self._thrust_rev = {}
         for con, k in t.path_sites:
             if con.bound_index is not None:
                 continue
@@ -282,7 +234,6 @@ class ClarabelSubproblem:
                         raise SubproblemError(f"'{con.name}' has a reference-dependent fixed column")
             u_comp = np.array([i if kind == "u" else -1 for kind, i in T.meaning])
             row_start = 0
-            blocks_here = []
             for kind, size in T.cones:
                 rows_l = np.arange(row_start, row_start + size)
                 sub = pat[rows_l][:, gcol >= 0]
@@ -293,21 +244,7 @@ class ClarabelSubproblem:
                 if uses_ref:
                     self._thrust.append((k, ids, T.DA[rows_l[rr], cc], T.A0[rows_l[rr], cc], kind, first,
                                          T.Db[rows_l], b_fold[rows_l], u_comp[cc], rr))
-                    if self.L.augmented:  # the reverse row: makes a predicted-active T_min row an equation
-                        ids_r = self._new_ids(rr.size)
-                        first_r = self._rows["nonneg"].add(rr, gcol[cc], np.zeros(rr.size), ids_r,
-                                                           np.ones(size), [("nonneg", size)])
-                        self._thrust_rev[k] = (ids_r, first_r, size)
-                blocks_here.append((kind, first, size))
                 row_start += size
-            if self.L.augmented and not uses_ref and [c[0] for c in T.cones] == ["nonneg", "soc"]:
-                # the augmented model's tangent row of this cone: structure on the site's free columns
-                zc = np.unique(gcol[(gcol >= 0) & (gcol < self.L.n_free)])
-                ids = self._new_ids(2 * zc.size)
-                r2 = np.concatenate([np.zeros(zc.size, np.int64), np.ones(zc.size, np.int64)])
-                first = self._rows["nonneg"].add(r2, np.concatenate([zc, zc]), np.zeros(2 * zc.size), ids,
-                                                 np.ones(2), [("nonneg", 2)])
-                self._cone_pending.append((con.name, k, zc, blocks_here, first, ids))
 
     def _assemble(self):
         """Stack the families (zero, nonneg, SOC) into one CSC A whose entry ids map to data positions."""
@@ -335,30 +272,6 @@ class ClarabelSubproblem:
         self.A = A
         self.b = np.concatenate([np.concatenate(f.b) for f in fams if f.b])
         self.cone_list = self._merge(sum((f.cones for f in fams), []))
-
-    def _block_of(self, c):
-        """(interval block, positions in its columns) holding a cone's free columns (P keeps its pattern)."""
-        for kb, blk in enumerate(self.L.lin.blocks):
-            loc = np.searchsorted(blk.cols_free, c.cols)
-            if np.all(loc < blk.cols_free.size) and np.array_equal(blk.cols_free[np.minimum(loc, blk.cols_free.size - 1)], c.cols):
-                return kb, loc
-        raise SubproblemError(f"cone '{c.name}' at site {c.k} spans no single interval block")
-
-    def _cone_sites(self):
-        """ConeSite of every cone path constraint, read back from the assembled data."""
-        nf, A, out = self.L.n_free, self.A.tocsr(), []
-        for name, k, zc, blocks_here, first_tan, ids in self._cone_pending:
-            (_, fn, _), (_, fs, size) = blocks_here
-            rn, rs = self._fam_offset["nonneg"] + fn, self._fam_offset["soc"] + fs
-            dense = A[rn:rn + 1].toarray().ravel(), A[rs:rs + size].toarray()
-            aux = [j for j in range(nf + 2 * self.L.n_dyn, self.n_var) if dense[0][j] != 0 or dense[1][0, j] != 0]
-            if (len(aux) != 1 or np.any(dense[1][0, :nf] != 0) or self.b[rs] != 0.0 or dense[1][0, aux[0]] >= 0
-                    or dense[0][aux[0]] <= 0 or np.any(dense[1][1:, aux[0]] != 0)):
-                raise SubproblemError(f"cone '{name}' is not of the form t <= affine, ||affine|| <= t")
-            out.append(ConeSite(name, k, zc, self.b[rs + 1:rs + size].copy(), dense[1][1:, zc], float(self.b[rn]),
-                                dense[0][zc], float(dense[0][aux[0]]), -float(dense[1][0, aux[0]]), rn, rs,
-                                self._fam_offset["nonneg"] + first_tan, ids[:zc.size], ids[zc.size:]))
-        return out
 
     def _curvature_pattern(self):
         """Upper-triangular P over the free variables: each block's dense column set, the objective's
@@ -422,28 +335,6 @@ class ClarabelSubproblem:
             data[self._pos[ids]] = A0 + DA @ e
             o = self._fam_offset[kind] + first
             b[o: o + b0.size] = b0 + Db @ e
-        tangent = v.get("cone_tangent", {})
-        for i, c in enumerate(self.cone_sites):  # augmented: tangent half-space or the exact cone
-            if i in tangent:
-                grad, rhs, shift = tangent[i]
-                data[self._pos[c.ids_tan]], data[self._pos[c.ids_rev]] = grad, -grad
-                b[c.row_tan], b[c.row_rev], b[c.row_n] = rhs, -rhs, c.b_n + shift / c.scale
-            else:
-                data[self._pos[c.ids_tan]], data[self._pos[c.ids_rev]] = 0.0, 0.0
-                b[c.row_tan], b[c.row_rev], b[c.row_n] = 1.0, 1.0, c.b_n
-        equal = v.get("tmin_equal", ())
-        for k, ids, DA, A0, kind, first, Db, b0, _uc, _rr in self._thrust:
-            if k not in self._thrust_rev:
-                continue
-            ids_r, first_r, size = self._thrust_rev[k]
-            o = self._fam_offset["nonneg"] + first_r
-            if k in equal:
-                e = v["thrust_dir"][k]
-                data[self._pos[ids_r]] = -(A0 + DA @ e)
-                b[o: o + size] = -(b0 + Db @ e)
-            else:
-                data[self._pos[ids_r]] = 0.0
-                b[o: o + size] = 1.0
         self.q[nf:nf + nd] = v["lam"]
         self.q[nf + nd:nf + 2 * nd] = v["lam"]
         if "q_free" in v:
@@ -455,10 +346,6 @@ class ClarabelSubproblem:
                     np.add.at(pd, pos, B[iu, ju])
             pd[self._p_diag] += v["H_diag"]
             self.P.data[:] = pd
-
-    def thrust_reverse_rows(self) -> dict:
-        """Global row of each T_min site's reverse row (augmented), by site."""
-        return {k: self._fam_offset["nonneg"] + first for k, (_, first, _) in self._thrust_rev.items()}
 
     def thrust_rows(self):
         """(site k, global row, u components, coefficients) of each linearized T_min row, for its dual."""
@@ -474,10 +361,9 @@ class ClarabelSubproblem:
         before a solve's first subproblem is written over them. Clarabel equilibrates the data it is set
         up with and applies that scaling to every later update, so a solve that reused the solver of an
         earlier one depended on where that one started (rk4 max-fuel, 8 nodes, s = 10, second-order +
-        Anderson: 62 iterations on a fresh transcription, 90 after a solve with s_guess = 14; tests/test_scvx.py). Set up at each solve's own first
-        subproblem instead, the augmented model failed its subproblems (rk4, 8 nodes, from Ipopt's point
-        perturbed: 'subproblem_failed' where it converges in 8 and 16 iterations): equilibrated on a
-        P carrying sigma A^T A, later updates are badly scaled. Called at the start of every SCP solve,
+        Anderson: 62 iterations on a fresh transcription, 90 after a solve with s_guess = 14; tests/test_scvx.py). Set up at each
+        solve's own first subproblem instead, the equilibration fits that subproblem's P, and a model
+        whose P changes much (a large sigma term) left later updates badly scaled. Called at the start of every SCP solve,
         whatever the back-end, so that every back-end starts each solve from the same state."""
         self.reset_model()
         self.set(setup)

@@ -1,17 +1,22 @@
-"""SCvx options: read `configs/scvx.toml`, apply overrides, validate, return one flat dict.
+"""SCvx options: read `configs/scvx.toml`, apply overrides, validate once, return a frozen `Options`.
 
-Every knob has a flat name (what `solve` reads, what a Solution records) and a TOML key (what an error
+Every knob has a flat name (the `Options` field, what a Solution records) and a TOML key (what an error
 names). Overrides may use either: `load_options(lam=1e4)` or `load_options(**{"penalty.lambda": 1e4})`.
-Unknown keys fail, in the file as in the overrides, so a typo never silently keeps a default.
+Unknown keys fail, in the file as in the overrides, so a typo never silently keeps a default. A command
+validates its options once and passes the value down: `solve` takes an `Options` as it is.
 """
 from __future__ import annotations
 
 import copy
+import dataclasses
 import difflib
 import math
+from dataclasses import dataclass
 
 from ocp.config import ConfigError, choice, config_path, flag, load_toml, number
 from ocp.solver import multistart_set
+
+from .backends import settings
 
 # flat name -> TOML key
 KEYS = {
@@ -24,11 +29,6 @@ KEYS = {
     "hessian_repair": "algorithm.hessian_repair",
     "sigma_increase": "algorithm.shift_increase",
     "delta0": "algorithm.delta0",
-    "active_tol": "algorithm.active_tol",
-    "aug_increase": "algorithm.augment_increase",
-    "aug_sigma_max": "algorithm.augment_sigma_max",
-    "aug_rho_grow": "algorithm.augment_rho_grow",
-    "aug_model": "algorithm.augment_model",
     "acceleration": "algorithm.acceleration",
     "aa_memory": "algorithm.anderson_memory",
     "curvature_scaling": "algorithm.curvature_scaling",
@@ -87,83 +87,147 @@ KEYS = {
     "scale_s": "scaling.s",
 }
 TOML_TO_FLAT = {v: k for k, v in KEYS.items()}
-# Options only some variants read (every other option is read by all four). A stored solve of a variant
-# not listed did the same arithmetic whatever their value, so a change to one is no difference for it.
-_CURVATURE = ("second-order", "augmented")
-_STEP_TEST = ("scvx", "second-order", "augmented")  # the variants that accept or reject a step by rho
-VARIANT_ONLY = {
-    "ptr_weight": ("ptr",), "ptr_step_tol": ("ptr",), "ptr_radius": ("ptr",),
-    "sigma": _CURVATURE, "hessian_repair": _CURVATURE, "sigma_increase": _CURVATURE, "delta0": _CURVATURE,
-    "kkt_tol": _CURVATURE, "active_tol": ("augmented",), "aug_increase": ("augmented",),
-    "aug_sigma_max": ("augmented",), "aug_rho_grow": ("augmented",), "aug_model": ("augmented",),
-    "acceleration": _STEP_TEST, "aa_memory": _STEP_TEST,
-    "curvature_scaling": ("second-order",), "curv_over": ("second-order",), "curv_down": ("second-order",),
-    "curv_min": ("second-order",),
-}
-
-
-# Options added after records were fingerprinted, each with (option, value): while that option has that
-# value the added one leaves the arithmetic as it was before it existed. `fingerprint_view` leaves them out
-# then, so adding an option does not make every stored solve stale.
-ADDED_OPTIONS = {
-    "conic_solver": ("conic_solver", "clarabel"),
-    "compiled": ("compiled", False),
-    "condense": ("condense", False),
-    "dense_blocks": ("dense_blocks", False),
-    "qoco": ("conic_solver", "clarabel"),
-    "qoco_custom": ("conic_solver", "clarabel"),
-    "acceleration": ("acceleration", "none"),
-    "aa_memory": ("acceleration", "none"),
-    **{k: ("curvature_scaling", "none") for k in ("curvature_scaling", "curv_over", "curv_down", "curv_min")},
-    **{k: ("polish", "none") for k in ("polish", "polish_trigger", "polish_act_tol", "polish_stat_tol",
-                                        "polish_mult_tol", "polish_max_iter", "polish_max_changes",
-                                        "polish_max_gap")},
-}
-
-
-# Revisions of code whose arithmetic the options do not show: (option, value) -> revision, e.g.
-# {("polish", "newton"): 2}. A change that moves the iterates of solves under that setting adds or bumps
-# its entry, and `fingerprint_view` adds it as "code_<option>", so the records solved before go stale while
-# every other record stays valid. Revision 1 (no entry, no key) is everything up to the first bump.
-CODE_REVISIONS: dict = {}
-
-
-def fingerprint_view(o: dict) -> dict:
-    """The options a fingerprint hashes: all but the added options at their neutral setting, with the
-    code revisions (`CODE_REVISIONS`) of the settings they hold."""
-    view = {k: v for k, v in o.items()
-            if not (k in ADDED_OPTIONS and o.get(ADDED_OPTIONS[k][0], ADDED_OPTIONS[k][1]) == ADDED_OPTIONS[k][1])}
-    for (key, value), revision in CODE_REVISIONS.items():
-        if o.get(key) == value:
-            view[f"code_{key}"] = revision
-    return view
-
-
-def unread_by(algorithm: str) -> set:
-    """The option names `algorithm` never reads."""
-    return {k for k, users in VARIANT_ONLY.items() if algorithm not in users}
 TR_NORMS = ("inf", "2")
-ALGORITHMS = ("scvx", "ptr", "second-order", "augmented")
+# [algorithm] variant: the convex model (scvx/models/)
+ALGORITHMS = ("scvx", "ptr", "second-order")
+# the variants that accept or reject a step by rho (Anderson's point is judged by that test)
+STEP_TEST = ("scvx", "second-order")
 BACKENDS = ("direct", "cvxpy")
 CONIC_SOLVERS = ("clarabel", "qoco", "qoco-custom")
-# The generated solver's settings are named once, in their C order, by scvx/backends/qoco_custom.py
-# (verbose excepted: the SCP keeps its back-ends quiet); here only their ranges. generate_ruiz shapes the
-# code itself (Ruiz equilibration compiled in or not), so it is part of the build's key.
-_CUSTOM_INT_RANGE = {"max_iters": (1, 10000)}
-
-
-def _custom_settings() -> dict:
-    from .backends.qoco_custom import FLOAT_SETTINGS, INT_SETTINGS
-
-    out = {k: (*_CUSTOM_INT_RANGE.get(k, (0, 100)), True) for k in INT_SETTINGS if k != "verbose"}
-    out.update({k: (0.0, 1.0, False) for k in FLOAT_SETTINGS})
-    return out
-
-
-AUGMENT_MODELS = ("finsler", "clip", "shift")
 ACCELERATIONS = ("none", "anderson")
 POLISHES = ("none", "newton")
+HESSIAN_REPAIRS = ("clip", "shift")
 CURVATURE_SCALINGS = ("none", "adaptive")
+
+
+SETTINGS_TABLES = ("clarabel", "qoco", "qoco_custom")
+
+
+@dataclass(frozen=True)
+class Options:
+    """One validated set of SCvx options (flat names; `KEYS` gives each one's TOML key). Frozen: what a
+    command validated is what every start and every solve of it reads. The settings tables are stored as
+    sorted (key, value) pairs so the value pickles (Dask) and cannot change; their properties give dicts."""
+    # [algorithm]
+    algorithm: str
+    ptr_weight: float
+    ptr_step_tol: float
+    ptr_radius: float
+    noise: float
+    sigma: float
+    hessian_repair: str
+    sigma_increase: float
+    delta0: float
+    acceleration: str
+    aa_memory: int
+    curvature_scaling: str
+    curv_over: float
+    curv_down: float
+    curv_min: float
+    # [polish]
+    polish: str
+    polish_trigger: float
+    polish_act_tol: float
+    polish_stat_tol: float
+    polish_mult_tol: float
+    polish_max_iter: int
+    polish_max_changes: int
+    polish_max_gap: int
+    # [subproblem]
+    backend: str
+    conic_solver: str
+    compiled: bool
+    condense: bool
+    dense_blocks: bool
+    # [penalty]
+    vc_tol: float
+    worse_streak: int
+    lam: float
+    lam_increase: float
+    lam_max_increases: int
+    weight_m: float
+    weight_r: float
+    weight_v: float
+    weight_q: float
+    weight_omega: float
+    weight_stage: float
+    # [trust_region]
+    tr_norm: str
+    eta_min: float
+    eta_max: float
+    eta0: float
+    rho0: float
+    rho1: float
+    rho2: float
+    shrink: float
+    grow: float
+    # [convergence]
+    eps_abs: float
+    eps_rel: float
+    feas_tol: float
+    kkt_tol: float
+    max_iter: int
+    max_failures: int
+    # [guess] and the study's multi-start set
+    s_guess: float
+    tz_guess: float
+    multistart_s: tuple
+    multistart_lateral: tuple
+    # [scaling]
+    scale_m: float
+    scale_r: float
+    scale_v: float
+    scale_q: float
+    scale_omega: float
+    scale_thrust: float
+    scale_s: float
+    # [clarabel], [qoco], [qoco_custom]: (key, value) pairs
+    clarabel_items: tuple = ()
+    qoco_items: tuple = ()
+    qoco_custom_items: tuple = ()
+
+    @property
+    def clarabel(self) -> dict:
+        return dict(self.clarabel_items)
+
+    @property
+    def qoco(self) -> dict:
+        return dict(self.qoco_items)
+
+    @property
+    def qoco_custom(self) -> dict:
+        return dict(self.qoco_custom_items)
+
+    def conic_settings(self) -> dict:
+        """The settings table of the conic solver these options name."""
+        return {"clarabel": self.clarabel, "qoco": self.qoco, "qoco-custom": self.qoco_custom}[self.conic_solver]
+
+    def to_dict(self) -> dict:
+        """The flat dict a Solution and a stored record hold (lists for the multi-start set, the settings
+        tables as dicts): what fingerprints hash."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name.endswith("_items"):
+                out[f.name[:-len("_items")]] = dict(v)
+            else:
+                out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    def replace(self, **overrides) -> "Options":
+        """These options with overrides (flat or TOML names), validated (no file is read)."""
+        return _with_overrides(_nested(self.to_dict()), overrides)
+
+
+def _nested(flat: dict) -> dict:
+    """A flat options dict back in the TOML's shape (the multi-start set under its own table)."""
+    data = {}
+    for k, v in flat.items():
+        if k in SETTINGS_TABLES:
+            data[k] = dict(v)
+        elif k in KEYS:
+            _set(data, KEYS[k], copy.deepcopy(v))
+    return data
 
 
 def _set(data: dict, dotted: str, value) -> None:
@@ -188,119 +252,13 @@ def _check_unknown(data: dict) -> None:
                 raise ConfigError(f"unknown config key '{dotted}' in scvx.toml ({hint})")
 
 
-def _clarabel_settings(data: dict) -> dict:
-    import clarabel
-
-    raw = data.get("clarabel", {})
-    if not isinstance(raw, dict):
-        raise ConfigError("config key 'clarabel' must be a table of clarabel.DefaultSettings fields")
-    defaults = clarabel.DefaultSettings()
-    out = {}
-    for key, val in raw.items():
-        if key == "verbose":  # only a boolean: "no" would read as true
-            if not isinstance(val, bool):
-                raise ConfigError(f"config key 'clarabel.verbose' must be true or false, got {val!r}")
-            out[key] = val
-            continue
-        if not hasattr(defaults, key):
-            fields = [f for f in dir(defaults) if not f.startswith("_")]
-            near = difflib.get_close_matches(key, fields, n=1)
-            hint = f"; did you mean 'clarabel.{near[0]}'?" if near else ""
-            raise ConfigError(f"unknown config key 'clarabel.{key}' (not a clarabel.DefaultSettings field{hint})")
-        ref = getattr(defaults, key)
-        if isinstance(ref, bool):
-            if not isinstance(val, bool):
-                raise ConfigError(f"config key 'clarabel.{key}' must be true or false, got {val!r}")
-        elif isinstance(ref, int):  # iteration counts: their cost grows without bound
-            val = number(data, f"clarabel.{key}", 0, CLARABEL_INT_MAX, integer=True)
-        elif isinstance(ref, float):
-            val = number(data, f"clarabel.{key}", 0.0, math.inf)
-        elif isinstance(ref, str) and not isinstance(val, str):
-            raise ConfigError(f"config key 'clarabel.{key}' must be a string (default {ref!r}), got {val!r}")
-        out[key] = val
-    _probe_clarabel(out)
-    return out
-
-
-CLARABEL_INT_MAX = 1_000_000
-
-
-def _table(data: dict, name: str) -> dict:
-    raw = data.get(name, {})
-    if not isinstance(raw, dict):
-        raise ConfigError(f"config key '{name}' must be a table of settings")
-    return raw
-
-
-def _unknown_setting(name: str, key: str, fields) -> ConfigError:
-    near = difflib.get_close_matches(key, sorted(fields), n=1)
-    hint = f"did you mean '{name}.{near[0]}'?" if near else f"allowed: {', '.join(sorted(fields))}"
-    return ConfigError(f"unknown config key '{name}.{key}' ({hint})")
-
-
-def _qoco_settings(data: dict) -> dict:
-    """[qoco]: fields of the QOCO library's settings (QOCOSettings), each checked against its default's type."""
-    from .backends.qoco_backend import settings_fields
-
-    fields, out = settings_fields(), {}
-    for key, val in _table(data, "qoco").items():
-        if key not in fields:
-            raise _unknown_setting("qoco", key, fields)
-        if key == "verbose":
-            raise ConfigError("config key 'qoco.verbose' is not settable here (the SCP keeps its back-ends quiet)")
-        if isinstance(fields[key], int) and not isinstance(fields[key], bool):
-            out[key] = number(data, f"qoco.{key}", 0, CLARABEL_INT_MAX, integer=True)
-        else:
-            out[key] = number(data, f"qoco.{key}", 0.0, math.inf)
-    return out
-
-
-def _qoco_custom_settings(data: dict) -> dict:
-    """[qoco_custom]: the generated solver's settings (`_custom_settings`) and generate_ruiz (true/false)."""
-    out, allowed = {}, _custom_settings()
-    for key, val in _table(data, "qoco_custom").items():
-        if key == "generate_ruiz":
-            if not isinstance(val, bool):
-                raise ConfigError(f"config key 'qoco_custom.generate_ruiz' must be true or false, got {val!r}")
-            out[key] = val
-            continue
-        if key not in allowed:
-            raise _unknown_setting("qoco_custom", key, [*allowed, "generate_ruiz"])
-        lo, hi, integer = allowed[key]
-        out[key] = number(data, f"qoco_custom.{key}", lo, hi, integer=integer)
-    return out
-
-
-def conic_settings(o: dict) -> dict:
+def conic_settings(o: Options) -> dict:
     """The settings table of the conic solver the options name."""
-    return {"clarabel": o["clarabel"], "qoco": o["qoco"], "qoco-custom": o["qoco_custom"]}[o["conic_solver"]]
+    return o.conic_settings()
 
 
-def _probe_clarabel(settings: dict) -> None:
-    """Clarabel checks a string setting's value only when a solver is made: make one on a one-variable
-    problem, so that a bad value is refused here, naming the key, and not at the first solve."""
-    import re
-
-    import clarabel
-    import numpy as np
-    import scipy.sparse as sp
-
-    s = clarabel.DefaultSettings()
-    for key, val in settings.items():
-        setattr(s, key, val)
-    s.verbose = False
-    try:
-        clarabel.DefaultSolver(sp.csc_matrix((1, 1)), np.ones(1), sp.csc_matrix(-np.ones((1, 1))), np.zeros(1),
-                               [clarabel.NonnegativeConeT(1)], s)
-    except Exception as exc:
-        m = re.search(r'field "([a-z_]+)"', str(exc))
-        key = m.group(1) if m else "?"
-        raise ConfigError(f"config key 'clarabel.{key}' = {settings.get(key)!r} is refused by Clarabel "
-                          f"({' '.join(str(exc).split())})") from None
-
-
-def validate(data: dict) -> dict:
-    """A nested TOML-shaped dict -> the flat, checked options dict."""
+def validate(data: dict) -> Options:
+    """A nested TOML-shaped dict -> the checked, frozen options (the one place options are validated)."""
     _check_unknown(data)
     o = {}
     pos = dict(lo=0.0, lo_open=True)
@@ -310,20 +268,15 @@ def validate(data: dict) -> dict:
     o["ptr_radius"] = number(data, "algorithm.ptr_radius", **pos)
     o["noise"] = number(data, "algorithm.noise", 0.0, 1e-6)
     o["sigma"] = number(data, "algorithm.sigma", 0.0)
-    o["hessian_repair"] = choice(data, "algorithm.hessian_repair", ("clip", "shift", "global-clip"))
+    o["hessian_repair"] = choice(data, "algorithm.hessian_repair", HESSIAN_REPAIRS)
     o["sigma_increase"] = number(data, "algorithm.shift_increase", 1.0, lo_open=True)
     o["delta0"] = number(data, "algorithm.delta0", **pos)
-    o["active_tol"] = number(data, "algorithm.active_tol", **pos)
-    o["aug_increase"] = number(data, "algorithm.augment_increase", 1.0, 1e3, lo_open=True)
-    o["aug_sigma_max"] = number(data, "algorithm.augment_sigma_max", 1.0, 1e16)
-    o["aug_rho_grow"] = number(data, "algorithm.augment_rho_grow", 0.0, 1.0, lo_open=True)
-    o["aug_model"] = choice(data, "algorithm.augment_model", AUGMENT_MODELS)
     o["acceleration"] = choice(data, "algorithm.acceleration", ACCELERATIONS)
     o["aa_memory"] = number(data, "algorithm.anderson_memory", 1, 50, integer=True)
-    if o["acceleration"] != "none" and o["algorithm"] not in _STEP_TEST:
+    if o["acceleration"] != "none" and o["algorithm"] not in STEP_TEST:
         raise ConfigError(f"config key 'algorithm.acceleration' must be 'none' for algorithm.variant = "
                           f"{o['algorithm']!r} (Anderson's point is judged by a step test: "
-                          f"{', '.join(_STEP_TEST)})")
+                          f"{', '.join(STEP_TEST)})")
     o["curvature_scaling"] = choice(data, "algorithm.curvature_scaling", CURVATURE_SCALINGS)
     o["curv_over"] = number(data, "algorithm.curvature_over", 1.0, lo_open=True)
     o["curv_down"] = number(data, "algorithm.curvature_down", 0.0, 1.0, lo_open=True, hi_open=True)
@@ -386,13 +339,14 @@ def validate(data: dict) -> dict:
         o[flat] = number(data, KEYS[flat], **pos)
     if o["eps_abs"] == 0.0 and o["eps_rel"] == 0.0:
         raise ConfigError("config keys 'convergence.eps_abs' and 'convergence.eps_rel' cannot both be 0")
-    o["clarabel"] = _clarabel_settings(data)
-    o["qoco"] = _qoco_settings(data)
-    o["qoco_custom"] = _qoco_custom_settings(data)
-    return o
+    o["multistart_s"], o["multistart_lateral"] = tuple(o["multistart_s"]), tuple(o["multistart_lateral"])
+    for name, table in (("clarabel", settings.clarabel_settings(data)), ("qoco", settings.qoco_settings(data)),
+                        ("qoco_custom", settings.qoco_custom_settings(data))):
+        o[f"{name}_items"] = tuple(sorted(table.items()))
+    return Options(**o)
 
 
-def load_options(path: str = "scvx.toml", **overrides) -> dict:
+def load_options(path: str = "scvx.toml", **overrides) -> Options:
     """Options from a TOML file (a name in `configs/` or a path) with overrides by flat or TOML name.
 
     `clarabel={...}` merges into the Clarabel settings table. Raises `ocp.ConfigError` naming the key.
@@ -403,24 +357,31 @@ def load_options(path: str = "scvx.toml", **overrides) -> dict:
                           f"study's, in configs/study.toml")
     s_values, lateral = multistart_set()
     data["multistart"] = {"s": s_values, "lateral_thrust": lateral}
+    return _with_overrides(data, overrides)
+
+
+def _with_overrides(data: dict, overrides: dict) -> Options:
     for key, val in overrides.items():
-        if key in ("clarabel", "qoco", "qoco_custom"):
+        if key in SETTINGS_TABLES:
             if not isinstance(val, dict):
                 raise ConfigError(f"override '{key}' must be a dict of {key} settings")
             data.setdefault(key, {}).update(val)
         elif key in KEYS:
-            _set(data, KEYS[key], val)
-        elif key in TOML_TO_FLAT or key.split(".")[0] in ("clarabel", "qoco", "qoco_custom"):
+            _set(data, KEYS[key], list(val) if isinstance(val, tuple) else val)
+        elif key in TOML_TO_FLAT or key.split(".")[0] in SETTINGS_TABLES:
             _set(data, key, val)
         else:
             raise ConfigError(f"unknown SCvx option '{key}' (flat names: {', '.join(KEYS)}, clarabel, qoco, qoco_custom)")
     return validate(data)
 
 
-def as_options(options) -> dict:
-    """None -> defaults; a dict (full or partial, flat names) -> defaults overridden and re-validated."""
+def as_options(options) -> Options:
+    """None -> the file's defaults; an `Options` -> itself, not validated again; a dict (a recorded
+    Solution's options, or overrides by flat name) -> the defaults overridden and validated."""
     if options is None:
         return load_options()
+    if isinstance(options, Options):
+        return options
     if not isinstance(options, dict):
-        raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
+        raise TypeError(f"options must be scvx Options, a dict or None, got {type(options).__name__}")
     return load_options(**options)

@@ -47,16 +47,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 import scipy.linalg as sla
-import scipy.sparse as sps
-import scipy.sparse.csgraph as csgraph
-import scipy.sparse.linalg as spla
 
 from ocp.compiled import Buffered, compiled_all
 
+from .kkt_system import KKTPattern, nonzeros, sparsity_pattern
+
 # the Finsler weights tried for the second-order test (scaled variables, unit-norm rows)
 FINSLER_RHO = (1e2, 1e4, 1e6, 1e8)
-# dual regularization of the KKT matrix: keeps it nonsingular where active rows are dependent
-DUAL_REG = 1e-12
 # backtracking: the step fractions tried before a direction is given up
 BACKTRACK = tuple(0.5 ** i for i in range(6))
 # Newton's basin: in it the steps are full (or nearly), so SHORT_STEPS steps in a row of at most
@@ -71,8 +68,6 @@ CURVATURE_MIN = 1e-10
 DELTA_MIN, DELTA_MAX, DELTA_GROW, DELTA_DROP = 1e-4, 1e6, 8.0, 3.0
 # the longest step along a direction of negative curvature (scaled inf-norm)
 NEG_STEP = 0.5
-# a KKT column with more entries than both of these is dense (`_kkt_order`)
-DENSE_MIN, DENSE_FACTOR = 50, 10.0
 
 
 @dataclass
@@ -101,124 +96,6 @@ class PolishResult:
                                               "events")}
 
 
-def _pattern(M):
-    """(row, column) of each structural nonzero of the CasADi matrix M, in its nonzero order."""
-    colind, row = M.sparsity().get_ccs()
-    return np.asarray(row, np.int64), np.repeat(np.arange(M.shape[1], dtype=np.int64), np.diff(colind))
-
-
-def _nonzeros(M):
-    """M's structural nonzeros as a dense column (a CasADi output read straight into numpy)."""
-    return ca.vertcat(*M.nonzeros()) if M.nnz() else ca.SX(0, 1)
-
-
-def _kkt_order(K) -> np.ndarray:
-    """A fill-reducing symmetric order for this problem's KKT matrices: reverse Cuthill-McKee on all but
-    the dense columns, which go last. The dilation s enters every dynamics row, so its column is dense;
-    left to SuperLU's COLAMD, or inside RCM, it spreads the fill over the whole band (gl3, 1,620 rows:
-    401k factor entries and 48 ms; ordered so, 165k and 12 ms, measured on one max-fuel iterate)."""
-    count = np.diff(K.indptr)
-    dense = count > max(DENSE_MIN, DENSE_FACTOR * np.median(count))
-    keep = np.nonzero(~dense)[0]
-    inner = csgraph.reverse_cuthill_mckee(K[keep][:, keep].tocsr(), symmetric_mode=True)
-    return np.concatenate([keep[inner], np.nonzero(dense)[0]])
-
-
-class _Factor:
-    """SuperLU's factor of a KKT matrix stored in `_kkt_order` (kept, diagonal pivots preferred)."""
-
-    def __init__(self, lu, p):
-        self.lu, self.p = lu, p
-
-    def solve(self, rhs):
-        x = np.empty_like(rhs)
-        x[self.p] = self.lu.solve(rhs[self.p])
-        return x
-
-
-class KKTPattern:
-    """The fixed sparsity of one active set's KKT matrices, [[H_FF + delta W, J_AF^T], [J_AF, -reg]] for
-    the Newton step and [[W, J_AF^T], [J_AF, -reg]] (W = diag(1 / scale_F^2)) for the minimum-norm
-    corrections and least-squares multipliers. Built once per active set: the order, the matrix
-    pattern and where each Hessian and Jacobian nonzero goes in it, so each factorization only scatters
-    values (the scipy matrices were rebuilt and sliced at every step before, most of a step's cost).
-
-    jrow, jcol / hrow, hcol: the patterns of the full Jacobian and Hessian (`_pattern`); rows, F: the
-    active rows and free columns. Values are passed as the full nonzero vectors."""
-
-    def __init__(self, jrow, jcol, hrow, hcol, rows, F, n_g, n_z, W):
-        m, nF = rows.size, F.size
-        rpos = np.full(n_g, -1, np.int64)
-        rpos[rows] = np.arange(m)
-        cpos = np.full(n_z, -1, np.int64)
-        cpos[F] = np.arange(nF)
-        self.js = np.nonzero((rpos[jrow] >= 0) & (cpos[jcol] >= 0))[0]
-        self.jr, self.jc = rpos[jrow[self.js]], cpos[jcol[self.js]]
-        self.hs = np.nonzero((cpos[hrow] >= 0) & (cpos[hcol] >= 0))[0]
-        self.hr, self.hc = cpos[hrow[self.hs]], cpos[hcol[self.hs]]
-        self.m, self.nF, self.W = m, nF, W
-        n = nF + m
-        diag_F, diag_A = np.arange(nF), nF + np.arange(m)
-        # entries in this order: H_FF, the diagonal of the (1,1) block, J_AF, J_AF^T, -reg
-        I = np.concatenate([self.hr, diag_F, nF + self.jr, self.jc, diag_A])
-        J = np.concatenate([self.hc, diag_F, self.jc, nF + self.jr, diag_A])
-        pattern = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(n, n))
-        self.p = _kkt_order(pattern)
-        ip = np.empty(n, np.int64)
-        ip[self.p] = np.arange(n)
-        I, J = ip[I], ip[J]
-        ordered = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(n, n))
-        ordered.sum_duplicates()
-        ordered.sort_indices()
-        self.indptr, self.indices, self.n, self.nnz = ordered.indptr, ordered.indices, n, ordered.nnz
-        keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(ordered.indptr)) * n + ordered.indices
-        self.pos = np.searchsorted(keys, J * n + I)
-        self.reg = np.full(m, -DUAL_REG)
-        self.zero_h = np.zeros(self.hs.size)
-
-    @classmethod
-    def of(cls, H, J, D):
-        """(pattern, H values, J values) of scipy matrices H (n x n) and J (m x n), every row and column
-        active, W = diag(1 / D^2)."""
-        Hc, Jc = sps.coo_matrix(H), sps.coo_matrix(J)
-        m, n = Jc.shape
-        pat = cls(Jc.row.astype(np.int64), Jc.col.astype(np.int64), Hc.row.astype(np.int64),
-                  Hc.col.astype(np.int64), np.arange(m), np.arange(n), m, n, 1.0 / np.asarray(D, float) ** 2)
-        return pat, Hc.data.astype(float), Jc.data.astype(float)
-
-    def _factor(self, h, diag, j):
-        data = np.bincount(self.pos, weights=np.concatenate([h, diag, j, j, self.reg]), minlength=self.nnz)
-        K = sps.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
-        try:
-            return _Factor(spla.splu(K, permc_spec="NATURAL", options={"SymmetricMode": True}), self.p)
-        except RuntimeError:  # SuperLU: "Factor is exactly singular"
-            return None
-
-    def newton(self, hn, jn, delta):
-        """The factor of the Newton KKT matrix with H + delta W (None: singular)."""
-        return self._factor(hn[self.hs], delta * self.W, jn[self.js])
-
-    def rows(self, jn):
-        """The factor of [[W, J^T], [J, -reg]] (None: the active rows are dependent)."""
-        return self._factor(self.zero_h, self.W, jn[self.js])
-
-    def quad(self, hn, d):
-        """d^T H_FF d."""
-        return float(np.dot(hn[self.hs], d[self.hr] * d[self.hc]))
-
-    def hess_dense(self, hn):
-        """H_FF as a dense matrix (the second-order test's Cholesky factor is dense)."""
-        H = np.zeros((self.nF, self.nF))
-        np.add.at(H, (self.hr, self.hc), hn[self.hs])
-        return H
-
-    def jac_dense(self, jn):
-        """J_AF as a dense matrix."""
-        A = np.zeros((self.m, self.nF))
-        np.add.at(A, (self.jr, self.jc), jn[self.js])
-        return A
-
-
 class NewtonPolish:
     """The NLP's KKT functions of one transcription, built once (`polisher_for` caches them)."""
 
@@ -227,10 +104,10 @@ class NewtonPolish:
         z = t.z
         y = ca.SX.sym("y", t.g.shape[0])
         jac, hess = ca.jacobian(t.g, z), ca.hessian(t.f + ca.dot(y, t.g), z)[0]
-        self.jrow, self.jcol = _pattern(jac)
-        self.hrow, self.hcol = _pattern(hess)
-        funs = [ca.Function("polish_parts", [z], [t.g, _nonzeros(jac), ca.gradient(t.f, z), t.f]),
-                ca.Function("polish_hess", [z, y], [_nonzeros(hess)]),
+        self.jrow, self.jcol = sparsity_pattern(jac)
+        self.hrow, self.hcol = sparsity_pattern(hess)
+        funs = [ca.Function("polish_parts", [z], [t.g, nonzeros(jac), ca.gradient(t.f, z), t.f]),
+                ca.Function("polish_hess", [z, y], [nonzeros(hess)]),
                 ca.Function("polish_g", [z], [t.g]), ca.Function("polish_f", [z], [t.f])]
         if compiled:  # the same functions as generated C (ocp.compiled), built once per expression
             funs = compiled_all(funs)
@@ -306,7 +183,7 @@ class NewtonPolish:
             if not np.all(np.isfinite(c)):
                 return None
             err = float(np.max(np.abs(c))) if c.size else 0.0
-            if err <= RESTORE_TOL * o["feas_tol"]:
+            if err <= RESTORE_TOL * o.feas_tol:
                 return z
             if err >= prev:
                 return None
@@ -343,14 +220,14 @@ class NewtonPolish:
         y = self._least_squares_multipliers(chord, gf, F, m)
         delta = 0.0
         ya = np.zeros(self.n_g)
-        for its in range(1, o["polish_max_iter"] + 1):
+        for its in range(1, o.polish_max_iter + 1):
             ya[:] = 0.0
             ya[rows] = y
             grad = gf + self.jt_dot(jn, ya)
             stat = float(np.max(np.abs(scale[F] * grad[F]))) if nF else 0.0
             feas = float(np.max(np.abs(g[rows] - b))) if m else 0.0
             trace.append([stat, feas, None])
-            if stat <= o["polish_stat_tol"]:
+            if stat <= o.polish_stat_tol:
                 return z, y, its - 1, True, ""
             hn = self.hess_nz(z, ya)
             rhs = -np.concatenate([gf[F], g[rows] - b])
@@ -359,7 +236,7 @@ class NewtonPolish:
                 return z, y, its, False, "singular_kkt"
             d, y_new, delta, neg = step
             trace[-1].append(delta)
-            noise = o["noise"] * (1.0 + abs(f))
+            noise = o.noise * (1.0 + abs(f))
             if neg is not None:
                 zt, ft = self._negative_curvature_step(z, f, neg, S, hn, gf, rows, b, F, scale, o, chord, noise)
                 if zt is not None:  # away from a saddle: new multipliers at the new point
@@ -388,7 +265,7 @@ class NewtonPolish:
             if chord is None:
                 return z, None, its, False, "dependent_rows"
             y = y_new if a == 1.0 else self._least_squares_multipliers(chord, gf, F, m)
-        return z, y, o["polish_max_iter"], False, "max_iterations"
+        return z, y, o.polish_max_iter, False, "max_iterations"
 
     @staticmethod
     def _curved_step(S, hn, jn, rhs, D, delta_prev):
@@ -489,7 +366,7 @@ class NewtonPolish:
         g, _, gf, _ = self.parts(z0)
         if not (np.all(np.isfinite(g)) and np.all(np.isfinite(gf))):
             return PolishResult(False, "nonfinite", None, wall_s=time.perf_counter() - t0)
-        rows, b, bnd, bval = self.identify(z0, g, free, o["polish_act_tol"])
+        rows, b, bnd, bval = self.identify(z0, g, free, o.polish_act_tol)
         its_total, changes, trace, events = 0, 0, [], []
         f_better, z_better = self.f(z0), None
         while True:  # each active set starts from the SCP's iterate, which holds every convex row
@@ -498,7 +375,7 @@ class NewtonPolish:
             F = np.setdiff1d(free, bnd)
             zn, y, its, ok, why = self._newton(z, rows, b, F, scale, o, trace)
             its_total += its
-            if zn is not None and np.all(np.isfinite(zn)) and t.max_violation(zn, path_only=True) <= o["feas_tol"]:
+            if zn is not None and np.all(np.isfinite(zn)) and t.max_violation(zn, path_only=True) <= o.feas_tol:
                 fz = self.f(zn)
                 if fz < f_better:
                     f_better, z_better = fz, zn
@@ -518,15 +395,15 @@ class NewtonPolish:
             for j in range(self.n_dyn, rows.size):
                 i = rows[j]
                 sgn = 1.0 if b[j] == t.ubg[i] else -1.0  # g <= ub: y >= 0; g >= lb: y <= 0
-                if sgn * y[j] * w[i] < -o["polish_mult_tol"]:
+                if sgn * y[j] * w[i] < -o.polish_mult_tol:
                     wrong.append(j)
             nb = -grad[bnd] * scale[bnd] * np.where(bval == t.lbz[bnd], -1.0, 1.0)  # >= 0 at a minimizer
-            wrong_b = np.nonzero(nb < -o["polish_mult_tol"])[0]
+            wrong_b = np.nonzero(nb < -o.polish_mult_tol)[0]
             # rows and bounds outside the active set must hold
             in_set = set(rows.tolist())
             viol_rows = [i for i in range(self.n_dyn, self.n_g) if i not in in_set
-                         and (g[i] > t.ubg[i] + o["feas_tol"] or g[i] < t.lbg[i] - o["feas_tol"])]
-            viol_b = F[(z[F] < t.lbz[F] - o["feas_tol"]) | (z[F] > t.ubz[F] + o["feas_tol"])]
+                         and (g[i] > t.ubg[i] + o.feas_tol or g[i] < t.lbg[i] - o.feas_tol)]
+            viol_b = F[(z[F] < t.lbz[F] - o.feas_tol) | (z[F] > t.ubz[F] + o.feas_tol)]
             if not (wrong or wrong_b.size or viol_rows or viol_b.size):
                 rho = self._second_order(z, ya, rows, F, scale, jn)
                 if rho is None:
@@ -538,7 +415,7 @@ class NewtonPolish:
             res.changes = changes
             events.append(f"{len(wrong)} rows and {wrong_b.size} bounds left (multiplier sign), "
                           f"{len(viol_rows)} rows and {viol_b.size} bounds joined (violated)")
-            if changes > o["polish_max_changes"]:
+            if changes > o.polish_max_changes:
                 res.status = "active_set_changes"
                 break
             keep = np.setdiff1d(np.arange(rows.size), wrong)
@@ -562,8 +439,8 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 def polisher_for(transcription, options: dict | None = None) -> NewtonPolish:
     """The transcription's NewtonPolish, built on first use (its Hessian is generated once; `build_s` says
     how long that took, so every solve on the transcription reports the same build time). With
-    options["compiled"] its functions run as generated C (`ocp.compiled`), a polisher of its own."""
-    variant = bool(options and options.get("compiled"))
+    options.compiled its functions run as generated C (`ocp.compiled`), a polisher of its own."""
+    variant = bool(options is not None and options.compiled)
     per = _CACHE.setdefault(transcription, {})
     if variant not in per:
         t0 = time.perf_counter()

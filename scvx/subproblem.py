@@ -60,13 +60,13 @@ def per_state_group(values) -> np.ndarray:
     return xs
 
 
-def scale_vector(t, o: dict) -> np.ndarray:
+def scale_vector(t, o) -> np.ndarray:
     """Typical magnitude of every entry of z (states and lifted stages by state group)."""
-    xs = per_state_group([o[k] for k in ("scale_m", "scale_r", "scale_v", "scale_q", "scale_omega")])
+    xs = per_state_group([o.scale_m, o.scale_r, o.scale_v, o.scale_q, o.scale_omega])
     sc = np.empty(t.n_z)
     sc[t.ix_X:t.ix_U] = np.tile(xs, t.N)
-    sc[t.ix_U:t.ix_s] = o["scale_thrust"]
-    sc[t.ix_s] = o["scale_s"]
+    sc[t.ix_U:t.ix_s] = o.scale_thrust
+    sc[t.ix_s] = o.scale_s
     n_y = t.n_z - t.ix_Y
     if n_y:
         sc[t.ix_Y:] = np.tile(xs, n_y // NX + 1)[:n_y]
@@ -76,10 +76,10 @@ def scale_vector(t, o: dict) -> np.ndarray:
 class Layout:
     """Which entries of z are free, their scales and bounds, the linear objective, the linearization."""
 
-    def __init__(self, transcription, options: dict):
+    def __init__(self, transcription, options):
         t = transcription
         self.t = t
-        self.tr_norm = options["tr_norm"]
+        self.tr_norm = options.tr_norm
         self.scale = scale_vector(t, options)
         is_fixed = t.lbz == t.ubz
         self.fixed = np.nonzero(is_fixed)[0]
@@ -90,7 +90,7 @@ class Layout:
         self.zconst = np.where(is_fixed, t.lbz, 0.0)
         self.lbf, self.ubf = t.lbz[self.free], t.ubz[self.free]
         self.scale_free = self.scale[self.free]
-        self.lin = DynamicsLinearization(t, self.free, options["compiled"])
+        self.lin = DynamicsLinearization(t, self.free, options.compiled)
         self.control_sites = sorted(k for con, k in t.path_sites if con.name == "thrust_min")
         # A linear objective (min-fuel, max-fuel, feasibility) is its gradient at 0; any other is evaluated.
         self.linear_objective = ca.hessian(t.f, t.z)[0].nnz() == 0
@@ -98,16 +98,10 @@ class Layout:
         self.grad = grad
         self.grad_free = grad[self.free]
         # the second-order model and PTR's proximal term add a quadratic objective to the subproblem
-        self.curvature = options["algorithm"] != "scvx"
-        # the augmented model switches predicted-active cones to tangent half-spaces (scvx.conic.ConeSite)
-        self.augmented = options["algorithm"] == "augmented"
-        self.cone_sites, self.cone_block = [], []  # filled by the augmented subproblem
-        self.dense_curvature = options["algorithm"] == "second-order" and options["hessian_repair"] == "global-clip"
-        # the column sets of P's dense blocks: one per interval block, or one over all free variables
+        self.curvature = options.algorithm != "scvx"
+        # the column sets of P's dense blocks: one per interval block
         self.curvature_sets = [b.cols_free for b in self.lin.blocks]
-        if self.dense_curvature:
-            self.curvature_sets = [np.arange(self.free.size)] + [np.zeros(0, np.int64)] * (len(self.lin.blocks) - 1)
-        self.hessian = LagrangianHessian(t, self.lin.blocks, self.free, options["compiled"]) if self.curvature else None
+        self.hessian = LagrangianHessian(t, self.lin.blocks, self.free, options.compiled) if self.curvature else None
         # where u_k sits among the columns of interval block k (for T_min's curvature)
         self.thrust_columns = {}
         for k in self.control_sites:
@@ -126,16 +120,15 @@ class Layout:
         self.row_is_stage = np.concatenate([np.arange(sl.stop - sl.start) < n_stage_rows for sl in t.dyn_slices])
         self.n_free, self.n_dyn = self.free.size, t.n_dyn
         # the lifted stages condensed out of the subproblem (scvx/condense.py) where the scheme has them
-        # (the augmented model and the CVXPY form write the lifted columns: they keep the lifted form)
-        self.condensed = (bool(options.get("condense")) and t.n_z > t.ix_Y and options["algorithm"] != "augmented"
-                          and options["backend"] == "direct")
+        # (the CVXPY form writes the lifted columns: it keeps the lifted form)
+        self.condensed = options.condense and t.n_z > t.ix_Y and options.backend == "direct"
         # the free positions the trust region bounds (a condensed subproblem's stages follow the nodes)
         self.tr_free = np.nonzero(self.free < t.ix_Y)[0] if self.condensed else np.arange(self.free.size)
 
-    def penalty_rows(self, options: dict) -> np.ndarray:
+    def penalty_rows(self, o) -> np.ndarray:
         """lam_i = lambda w_i for every dynamics equation (not cached: options may differ per solve)."""
-        w = per_state_group([options[k] for k in ("weight_m", "weight_r", "weight_v", "weight_q", "weight_omega")])
-        return options["lam"] * w[self.row_component] * np.where(self.row_is_stage, options["weight_stage"], 1.0)
+        w = per_state_group([o.weight_m, o.weight_r, o.weight_v, o.weight_q, o.weight_omega])
+        return o.lam * w[self.row_component] * np.where(self.row_is_stage, o.weight_stage, 1.0)
 
     def full(self, zf: np.ndarray) -> np.ndarray:
         z = np.empty(self.t.n_z)

@@ -48,14 +48,16 @@ def test_a_step_meets_the_linearized_stage_equations_and_its_duals_the_stage_sta
     multipliers make the lifted subproblem stationary in the stage columns."""
     o = load_options(condense=True)
     L, sub, _ = subproblem_for(lifted, o)
-    from scvx.solver import IterationRecord, _model, _start
-    st, _ = _start(lifted, L, straight_line_guess(problem5, 5.0, lateral_thrust=0.1), o)
+    from scvx.models import model_for
+    from scvx.solver import start_state
+    from scvx.state import IterationRecord
+    from scvx.step import model_values
+    st, _ = start_state(lifted, L, model_for(o), straight_line_guess(problem5, 5.0, lateral_thrust=0.1), o)
     rec = IterationRecord(iteration=1, objective=0.0, radius=st.eta, defect_inf=0.0, lambda_scale=1.0)
-    st.y = np.random.default_rng(0).normal(size=L.n_dyn) * 0.1  # a curvature model with nonzero multipliers
-    vals = _model(L, st, o, rec)
-    from scvx.options import conic_settings
+    st.model.y = np.random.default_rng(0).normal(size=L.n_dyn) * 0.1  # a curvature model with nonzero multipliers
+    vals = model_values(L, st, model_for(o), o, rec)
     sub.set(vals)
-    r = sub.solve(conic_settings(o))
+    r = sub.solve(o.conic_settings())
     assert r.ok
     zf = r.z[L.free]
     q = vals["q_free"].copy()
@@ -70,8 +72,8 @@ def test_a_step_meets_the_linearized_stage_equations_and_its_duals_the_stage_sta
         assert np.max(np.abs(grad_y)) < 1e-6
 
 
-def test_the_variants_that_write_the_lifted_columns_keep_the_lifted_form(lifted):
-    o = load_options(condense=True, algorithm="augmented", acceleration="none", curvature_scaling="none")
+def test_the_cvxpy_form_keeps_the_lifted_columns(lifted):
+    o = load_options(condense=True, **scvx.FIRST_ORDER, backend="cvxpy")
     L, sub, _ = subproblem_for(lifted, o)
     assert not L.condensed and not isinstance(sub, CondensedSubproblem)
 

@@ -12,18 +12,22 @@ from ocp.problem import load_problem
 from ocp.transcription import Transcription
 from scvx.anderson import AndersonMemory
 from scvx.build import subproblem_for
-from scvx.options import fingerprint_view
-from scvx.solver import IterationRecord, _convexified_hessian, _start, _update_curvature_scale, reference_values
+from compare.stored_options import fingerprint_view
+from scvx.models import model_for
+from scvx.models.second_order import SecondOrderState, convexified_hessian, update_curvature_scale
+from scvx.solver import start_state
+from scvx.state import IterationRecord
+from scvx.subproblem import reference_values
 
 
-def _fo(**overrides) -> dict:
+def _fo(**overrides) -> scvx.Options:
     """SCvx options on the first-order recipe (scvx.FIRST_ORDER) and the lifted Clarabel subproblem, the base
     these tests were measured on."""
     return scvx.load_options(**{**scvx.FIRST_ORDER, **scvx.SUBPROBLEM_AS_MEASURED, **overrides})
 
 
 @dataclasses.dataclass
-class _Step:  # the one field _update_curvature_scale reads of a Candidate
+class _Step:  # the one field update_curvature_scale reads of a Candidate
     rho: float
 
 
@@ -37,16 +41,17 @@ def opts():
                curv_min=1e-3)
 
 
-class _State:
-    theta, anderson = 1.0, None
+class _State:  # the fields update_curvature_scale reads of an IterationState
+    def __init__(self):
+        self.model, self.anderson = SecondOrderState(), None
 
 
 def test_an_interior_step_that_beats_its_prediction_lowers_theta(opts):
     st = _State()
-    _update_curvature_scale(st, _Step(rho=1.9), True, opts, _rec(step=0.01))
-    assert st.theta == pytest.approx(0.3)
-    _update_curvature_scale(st, _Step(rho=1.9), True, opts, _rec(step=0.01))
-    assert st.theta == pytest.approx(0.09)
+    update_curvature_scale(st, _Step(rho=1.9), True, opts, _rec(step=0.01))
+    assert st.model.theta == pytest.approx(0.3)
+    update_curvature_scale(st, _Step(rho=1.9), True, opts, _rec(step=0.01))
+    assert st.model.theta == pytest.approx(0.09)
 
 
 @pytest.mark.parametrize("rho, accepted, step", [(1.9, True, 1.0),    # on the region's edge: the region cut it
@@ -55,19 +60,19 @@ def test_an_interior_step_that_beats_its_prediction_lowers_theta(opts):
                                                  (0.5, True, 0.01)])
 def test_other_steps_leave_theta(opts, rho, accepted, step):
     st = _State()
-    st.theta = 0.3
-    _update_curvature_scale(st, _Step(rho=rho), accepted, opts, _rec(step=step))
-    assert st.theta == 0.3
+    st.model.theta = 0.3
+    update_curvature_scale(st, _Step(rho=rho), accepted, opts, _rec(step=step))
+    assert st.model.theta == 0.3
 
 
 def test_a_poor_step_raises_theta_back_to_at_most_one_and_the_floor_holds(opts):
     st = _State()
-    st.theta = 0.5
-    _update_curvature_scale(st, _Step(rho=0.05), True, opts, _rec(step=0.01))
-    assert st.theta == 1.0
-    st.theta = 1.5e-3
-    _update_curvature_scale(st, _Step(rho=1.9), True, opts, _rec(step=0.01))
-    assert st.theta == 1e-3
+    st.model.theta = 0.5
+    update_curvature_scale(st, _Step(rho=0.05), True, opts, _rec(step=0.01))
+    assert st.model.theta == 1.0
+    st.model.theta = 1.5e-3
+    update_curvature_scale(st, _Step(rho=1.9), True, opts, _rec(step=0.01))
+    assert st.model.theta == 1e-3
 
 
 def test_a_new_theta_restarts_andersons_memory(opts):
@@ -75,7 +80,7 @@ def test_a_new_theta_restarts_andersons_memory(opts):
     st.anderson = AndersonMemory(3, np.ones(2))
     st.anderson.push(np.zeros(2), np.ones(2))
     st.anderson.push(np.ones(2), 2 * np.ones(2))
-    _update_curvature_scale(st, _Step(rho=1.9), True, opts, _rec(step=0.01))
+    update_curvature_scale(st, _Step(rho=1.9), True, opts, _rec(step=0.01))
     assert st.anderson.extrapolate() is None
 
 
@@ -86,18 +91,18 @@ def test_theta_scales_the_lagrangian_blocks_not_the_penalty_part():
     t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="min-fuel")
     o = _fo(algorithm="second-order", hessian_repair="shift")
     L, _sub, _ = subproblem_for(t, o)
-    st, _ = _start(t, L, None, o)
-    st.y = np.ones(L.n_dyn)
+    st, _ = start_state(t, L, model_for(o), None, o)
+    st.model.y = np.ones(L.n_dyn)
     vals = reference_values(L, st.z, st.g, st.eta, st.lam, st.blocks)
     rec = _rec(step=None)
-    B1, *_ = _convexified_hessian(L, st, vals, o, rec)
-    st.theta = 0.25
-    Bq, *_ = _convexified_hessian(L, st, vals, o, rec)
+    B1, *_ = convexified_hessian(L, st, vals, o, rec)
+    st.model.theta = 0.25
+    Bq, *_ = convexified_hessian(L, st, vals, o, rec)
     assert rec.curvature_scale == 0.25
     for b1, bq, J in zip(B1, Bq, vals["J"]):
-        pen = o["sigma"] * (J.T @ J)
+        pen = o.sigma * (J.T @ J)
         np.testing.assert_allclose(bq - pen, 0.25 * (b1 - pen), atol=1e-10 * max(1.0, np.max(np.abs(b1))))
-    assert any(np.max(np.abs(b1 - o["sigma"] * (J.T @ J))) > 1e-3 for b1, J in zip(B1, vals["J"]))  # a real H
+    assert any(np.max(np.abs(b1 - o.sigma * (J.T @ J))) > 1e-3 for b1, J in zip(B1, vals["J"]))  # a real H
 
 
 def test_curvature_scaling_options_are_checked_and_neutral_in_fingerprints():
@@ -105,9 +110,9 @@ def test_curvature_scaling_options_are_checked_and_neutral_in_fingerprints():
         _fo(curvature_scaling="adaptive")  # first-order SCvx has no curvature to scale
     with pytest.raises(ConfigError, match="algorithm.curvature_down"):
         _fo(algorithm="second-order", curv_down=1.0)
-    plain = fingerprint_view(_fo(algorithm="second-order"))
+    plain = fingerprint_view(_fo(algorithm="second-order").to_dict())
     assert not {"curvature_scaling", "curv_over", "curv_down", "curv_min"} & set(plain)
-    on = fingerprint_view(_fo(algorithm="second-order", curvature_scaling="adaptive"))
+    on = fingerprint_view(_fo(algorithm="second-order", curvature_scaling="adaptive").to_dict())
     assert on["curvature_scaling"] == "adaptive" and "curv_min" in on
 
 

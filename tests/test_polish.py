@@ -13,7 +13,7 @@ from ocp import ConfigError
 from ocp.problem import load_problem, straight_line_guess
 from ocp.transcription import Transcription
 from scvx.build import subproblem_for
-from scvx.options import fingerprint_view
+from compare.stored_options import fingerprint_view
 from scvx.polish import KKTPattern, NewtonPolish, polisher_for
 
 
@@ -71,7 +71,7 @@ def test_polish_from_a_perturbed_kkt_point_converges_quadratically_to_it(max_fue
     z0[L.free] += 1e-3 * L.scale[L.free] * np.random.default_rng(0).standard_normal(L.free.size)
     r = polisher_for(t).polish(z0, L.free, L.scale, o)
     assert r.success and r.status == "kkt_point", r.summary()
-    assert r.finsler_rho is not None and r.stationarity <= o["polish_stat_tol"]
+    assert r.finsler_rho is not None and r.stationarity <= o.polish_stat_tol
     assert t.max_violation(r.z) <= 1e-9
     assert np.max(np.abs((r.z - zs)[t.ix_X:t.ix_U])) < 1e-5  # Ipopt's own tolerance, not ours
     stat = [row[0] for row in r.trace]
@@ -89,7 +89,7 @@ def test_polish_refuses_a_point_far_from_an_answer(max_fuel_kkt):
     r = polisher_for(t).polish(L.project(t.pack(X, U, s)), L.free, L.scale, o)
     assert not r.success and r.z is None and r.status != "kkt_point"
     if r.z_better is not None:  # whatever it hands back holds every path row
-        assert t.max_violation(r.z_better, path_only=True) <= o["feas_tol"]
+        assert t.max_violation(r.z_better, path_only=True) <= o.feas_tol
 
 
 # Deterministic (fresh transcription, one BLAS thread, fixed start): measured once, asserted exactly.
@@ -135,6 +135,7 @@ def test_polish_options_are_checked_and_neutral_in_fingerprints():
     with pytest.raises(ConfigError, match="polish.act_tol"):
         scvx.load_options(polish_act_tol=2.0)
     plain, pol = _fo(), _fo(polish="newton")
+    plain, pol = plain.to_dict(), pol.to_dict()
     assert not any(k.startswith("polish") for k in fingerprint_view(plain))
     assert fingerprint_view(pol)["polish"] == "newton" and "polish_act_tol" in fingerprint_view(pol)
 
@@ -142,9 +143,9 @@ def test_polish_options_are_checked_and_neutral_in_fingerprints():
 def test_a_code_revision_makes_the_solves_under_its_setting_stale(monkeypatch):
     """A bumped polish revision changes the fingerprint of every polished solve and of no other; with no
     revisions (today) the views are what they were before the mechanism existed."""
-    import scvx.options as so
+    import compare.stored_options as so
     from compare import provenance
-    plain, pol = _fo(), _fo(polish="newton")
+    plain, pol = _fo().to_dict(), _fo(polish="newton").to_dict()
     assert not any(k.startswith("code_") for k in {**fingerprint_view(plain), **fingerprint_view(pol)})
     now_plain, now_pol = provenance.fingerprint(options=plain), provenance.fingerprint(options=pol)
     monkeypatch.setattr(so, "CODE_REVISIONS", {("polish", "newton"): 2})

@@ -66,7 +66,7 @@ def test_committed_divert_and_variants_cases_are_reused():
                 n += 1
     assert n == 252
     files = sorted((ROOT / "results" / "scvx" / "variants" / "cases").glob("*.json"))
-    assert len(files) == 88  # 8 cases of each of the eleven variants
+    assert len(files) == 32  # 8 cases of each of the four recipes (compare.scp.VARIANTS)
     for f in files:
         v, rest = f.stem.split("_", 1)
         m, o = rest.rsplit("_", 1)
@@ -108,7 +108,8 @@ def test_an_option_the_recorded_variant_never_reads_is_no_difference():
 
 
 def test_variant_only_names_real_options():
-    from scvx.options import ALGORITHMS, KEYS, VARIANT_ONLY
+    from compare.stored_options import VARIANT_ONLY
+    from scvx.options import ALGORITHMS, KEYS
 
     assert set(VARIANT_ONLY) <= set(KEYS)
     assert all(set(users) <= set(ALGORITHMS) for users in VARIANT_ONLY.values())

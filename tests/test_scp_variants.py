@@ -14,10 +14,13 @@ from ocp.problem import load_problem, straight_line_guess
 from ocp.transcription import Transcription
 from scvx.build import subproblem_for
 from scvx.curvature import psd_clip
-from scvx.solver import IterationRecord, _model, _start
+from scvx.models import model_for
+from scvx.solver import start_state
+from scvx.state import IterationRecord
+from scvx.step import model_values
 
 
-def _fo(**overrides) -> dict:
+def _fo(**overrides) -> scvx.Options:
     """SCvx options on the first-order recipe (scvx.FIRST_ORDER) and the lifted Clarabel subproblem, the base
     these tests were measured on."""
     return scvx.load_options(**{**scvx.FIRST_ORDER, **scvx.SUBPROBLEM_AS_MEASURED, **overrides})
@@ -54,8 +57,8 @@ def _relaxed_problem():
                                s_min=0.1, s_max=100.0)
 
 
-@pytest.mark.parametrize("variant", ["second-order", "augmented"])
-def test_second_order_step_equals_newtons_step_for_a_quadratic_objective(variant):
+def test_second_order_step_equals_newtons_step_for_a_quadratic_objective():
+    variant = "second-order"
     p = _relaxed_problem()
     z_ref_holder = {}
 
@@ -79,13 +82,11 @@ def test_second_order_step_equals_newtons_step_for_a_quadratic_objective(variant
     t = Transcription(p, "rk4", objective=quadratic)
     o = _fo(algorithm=variant, lam=1e3, eta0=1e3, eta_max=1e3)
     L, sub, _ = subproblem_for(t, o)
-    st, _ = _start(t, L, z_ref_holder["z0"], o)
+    st, _ = start_state(t, L, model_for(o), z_ref_holder["z0"], o)
     rec = IterationRecord(iteration=1, objective=0.0, radius=st.eta, defect_inf=0.0, lambda_scale=1.0)
-    vals = _model(L, st, o, rec)
-    if variant == "augmented":  # H = W is definite: the Newton-mode model, nothing clipped
-        assert vals["newton"] and rec.delta >= 0.0 and rec.sigma == o["sigma"]
+    vals = model_values(L, st, model_for(o), o, rec)
     sub.set(vals)
-    r = sub.solve(o["clarabel"])
+    r = sub.solve(o.clarabel)
     assert r.ok and r.nu_l1 < 1e-8
     d_model = (r.z - st.z)[L.free]
     # Newton's step on the problem with linearized dynamics: [W J^T; J 0] [d; y] = -[grad f; g]
@@ -103,10 +104,10 @@ def test_second_order_step_equals_newtons_step_for_a_quadratic_objective(variant
     # the first-order model takes a trust-region vertex instead
     o1 = _fo(lam=1e3)
     L1, sub1, _ = subproblem_for(t, o1)
-    st1, _ = _start(t, L1, z_ref_holder["z0"], o1)
-    vals1 = _model(L1, st1, o1, rec)
+    st1, _ = start_state(t, L1, model_for(o1), z_ref_holder["z0"], o1)
+    vals1 = model_values(L1, st1, model_for(o1), o1, rec)
     sub1.set(vals1)
-    r1 = sub1.solve(o1["clarabel"])
+    r1 = sub1.solve(o1.clarabel)
     assert np.max(np.abs((r1.z - st1.z)[L1.free] - d_newton)) > 1e-2
 
 
@@ -116,17 +117,12 @@ def rk4_8():
     return Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective="min-fuel")
 
 
-# augmented: rk4 min-fuel on 8 nodes from the default guess (the table below), and from a perturbed KKT point
-AUG_MIN_FUEL = 17
-AUG_LOCAL = {"min-fuel": 16, "max-fuel": 8}
-
-
 # Deterministic (one BLAS thread, fixed start, fixed Clarabel settings): measured once, asserted exactly.
 # rk4 min-fuel on 8 nodes from the default guess; all three reach the same m_N to 1e-8.
-EXPECTED_ITERATIONS = {"scvx": 42, "second-order": 19, "ptr": 57, "augmented": AUG_MIN_FUEL}
+EXPECTED_ITERATIONS = {"scvx": 42, "second-order": 19, "ptr": 57}
 
 
-@pytest.mark.parametrize("variant", ["scvx", "second-order", "ptr", "augmented"])
+@pytest.mark.parametrize("variant", ["scvx", "second-order", "ptr"])
 def test_variants_converge_in_a_bounded_number_of_iterations(rk4_8, variant):
     sol = scvx.solve_from(rk4_8, None, _fo(algorithm=variant))
     again = scvx.solve_from(rk4_8, None, _fo(algorithm=variant))
@@ -136,55 +132,6 @@ def test_variants_converge_in_a_bounded_number_of_iterations(rk4_8, variant):
     assert sol.stats["algorithm"] == variant
     assert sol.stats["iterations"] == EXPECTED_ITERATIONS[variant]
     assert sol.m_final == pytest.approx(1.6109559, abs=1e-6)
-
-
-@pytest.mark.parametrize("objective, s_guess, expected", [("min-fuel", 5.0, AUG_LOCAL["min-fuel"]),
-                                                        ("max-fuel", 14.0, AUG_LOCAL["max-fuel"])])
-def test_augmented_converges_like_newton_near_the_answer(objective, s_guess, expected):
-    """From Ipopt's KKT point perturbed by 1e-3 (scaled), the augmented model ends within 1e-4 of that
-    point in a few iterations, the last steps shrinking superlinearly (the second-order model: 12 and 342
-    iterations, 2.1e-4 and 4.0e-4 away, linear)."""
-    from scvx.subproblem import scale_vector
-
-    t = Transcription(dataclasses.replace(load_problem(), nodes=8), "rk4", objective=objective)
-    ip = solvers.get("ipopt").solve(t, straight_line_guess(t.problem, s_guess, lateral_thrust=0.1))
-    assert ip.success
-    zs = t.pack(ip.X, ip.U, ip.s, ip.Y)
-    free = np.nonzero(t.lbz != t.ubz)[0]
-    z0 = zs.copy()
-    z0[free] += 1e-3 * scale_vector(t, _fo())[free] * np.random.default_rng(0).standard_normal(free.size)
-    sol = scvx.solve_from(t, z0, _fo(algorithm="augmented"))
-    assert sol.status == "converged" and sol.stats["iterations"] == expected
-    assert np.max(np.abs(t.pack(sol.X, sol.U, sol.s, sol.Y) - zs)) <= 1e-4
-    steps = [h["step"] for h in sol.history if h["accepted"]][-3:]  # (a step refused on rounding noise repeats)
-    assert steps[-1] < 0.1 * steps[-2] and steps[-2] < 0.1 * steps[-3]
-    assert all(h["delta"] >= 0.0 for h in sol.history[-3:])  # Newton mode: nothing clipped
-
-
-def test_cone_site_is_the_constraint():
-    """The augmented model's cone data read back from Clarabel: phi is the paper's residual of the
-    constraint times one positive factor per constraint (its compiled scaling: 1 / cos(gimbal) for the
-    gimbal cone, 1 for the others), its gradient matches finite differences, its Hessian is PSD."""
-    from ocp.constraints import Placement
-
-    t = Transcription(dataclasses.replace(load_problem(), nodes=6), "rk4", objective="min-fuel")
-    L, sub, _ = subproblem_for(t, _fo(algorithm="augmented"))
-    assert {c.name for c in sub.cone_sites} == {"glide_slope", "tilt", "angular_rate", "thrust_max", "gimbal", "speed"}
-    rng = np.random.default_rng(3)
-    X, U, s = straight_line_guess(t.problem, 5.0, lateral_thrust=0.1)
-    z = L.project(t.pack(X + 0.1 * rng.standard_normal(X.shape), U + rng.standard_normal(U.shape), s))
-    zf = z[L.free]
-    cons = {con.name: con for con, _ in t.path_sites}
-    for c in sub.cone_sites:
-        con = cons[c.name]
-        x = t.unpack(z)["X"][c.k] if con.where is Placement.NODE else None
-        u = t.unpack(z)["U"][c.k] if con.where is Placement.CONTROL else None
-        factor = 1.0 / np.cos(np.radians(t.problem.gimbal_max_deg)) if c.name == "gimbal" else 1.0
-        assert c.phi(zf) == pytest.approx(factor * con.residual(x, u, float(t.unpack(z)["s"]), t.problem), abs=1e-12)
-        gr, h = c.grad(zf), 1e-6
-        fd = np.array([(c.phi(zf + h * e) - c.phi(zf - h * e)) / (2 * h) for e in np.eye(zf.size)[c.cols]])
-        assert np.max(np.abs(gr - fd)) < 1e-6
-        assert np.linalg.eigvalsh(c.hess(zf)).min() >= -1e-10
 
 
 def test_pipeline_adds_both_stages(rk4_8):
@@ -211,12 +158,12 @@ def test_clarabel_duals_are_the_nlp_multipliers(rk4_8):
     z, lam = r["x"].full().ravel(), r["lam_g"].full().ravel()[: t.n_dyn]
     o = _fo(algorithm="second-order")
     L, sub, _ = subproblem_for(t, o)
-    st, _ = _start(t, L, z, o)
+    st, _ = start_state(t, L, model_for(o), z, o)
     rec = IterationRecord(iteration=1, objective=0.0, radius=1e-3, defect_inf=0.0, lambda_scale=1.0)
     st.eta = 1e-3
-    vals = _model(L, st, o, rec)
+    vals = model_values(L, st, model_for(o), o, rec)
     sub.set(vals)
-    res = sub.solve(o["clarabel"])
+    res = sub.solve(o.clarabel)
     assert res.ok and np.max(np.abs(lam)) > 0.1
     assert np.max(np.abs(res.duals[: t.n_dyn] - lam)) < 1e-4 * max(1.0, np.max(np.abs(lam)))
 
@@ -236,17 +183,17 @@ def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, cap
     root = Path(__file__).resolve().parent.parent / "results"
     out = tmp_path / "out"
     ip = out / "ipopt" / "cases" / "rk4_min-fuel.json"
-    var = scp.case_file(out, "scvx", "rk4", "min-fuel")
+    var = scp.case_file(out, "scvx-fo", "rk4", "min-fuel")
     for src, dst in ((root / "ipopt" / "cases" / "rk4_min-fuel.json", ip),
-                     (scp.case_file(root, "scvx", "rk4", "min-fuel"), var)):
+                     (scp.case_file(root, "scvx-fo", "rk4", "min-fuel"), var)):
         dst.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(src, dst)
-    argv = ["scp", "--variants", "scvx", "--methods", "rk4", "--objectives", "min-fuel", "--out", str(out)]
+    argv = ["scp", "--variants", "scvx-fo", "--methods", "rk4", "--objectives", "min-fuel", "--out", str(out)]
 
     def same_cell():  # the 'same as Ipopt' column of the row
         lines = (out / "scvx" / "variants.md").read_text().splitlines()
         head = next(l for l in lines if l.startswith("| variant |")).split("|")
-        row = next(l for l in lines if l.startswith("| scvx | rk4 |")).split("|")
+        row = next(l for l in lines if l.startswith("| scvx-fo | rk4 |")).split("|")
         return row[head.index(" same as Ipopt ")].strip()
 
     def run():
@@ -274,30 +221,40 @@ def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, cap
     assert rec["same_as_ipopt"] is None and rec["ipopt_case"] is None
 
 
-KKT_CASE = dict(algorithm="augmented", aug_model="shift", s_guess=5.0)  # rk4 max-fuel, 15 nodes
+# rk4 min-fuel, 15 nodes, second-order model from s = 4 (measured once, deterministic)
+KKT_CASE = dict(algorithm="second-order", s_guess=4.0)
+KKT_LOOSE_STOP, KKT_STOP = 33, 35
 
 
-def test_a_small_prediction_far_from_a_kkt_point_does_not_stop_the_iteration():
-    """The default run's half of the next test (one solve of 126 iterations instead of two): at iteration
-    125 the model predicts a reduction below zero for a step whose first-order KKT residual is above 1e-3,
-    and under the default KKT test the iteration goes on."""
-    t = Transcription(load_problem(), "rk4", objective="max-fuel")
-    strict = scvx.solve_from(t, None, _fo(max_iter=126, **KKT_CASE))
-    assert strict.status == "max_iterations" and strict.stats["iterations"] == 126
-    at = strict.history[124]
-    assert at["iteration"] == 125 and at["predicted"] < 0.0 and at["stationarity"] > 1e-3
+def test_a_small_prediction_with_a_kkt_residual_above_kkt_tol_does_not_stop_the_iteration():
+    """At iteration 33 the model predicts a reduction below the convergence tolerance for a step whose
+    first-order KKT residual is 1.2e-5: without the KKT test (kkt_tol = 1) that is "converged"; under the
+    default kkt_tol = 1e-5 the iteration goes on, to a step whose residual is within it, two iterations
+    later, landing at least as much mass."""
+    t = Transcription(load_problem(), "rk4", objective="min-fuel")
+    loose = scvx.solve_from(t, None, _fo(kkt_tol=1.0, **KKT_CASE))
+    strict = scvx.solve_from(t, None, _fo(**KKT_CASE))
+    assert loose.status == strict.status == "converged"
+    assert loose.stats["iterations"] == KKT_LOOSE_STOP and strict.stats["iterations"] == KKT_STOP
+    at = strict.history[KKT_LOOSE_STOP - 1]
+    assert at["predicted"] <= 1e-8 * (2.0 + abs(at["objective"])) and at["stationarity"] > strict.options["kkt_tol"]
+    assert strict.history[-1]["stationarity"] <= strict.options["kkt_tol"]
+    assert strict.m_final >= loose.m_final - 1e-12
 
 
-@pytest.mark.slow
-def test_a_small_prediction_far_from_a_kkt_point_is_not_convergence():
-    """rk4 max-fuel (15 nodes) from s = 5 under the tangent-shift augmented model: at iteration 125 the
-    model predicts a reduction below the tolerance (here, below zero) for a step whose first-order KKT
-    residual is 7e-3, at m_N = 1.108 where Ipopt, warm from there, goes on to 1.041. Without the KKT test
-    (kkt_tol = 1) that is "converged"; with it the iteration goes on."""
-    t = Transcription(load_problem(), "rk4", objective="max-fuel")
-    base = KKT_CASE
-    loose = scvx.solve_from(t, None, _fo(kkt_tol=1.0, max_iter=200, **base))
-    assert loose.status == "converged" and loose.stats["iterations"] == 125
-    assert loose.history[-1]["predicted"] < 0.0 and loose.history[-1]["stationarity"] > 1e-3
-    strict = scvx.solve_from(t, None, _fo(max_iter=126, **base))
-    assert strict.status == "max_iterations" and strict.stats["iterations"] == 126
+def test_one_scp_case_validates_its_options_once(tmp_path, monkeypatch, capsys):
+    """`scp` validates each variant's options once for the command (the CLI's pre-check) and every start
+    and every solve of the case uses that frozen value: one `scvx.options.validate` call in all, where the
+    case's 15 starts once re-read and re-validated the file about 30 times."""
+    import compare.cli as cli
+    import scvx.options as so
+
+    calls = []
+    real = so.validate
+    monkeypatch.setattr(so, "validate", lambda data: calls.append(1) or real(data))
+    argv = ["scp", "--variants", "ptr", "--methods", "rk4", "--objectives", "min-fuel", "--max-iter", "3",
+            "--workers", "0", "--out", str(tmp_path)]
+    assert cli.main(argv) == 0
+    rec = __import__("json").loads((tmp_path / "scvx" / "variants" / "cases" / "ptr_rk4_min-fuel.json").read_text())
+    assert rec["starts"] == 15 and rec["median_iterations"] == 3  # every start ran, at the cap
+    assert len(calls) == 1

@@ -15,7 +15,7 @@ from ocp.solution import Solution
 from ocp.transcription import OBJECTIVES, Transcription
 from scvx.conic import ClarabelSubproblem
 from scvx.build import cached_subproblems, subproblem_for
-from scvx.solver import HISTORY_KEYS
+from scvx.state import HISTORY_KEYS
 from scvx.subproblem import CvxpySubproblem, all_finite
 
 STATS_KEYS = ("status", "iterations", "wall_s", "build_s", "time_in_clarabel_s", "time_outside_clarabel_s",
@@ -48,7 +48,7 @@ def test_converges_to_the_ipopt_kkt_point(rk4_8, rk4_8_solution):
     t, sol = rk4_8, rk4_8_solution
     opts = scvx.load_options()
     assert sol.status == "converged" and sol.success
-    assert sol.stats["max_dyn_violation"] <= opts["feas_tol"]
+    assert sol.stats["max_dyn_violation"] <= opts.feas_tol
     z0 = t.pack(sol.X, sol.U, sol.s, sol.Y)
     nlp = ca.nlpsol("S", "ipopt", {"x": t.z, "f": t.f, "g": t.g},
                     {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes", "ipopt.max_iter": 500, **IPOPT_WARM})
@@ -105,12 +105,15 @@ def test_nan_guess_is_a_failed_solution_not_an_exception(rk4_8, problem8):
 def test_a_nonfinite_curvature_block_is_caught_before_clarabel(rk4_8):
     """The finite check covers the model's quadratic part and gradient, not only the linearization: a
     Hessian can be NaN where the Jacobian is finite."""
-    from scvx.solver import IterationRecord, _model, _start
+    from scvx.models import model_for
+    from scvx.solver import start_state
+    from scvx.state import IterationRecord
+    from scvx.step import model_values
 
     o = scvx.load_options()  # the default: second-order
     L, _, _ = subproblem_for(rk4_8, o)
-    st, _ = _start(rk4_8, L, None, o)
-    vals = _model(L, st, o, IterationRecord(iteration=1, objective=0.0, radius=st.eta, defect_inf=0.0,
+    st, _ = start_state(rk4_8, L, model_for(o), None, o)
+    vals = model_values(L, st, model_for(o), o, IterationRecord(iteration=1, objective=0.0, radius=st.eta, defect_inf=0.0,
                                             lambda_scale=1.0))
     assert all_finite(vals) and any(B is not None for B in vals["H_blocks"])
     for key in ("H_blocks", "q_free"):
@@ -155,7 +158,7 @@ def test_bad_knobs_raise_config_errors_naming_the_key(tmp_path):
     with pytest.raises(ConfigError, match=r"extra"):
         scvx.load_options(bad)
     o = scvx.load_options(lam=7.0, **{"trust_region.eta0": 0.5})
-    assert o["lam"] == 7.0 and o["eta0"] == 0.5
+    assert o.lam == 7.0 and o.eta0 == 0.5
 
 
 def test_clarabel_failure_shrinks_the_radius_and_recovers(rk4_8, rk4_8_solution, monkeypatch):
@@ -212,7 +215,7 @@ def test_a_solve_does_not_depend_on_the_transcriptions_earlier_solves(problem8):
     used = Transcription(problem8, "rk4", objective="max-fuel")
     g10, g14 = (straight_line_guess(problem8, s, lateral_thrust=0.1) for s in (10.0, 14.0))
     a = scvx.solve_from(fresh, g10, o)
-    scvx.solve_from(used, g14, dict(o, s_guess=14.0))
+    scvx.solve_from(used, g14, o.replace(s_guess=14.0))
     b = scvx.solve_from(used, g10, o)
     assert a.status == b.status == "converged" and a.stats["iterations"] == b.stats["iterations"] == 62
     assert np.array_equal(a.X, b.X)

@@ -1,0 +1,63 @@
+"""How the store compares SCvx options: which recorded options a fingerprint hashes, and which differences
+are no difference for a stored solve. The solver package only validates options; judging a stored record
+against today's options is the store's business, so the compatibility tables live here.
+"""
+from __future__ import annotations
+
+from scvx.options import ALGORITHMS
+
+# Options added after records were fingerprinted, each with (option, value): while that option has that
+# value the added one leaves the arithmetic as it was before it existed. `fingerprint_view` leaves them out
+# then, so adding an option does not make every stored solve stale.
+ADDED_OPTIONS = {
+    "conic_solver": ("conic_solver", "clarabel"),
+    "compiled": ("compiled", False),
+    "condense": ("condense", False),
+    "dense_blocks": ("dense_blocks", False),
+    "qoco": ("conic_solver", "clarabel"),
+    "qoco_custom": ("conic_solver", "clarabel"),
+    "acceleration": ("acceleration", "none"),
+    "aa_memory": ("acceleration", "none"),
+    **{k: ("curvature_scaling", "none") for k in ("curvature_scaling", "curv_over", "curv_down", "curv_min")},
+    **{k: ("polish", "none") for k in ("polish", "polish_trigger", "polish_act_tol", "polish_stat_tol",
+                                        "polish_mult_tol", "polish_max_iter", "polish_max_changes",
+                                        "polish_max_gap")},
+}
+
+# Revisions of code whose arithmetic the options do not show: (option, value) -> revision, e.g.
+# {("polish", "newton"): 2}. A change that moves the iterates of solves under that setting adds or bumps
+# its entry, and `fingerprint_view` adds it as "code_<option>", so the records solved before go stale while
+# every other record stays valid. Revision 1 (no entry, no key) is everything up to the first bump.
+CODE_REVISIONS: dict = {}
+
+# Options only some variants read (every other option is read by all). A stored solve of a variant not
+# listed did the same arithmetic whatever their value, so a change to one is no difference for it.
+_CURVATURE = ("second-order",)
+_STEP_TEST = ("scvx", "second-order")  # the variants that accept or reject a step by rho
+VARIANT_ONLY = {
+    "ptr_weight": ("ptr",), "ptr_step_tol": ("ptr",), "ptr_radius": ("ptr",),
+    "sigma": _CURVATURE, "hessian_repair": _CURVATURE, "sigma_increase": _CURVATURE, "delta0": _CURVATURE,
+    "kkt_tol": _CURVATURE, "acceleration": _STEP_TEST, "aa_memory": _STEP_TEST,
+    "curvature_scaling": _CURVATURE, "curv_over": _CURVATURE, "curv_down": _CURVATURE, "curv_min": _CURVATURE,
+}
+
+
+def is_scvx(options) -> bool:
+    """A recorded options dict of the SCvx family (it names one of its variants)."""
+    return isinstance(options, dict) and options.get("algorithm") in ALGORITHMS
+
+
+def fingerprint_view(o: dict) -> dict:
+    """The options a fingerprint hashes: all but the added options at their neutral setting, with the
+    code revisions (`CODE_REVISIONS`) of the settings they hold."""
+    view = {k: v for k, v in o.items()
+            if not (k in ADDED_OPTIONS and o.get(ADDED_OPTIONS[k][0], ADDED_OPTIONS[k][1]) == ADDED_OPTIONS[k][1])}
+    for (key, value), revision in CODE_REVISIONS.items():
+        if o.get(key) == value:
+            view[f"code_{key}"] = revision
+    return view
+
+
+def unread_by(algorithm: str) -> set:
+    """The option names `algorithm` never reads."""
+    return {k for k, users in VARIANT_ONLY.items() if algorithm not in users}
