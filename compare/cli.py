@@ -23,7 +23,7 @@ from pathlib import Path
 
 from ocp import load_problem
 from ocp import interrupt
-from ocp.config import CONFIGS_ENV, ConfigError, config_path, set_config_dir
+from ocp.config import CONFIG_DIR, CONFIGS_ENV, ConfigError, clear_files_read, config_path, files_read, set_config_dir
 from ocp.solver import multistart_set
 from ocp import methods as M
 from ocp.solution import versions
@@ -412,6 +412,7 @@ def main(argv=None) -> int:
     try:
         argv, glob = _split_globals(argv)
         debug = glob["debug"]
+        clear_files_read()
         set_config_dir(glob["configs"])
         with interrupt.watching(ignore_after=command_line):  # the message is printed while further Ctrl-C are still ignored
             try:
@@ -436,6 +437,12 @@ def main(argv=None) -> int:
         set_config_dir(None)
 
 
+def _shown(file: str) -> str:
+    """A config file as a run prints it: the project's own as configs/<name>, any other as its path."""
+    p = Path(file)
+    return f"configs/{p.name}" if p.parent.resolve() == CONFIG_DIR else str(p)
+
+
 def _main(argv: list, glob: dict) -> int:
     plugins = _plugins()
     if not any(a in SUBCOMMANDS or a in plugins for a in argv if not a.startswith("-")) \
@@ -452,4 +459,7 @@ def _main(argv: list, glob: dict) -> int:
     _check_outputs(args)
     handlers = {"methods": cmd_methods, "reference": cmd_reference, "study": cmd_study}
     handlers.update({name: mod.run for name, mod in plugins.items()})
-    return handlers[args.command](args, problem)
+    rc = handlers[args.command](args, problem)
+    if not getattr(args, "json", False):  # which files the settings came from (a JSON answer stays JSON alone)
+        print(f"configs read: {', '.join(_shown(f) for f in files_read())}")
+    return rc

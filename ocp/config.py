@@ -8,15 +8,19 @@ from __future__ import annotations
 import difflib
 import math
 import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 # Another folder of configs (same file names) for a whole run: `python -m compare --configs DIR` sets it,
-# and so does this environment variable. A name not present there falls back to CONFIG_DIR.
+# and so does this environment variable. A name is looked up there first (--configs, then the variable),
+# then in CONFIG_DIR, and nowhere else: never in the working folder.
 CONFIGS_ENV = "TJUDGE_CONFIGS"
 _override: Path | None = None
+# every config file read by load_toml in this process, in order (what a run records and prints)
+_read: list = []
 
 
 def set_config_dir(folder: str | Path | None) -> None:
@@ -29,6 +33,16 @@ def set_config_dir(folder: str | Path | None) -> None:
     _override = folder
 
 
+def files_read() -> list:
+    """The config files read since the last `clear_files_read`, each once, in the order first read."""
+    return list(dict.fromkeys(_read))
+
+
+def clear_files_read() -> None:
+    """Start a new run's list of config files read."""
+    _read.clear()
+
+
 class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type, or out of range."""
 
@@ -39,11 +53,13 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"config file not found: {path}")
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML (not UTF-8 text: {exc.reason})") from None
+    _read.append(str(path))
+    return data
 
 
 def load_checked(name: str | Path, parse):
@@ -57,15 +73,48 @@ def load_checked(name: str | Path, parse):
         raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
 
 
-def config_path(name: str) -> Path:
-    """A file of the project's `configs/` folder (or any path given as is)."""
-    p = Path(name)
-    if p.is_file():
-        return p
+def _folders() -> list:
+    """(how it was named, folder) of the config folders searched before CONFIG_DIR, in order."""
+    out = []
+    if _override is not None:
+        out.append((f"--configs {_override}", _override))
     env = os.environ.get(CONFIGS_ENV)
-    for folder in (_override, Path(env) if env else None):
-        if folder is not None and (folder / name).is_file():
-            return folder / name
+    if env:
+        folder = Path(env)
+        if not folder.is_dir():
+            raise ConfigError(f"{CONFIGS_ENV}={env}: not a folder of config files")
+        out.append((f"{CONFIGS_ENV}={env}", folder))
+    return out
+
+
+def _regular(path: Path, where: str) -> Path:
+    """path itself when it is a regular file (through a working symlink), else a one-line error saying what
+    it is: a directory, a dangling symlink, a symlink loop, a FIFO or another special file."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise ConfigError(f"{where}: {path} is a dangling symlink" if path.is_symlink()
+                          else f"{where}: {path} not found") from None
+    except OSError as exc:  # ELOOP and friends
+        raise ConfigError(f"{where}: {path} cannot be read ({exc.strerror or exc})") from None
+    if stat.S_ISREG(mode):
+        return path
+    kind = "a directory" if stat.S_ISDIR(mode) else "not a regular file"
+    raise ConfigError(f"{where}: {path} is {kind}, not a config file")
+
+
+def config_path(name: str) -> Path:
+    """The config file `name`: a bare name (rocket.toml) from the --configs folder, then TJUDGE_CONFIGS, then
+    the project's configs/ (never the working folder); a name with a folder part (./my.toml, /x/y.toml) is
+    that path. Whatever is found must be a regular file: a directory, a dangling symlink or a special file
+    in its place is an error naming it, never a silent fall-back to the project's file."""
+    p = Path(name)
+    if p.parent != Path("."):
+        return _regular(p, "config file")
+    for where, folder in _folders():
+        candidate = folder / name
+        if os.path.lexists(candidate):
+            return _regular(candidate, where)
     return CONFIG_DIR / name
 
 

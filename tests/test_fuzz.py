@@ -655,3 +655,58 @@ def test_plugin_out_pointing_at_a_file_fails_first(tmp_path, capsys, no_plugin_r
     f.write_text("x")
     rc, _, err = _run([*cmd, "--out", f / "sub"], capsys)
     _assert_refused(rc, err, "afile")
+
+
+# --- configs come only from where the user said (--configs, TJUDGE_CONFIGS, the project's configs/) -------
+def test_a_config_in_the_working_folder_is_not_read(tmp_path, capsys, monkeypatch):
+    """A study.toml of one start in the working folder is ignored: the project's file is read, and the run
+    says which files it read."""
+    work = tmp_path / "work"
+    _configs(work, [("study.toml", "multistart", "s", "[9.0]")])
+    monkeypatch.chdir(work)
+    from ocp.config import config_path, files_read
+    assert config_path("study.toml") == CONFIG_DIR / "study.toml"
+    rc, out, err = _run(["methods"], capsys)
+    assert rc == 0 and "configs read: configs/study.toml" in out and str(work) not in out
+
+
+def _special(folder: Path, name: str, kind: str) -> None:
+    p = folder / name
+    p.unlink()
+    if kind == "fifo":
+        os.mkfifo(p)
+    elif kind == "dangling":
+        p.symlink_to(folder / "no-such-file.toml")
+    elif kind == "directory":
+        p.mkdir()
+
+
+@pytest.mark.parametrize("name,kind", [("ipopt.toml", "fifo"), ("rocket.toml", "dangling"),
+                                       ("study.toml", "directory")])
+def test_a_config_that_is_not_a_regular_file_is_named_not_replaced(tmp_path, capsys, no_solve, name, kind):
+    d = _configs(tmp_path / "cfg")
+    _special(d, name, kind)
+    rc, _, err = _run(["--configs", d, "--solver", "ipopt", "--out", tmp_path / "out"], capsys)
+    _assert_refused(rc, err, name)  # one line naming the file, no hang on the FIFO, no fall-back
+
+
+def test_tjudge_configs_naming_a_file_or_nothing_is_refused(tmp_path, capsys, monkeypatch, no_solve):
+    f = tmp_path / "a-file.toml"
+    f.write_text("")
+    for value in (f, tmp_path / "gone"):
+        monkeypatch.setenv("TJUDGE_CONFIGS", str(value))
+        rc, _, err = _run(["--solver", "ipopt", "--out", tmp_path / "out"], capsys)
+        _assert_refused(rc, err, "TJUDGE_CONFIGS")
+
+
+@pytest.mark.parametrize("section,key,value,must", [
+    ("boundary", "v_init", "[-0.5, 250.0, 0.0]", "boundary.v_init[1]"),
+    ("boundary", "r_final", "[0.0, -4000.0, 0.0]", "boundary.r_final[1]"),
+    ("vehicle", "r_TB", "[-50.0, 0.0, 0.0]", "vehicle.r_TB[0]"),
+    ("vehicle", "m_wet", "5.0e6", "vehicle.m_wet"),
+    ("boundary", "omega_init", "[0.0, 0.0, 1.0e3]", "boundary.omega_init[2]")])
+def test_every_boundary_and_vehicle_value_has_a_range(tmp_path, capsys, no_solve, section, key, value, must):
+    d = _configs(tmp_path / "cfg", [("rocket.toml", section, key, value)])
+    rc, _, err = _run(["--configs", d, "--solver", "ipopt", "--out", tmp_path / "out"], capsys)
+    _assert_refused(rc, err, must)
+    assert "outside the allowed range" in err
