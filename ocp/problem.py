@@ -105,6 +105,11 @@ KEYS = ("grid.nodes", "vehicle.m_wet", "vehicle.m_dry", "vehicle.J_B", "vehicle.
 # SCvx subproblems superlinearly; N = 500 runs for hours). 200 is 13x the paper's 15 and still solves in
 # minutes per case; 3 is the fewest that leaves one interior node.
 NODES_RANGE = (3, 200)
+# Ranges of the vehicle and boundary values, nondimensional like the model (the defaults' length scale is 1,
+# their reach V_max s_max = 60). Wide enough for every divert site and dispersion sample, narrow enough that
+# a typo of several orders (r_init = 1e6) is refused here instead of ending in two failed reference solves.
+POSITION_MAX, SPEED_MAX, RATE_MAX = 1e3, 1e2, 1e2
+LEVER_MAX, GRAVITY_MAX, AERO_MAX, MASS_MAX, THRUST_MAX, TIME_MAX, INERTIA_MAX = 10.0, 1e2, 1e2, 1e3, 1e3, 1e3, 1e3
 
 
 def load_problem(path: str | Path = "rocket.toml") -> Problem:
@@ -114,16 +119,16 @@ def load_problem(path: str | Path = "rocket.toml") -> Problem:
 def _problem(d: dict) -> Problem:
     check_keys(d, KEYS, "rocket.toml")
     pos = dict(lo=0.0, lo_open=True)
-    m_wet = number(d, "vehicle.m_wet", **pos)
+    m_wet = number(d, "vehicle.m_wet", 0.0, MASS_MAX, lo_open=True)
     m_dry = number(d, "vehicle.m_dry", 0.0, m_wet, lo_open=True, hi_open=True)
-    T_min = number(d, "constraints.T_min", 0.0, lo_open=True)
-    T_max = number(d, "constraints.T_max", T_min, lo_open=True)
-    s_min = number(d, "constraints.s_min", 0.0, lo_open=True)
-    s_max = number(d, "constraints.s_max", s_min, lo_open=True)
-    r_init = vector(d, "boundary.r_init", 3)
-    v_init = vector(d, "boundary.v_init", 3)
+    T_min = number(d, "constraints.T_min", 0.0, THRUST_MAX, lo_open=True)
+    T_max = number(d, "constraints.T_max", T_min, THRUST_MAX, lo_open=True)
+    s_min = number(d, "constraints.s_min", 0.0, TIME_MAX, lo_open=True)
+    s_max = number(d, "constraints.s_max", s_min, TIME_MAX, lo_open=True)
+    r_init = vector(d, "boundary.r_init", 3, -POSITION_MAX, POSITION_MAX)
+    v_init = vector(d, "boundary.v_init", 3, -SPEED_MAX, SPEED_MAX)
     q_init = vector(d, "boundary.q_init", 4, -1.0, 1.0)
-    w_init = vector(d, "boundary.omega_init", 3)
+    w_init = vector(d, "boundary.omega_init", 3, -RATE_MAX, RATE_MAX)
     m_init = number(d, "boundary.m_init", m_dry, m_wet, lo_open=True)
     for key, q in (("boundary.q_init", q_init), ("boundary.q_final", vector(d, "boundary.q_final", 4))):
         if abs(math.sqrt(sum(v * v for v in q)) - 1.0) > 1e-12:
@@ -131,24 +136,26 @@ def _problem(d: dict) -> Problem:
     p = Problem(
         nodes=number(d, "grid.nodes", *NODES_RANGE, integer=True),
         m_wet=m_wet, m_dry=m_dry,
-        J_B=vector(d, "vehicle.J_B", 3, 0.0, math.inf),
-        r_TB=vector(d, "vehicle.r_TB", 3), r_cpB=vector(d, "vehicle.r_cpB", 3),
-        alpha_mdt=number(d, "vehicle.alpha_mdt", 0.0),
-        beta_mdt=number(d, "vehicle.beta_mdt", 0.0),
-        g_I=vector(d, "vehicle.g_I", 3),
-        rho=number(d, "aero.rho", 0.0), S_A=number(d, "aero.S_A", 0.0),
-        C_A=vector(d, "aero.C_A", 3, 0.0, math.inf),
+        J_B=vector(d, "vehicle.J_B", 3, 0.0, INERTIA_MAX),
+        r_TB=vector(d, "vehicle.r_TB", 3, -LEVER_MAX, LEVER_MAX),
+        r_cpB=vector(d, "vehicle.r_cpB", 3, -LEVER_MAX, LEVER_MAX),
+        alpha_mdt=number(d, "vehicle.alpha_mdt", 0.0, AERO_MAX),
+        beta_mdt=number(d, "vehicle.beta_mdt", 0.0, AERO_MAX),
+        g_I=vector(d, "vehicle.g_I", 3, -GRAVITY_MAX, GRAVITY_MAX),
+        rho=number(d, "aero.rho", 0.0, AERO_MAX), S_A=number(d, "aero.S_A", 0.0, AERO_MAX),
+        C_A=vector(d, "aero.C_A", 3, 0.0, AERO_MAX),
         T_min=T_min, T_max=T_max,
         gimbal_max_deg=number(d, "constraints.gimbal_max_deg", 0.0, 90.0, lo_open=True, hi_open=True),
         tilt_max_deg=number(d, "constraints.tilt_max_deg", 0.0, 180.0, lo_open=True),
         glide_slope_deg=number(d, "constraints.glide_slope_deg", 0.0, 90.0, lo_open=True, hi_open=True),
-        omega_max=number(d, "constraints.omega_max", 0.0, lo_open=True),
-        V_max=number(d, "constraints.V_max", 0.0, lo_open=True),
+        omega_max=number(d, "constraints.omega_max", 0.0, RATE_MAX, lo_open=True),
+        V_max=number(d, "constraints.V_max", 0.0, SPEED_MAX, lo_open=True),
         s_min=s_min, s_max=s_max,
         x_init=(m_init, *r_init, *v_init, *q_init, *w_init),
-        r_final=vector(d, "boundary.r_final", 3), v_final=vector(d, "boundary.v_final", 3),
+        r_final=vector(d, "boundary.r_final", 3, -POSITION_MAX, POSITION_MAX),
+        v_final=vector(d, "boundary.v_final", 3, -SPEED_MAX, SPEED_MAX),
         q_final=vector(d, "boundary.q_final", 4, -1.0, 1.0),
-        omega_final=vector(d, "boundary.omega_final", 3),
+        omega_final=vector(d, "boundary.omega_final", 3, -RATE_MAX, RATE_MAX),
         terminal_attitude=choice(d, "boundary.terminal_attitude", ("vector", "full")),
         bdf4_startup=choice(d, "transcription.bdf4_startup", SCHEMES_FOR_STARTUP),
         bdf6_startup=choice(d, "transcription.bdf6_startup", SCHEMES_FOR_STARTUP),
