@@ -11,9 +11,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("compare", "ocp", "nlp", "scvx")
-# Former private names a module outside this layout's owners still imports (an alias in the owning module
-# keeps it working); an entry goes with its alias.
-PENDING = {("scp.py", "study", "_write_json"), ("scp.py", "provenance", "_parse")}
 
 
 def _modules(package: str = "compare") -> dict:
@@ -112,5 +109,5 @@ def test_private_use_finder_sees_both_forms():
 @pytest.mark.parametrize("name", sorted(_modules()))
 def test_no_private_name_is_used_across_modules(name):
     tree = _modules()[name]
-    uses = [u for u in _private_uses(tree) if (f"{name}.py", u[0], u[1]) not in PENDING]
+    uses = _private_uses(tree)
     assert not uses, f"compare/{name}.py uses private names of other modules: {uses}"
