@@ -1,4 +1,6 @@
-"""`python -m compare`: the only place that knows about files, processes and progress.
+"""`python -m compare`: the command line. It parses the flags, validates every config a command will read
+before anything is solved, and hands the command to its module (the study here, each other subcommand in
+its own module; where they write is the results store's, compare/store/).
 
     python -m compare methods [--json] [--lifting paper|minimal]
     python -m compare reference [--solver NAME] [--out DIR]
@@ -28,19 +30,21 @@ from ocp.solver import multistart_set
 from ocp import methods as M
 from ocp.solution import versions
 
-from . import report
-from .reference import ensure_references, reference_config
-from .study import run_study, solver_function
-from .validate import load_study, load_validation
+from compare import report
+from compare.judge.reference import ensure_references, reference_config
+from compare.sweeps.study import run_study, solver_function
+from compare.judge.validate import load_study, load_validation
 
 import importlib
 
-from . import executor, provenance, solvers
-from .summary import write_summary
+from compare.store import executor
+from compare.store import provenance
+from compare import solvers
+from compare.store.summary import write_summary
 
 # Subcommands defined in their own modules (see the module docstring).
-PLUGINS = ("compare.bench", "compare.analyze", "compare.plot", "compare.divert", "compare.scp",
-           "compare.adversarial", "compare.mesh", "compare.dispersion", "compare.recommend")
+PLUGINS = ("compare.sweeps.bench", "compare.analyses.analyze", "compare.plot", "compare.sweeps.divert", "compare.sweeps.scp",
+           "compare.sweeps.adversarial", "compare.sweeps.mesh", "compare.sweeps.dispersion", "compare.recommend")
 SUBCOMMANDS = ("methods", "reference", "study")
 
 
@@ -336,7 +340,7 @@ def _named(file: str, load):
 
 
 def _divert_configs(args) -> set:
-    from .divert import load_divert, parse_overrides
+    from compare.sweeps.divert import load_divert, parse_overrides
 
     cfg = _named("divert.toml", load_divert)
     load_validation()
@@ -355,7 +359,7 @@ def _adversarial_configs(args) -> set:
 
 
 def _analyze_configs(args) -> set:
-    from .analyze import load_config
+    from compare.analyses.analyze import load_config
 
     _named("analysis.toml", load_config)
     load_validation()
@@ -364,7 +368,7 @@ def _analyze_configs(args) -> set:
 
 
 def _scp_configs(args) -> set:
-    from .scp import check_max_iter
+    from compare.sweeps.scp import check_max_iter
 
     load_validation()
     check_max_iter(args.max_iter)
@@ -377,7 +381,7 @@ def _bench_configs(args) -> set:
 
 
 def _dispersion_configs(args) -> set:
-    from .dispersion import settings
+    from compare.sweeps.dispersion import settings
 
     problem = load_problem(args.problem)
     cfg = _named("dispersion.toml", lambda: settings(args, problem))
@@ -387,7 +391,7 @@ def _dispersion_configs(args) -> set:
 
 
 def _recommend_configs(args) -> set:
-    from .recommend import check_arguments, load_config
+    from compare.recommend import check_arguments, load_config
 
     _named("recommend.toml", load_config)
     check_arguments(args)
@@ -395,7 +399,7 @@ def _recommend_configs(args) -> set:
 
 
 def _mesh_configs(args) -> set:
-    from .mesh import check
+    from compare.sweeps.mesh import check
 
     return _named("mesh.toml", lambda: check(args, load_problem(args.problem)))
 

@@ -17,7 +17,7 @@ from ocp.solution import Solution, best_of
 from ocp.problem import starting_set
 from ocp.solver import STAT_KEYS, check_call
 
-from . import solvers
+from compare import solvers
 
 _SUM_KEYS = ("iterations", "wall_s", "build_s", "eval_s", "other_s")
 

@@ -10,8 +10,8 @@ from ocp import methods as M
 from ocp import properties as P
 from ocp.transcription import Transcription
 
-from . import fmt, paper
-from .validate import CONVERGED_STATUSES, relative_gap, same_point, state_distance
+from compare import fmt, paper
+from compare.judge.validate import CONVERGED_STATUSES, relative_gap, same_point, state_distance
 
 
 @functools.lru_cache(maxsize=None)

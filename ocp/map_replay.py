@@ -3,7 +3,7 @@
 `through_map` propagates the controls interval by interval, solving that interval's dynamics rows (defect
 plus stage equations) for node k+1 and the interval's lifted vector by Newton's method. Earlier nodes are
 known by then, so multistep (BDF) rows need nothing special. The input checks here are shared with the
-open-loop replay in `compare.replay`.
+open-loop replay in `compare.judge.replay`.
 
 The Newton knobs are arguments; the study passes `map_newton_tol` and `map_newton_max_iter` of
 configs/study.toml [validation] (where their reasons are), and these defaults equal them.

@@ -32,7 +32,7 @@ from .problem import IQ, NU, NX, Problem
 OBJECTIVES = ("min-fuel", "max-fuel", "feasibility")  # and the adversarial "j_r-p<p>" of ocp.adversary
 LIFTINGS = ("paper", "minimal")
 # Bump when a change here changes any transcription's equations: stored results carry it in their fingerprint
-# (compare.provenance) and are recomputed, not reused, after such a change.
+# (compare.store.provenance) and are recomputed, not reused, after such a change.
 TRANSCRIPTION_VERSION = "1"
 
 

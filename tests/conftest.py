@@ -33,7 +33,7 @@ def min_fuel_refs(tmp_path_factory):
     """(folder, references) of the min-fuel best-known minimizer of configs/rocket.toml under Ipopt with
     `small_options`, solved once a test run (gl3 and dop853, the costly part of every reduced study); the
     folder holds `reference/min-fuel.json`, for tests to copy into their own `--out`."""
-    from compare.reference import ensure_references
+    from compare.judge.reference import ensure_references
     from ocp import load_problem
 
     out = tmp_path_factory.mktemp("min_fuel_refs")

@@ -14,7 +14,7 @@ from ocp import load_problem
 from ocp.model import vector_field_np
 from ocp.transcription import Transcription
 
-from compare.reference import load_reference, reference_arrays
+from compare.judge.reference import load_reference, reference_arrays
 
 RESULTS = Path(__file__).resolve().parent.parent / "results"
 

@@ -3,9 +3,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from compare.bseries import principal_error
-from compare.mechanisms import global_error, spectrum_summary
-from compare.rkstep import fine_flow, rk_step
+from compare.analyses.bseries import principal_error
+from compare.analyses.mechanisms import global_error, spectrum_summary
+from compare.analyses.rkstep import fine_flow, rk_step
 from ocp import methods as M
 
 
@@ -142,7 +142,7 @@ def test_rk_step_is_the_transcription_map(mid):
     # the analysis steps from arbitrary states with compare.rkstep; it must be the scheme's own map
     import dataclasses
 
-    from compare.mechanisms import Field
+    from compare.analyses.mechanisms import Field
     from ocp import load_problem, straight_line_guess
     from ocp.map_replay import through_map
     from ocp.transcription import Transcription
@@ -160,8 +160,8 @@ def test_analysis_parts_key_on_the_study_answers_they_read(tmp_path):
     """The stiffness part reads the stored study answers: a regenerated study must make the parts stale."""
     import json
 
-    from compare.analyze import _answer_sources
-    from compare.study import case_path
+    from compare.analyses.analyze import _answer_sources
+    from compare.sweeps.study import case_path
 
     p = case_path(tmp_path, "scvx", "rk4", "max-fuel")
     p.parent.mkdir(parents=True)

@@ -6,7 +6,7 @@ import pytest
 
 import scvx
 from compare import solvers
-from compare.validate import state_distance
+from compare.judge.validate import state_distance
 from ocp import ConfigError
 from ocp.problem import load_problem
 from ocp.transcription import Transcription

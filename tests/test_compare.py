@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compare import report, validate
+from compare import report
+from compare.judge import validate
 from compare.cli import main
-from compare.study import case_path, run_study
+from compare.sweeps.study import case_path, run_study
 from ocp.solution import Solution
 
 
@@ -131,7 +132,7 @@ def test_rejudge_applies_new_tolerances_without_solving(study):
 
 
 def test_bench_times_both_families_side_by_side(problem):
-    from compare.bench import bench
+    from compare.sweeps.bench import bench
 
     p8 = dataclasses.replace(problem, nodes=8)
     rows = bench(p8, ["ipopt", "scvx"], ["rk4"], repeats=2)

@@ -12,7 +12,7 @@ from ocp.problem import load_problem
 from ocp.transcription import Transcription
 from scvx.anderson import AndersonMemory
 from scvx.build import subproblem_for
-from compare.stored_options import fingerprint_view
+from compare.store.stored_options import fingerprint_view
 from scvx.models import model_for
 from scvx.models.second_order import SecondOrderState, convexified_hessian, update_curvature_scale
 from scvx.solver import start_state

@@ -10,8 +10,8 @@ import pytest
 
 import compare.cli as cli
 import ocp
-from compare import dispersion
-from compare.dispersion_report import wilson
+from compare.sweeps import dispersion
+from compare.sweeps.dispersion_report import wilson
 from ocp.config import CONFIG_DIR, ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import ocp
-from compare import divert, divert_report, solvers
-from compare.validate import load_validation
+from compare.sweeps import divert, divert_report
+from compare import solvers
+from compare.judge.validate import load_validation
 from nlp.fatrop import load_options as fatrop_options
 from nlp.fatrop_nlp import FatropNLP, FatropStructureError
 from ocp.config import ConfigError

@@ -16,9 +16,10 @@ from pathlib import Path
 import psutil
 import pytest
 
-from compare import executor, validate
+from compare.store import executor
+from compare.judge import validate
 from compare.cli import main
-from compare.study import case_path, run_study
+from compare.sweeps.study import case_path, run_study
 from ocp.config import CONFIG_DIR, ConfigError
 
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compare import dispersion_report, fmt, mesh, mesh_report, report
+from compare.sweeps import dispersion_report, mesh, mesh_report
+from compare import fmt, report
 from ocp import load_problem
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 import compare.cli as cli
-from compare import provenance
+from compare.store import provenance
 from ocp.config import CONFIG_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -542,7 +542,7 @@ ARGS = ["--solver", "ipopt", "--methods", "rk4", "--objectives", "min-fuel"]
 
 def test_committed_legacy_results_are_reused():
     from compare import solvers
-    from compare.validate import load_validation
+    from compare.judge.validate import load_validation
     from ocp import load_problem
 
     p, vcfg = load_problem(), load_validation()

@@ -14,27 +14,42 @@ PACKAGES = ("compare", "ocp", "nlp", "scvx")
 
 
 def _modules(package: str = "compare") -> dict:
-    return {p.stem: ast.parse(p.read_text(), filename=str(p)) for p in sorted((ROOT / package).glob("*.py"))}
+    """{dotted name inside the package (sweeps.study; a sub-package's __init__ as its name): its AST}."""
+    out = {}
+    for p in sorted((ROOT / package).rglob("*.py")):
+        parts = list(p.relative_to(ROOT / package).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts) or "__init__"] = ast.parse(p.read_text(), filename=str(p))
+    return out
 
 
 def _is_module(package: str, name: str) -> bool:
-    return (ROOT / package / f"{name}.py").is_file() or (ROOT / package / name / "__init__.py").is_file()
+    path = ROOT / package / Path(*name.split("."))
+    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
 
 
-def _compare_imports(tree) -> set:
-    """The compare modules a module imports (relative or absolute, anywhere in the file)."""
+def _compare_imports(tree, name: str = "") -> set:
+    """The compare modules (dotted, inside compare) a module imports, relative or absolute, anywhere in
+    the file; `name` is the importing module's own dotted name (for its relative imports)."""
+    here = name.split(".")[:-1]  # the package a module sits in
+    if (ROOT / "compare" / Path(*name.split(".")) / "__init__.py").is_file():
+        here = name.split(".")
     out = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
-            if node.level == 1 and node.module:
-                out.add(node.module.split(".")[0])
-            elif node.level == 1 or node.module == "compare":
-                out |= {a.name for a in node.names}
-            elif node.module and node.module.startswith("compare."):
-                out.add(node.module.split(".")[1])
+            if node.level:
+                base = here[:len(here) - (node.level - 1)] + (node.module.split(".") if node.module else [])
+            elif node.module == "compare" or (node.module or "").startswith("compare."):
+                base = node.module.split(".")[1:]
+            else:
+                continue
+            for a in node.names:
+                sub = ".".join(base + [a.name])
+                out.add(sub if _is_module("compare", sub) else ".".join(base))
         elif isinstance(node, ast.Import):
-            out |= {a.name.split(".")[1] for a in node.names if a.name.startswith("compare.")}
-    return {m for m in out if _is_module("compare", m)}
+            out |= {a.name.split(".", 1)[1] for a in node.names if a.name.startswith("compare.")}
+    return {m for m in out if m and _is_module("compare", m)}
 
 
 def _cycle(graph: dict) -> list | None:
@@ -65,7 +80,20 @@ def test_cycle_finder_finds_a_circle():
 
 
 def test_compare_imports_are_acyclic():
-    graph = {name: _compare_imports(tree) - {name} for name, tree in _modules().items()}
+    graph = {name: _compare_imports(tree, name) - {name} for name, tree in _modules().items()}
+    assert _cycle(graph) is None, " -> ".join(_cycle(graph))
+
+
+def test_compare_sub_packages_depend_one_way():
+    """compare's sub-packages (store, judge, sweeps, analyses) and its top-level modules, each taken as one
+    node, import each other in one direction only: the store below everything, the judging above it, the
+    sweeps above what they judge and store, the analyses above the sweeps' cases, the CLI on top."""
+    def part(m):
+        return m.split(".")[0]
+    graph = {}
+    for name, tree in _modules().items():
+        graph.setdefault(part(name), set()).update(part(m) for m in _compare_imports(tree, name))
+    graph = {k: v - {k} for k, v in graph.items()}
     assert _cycle(graph) is None, " -> ".join(_cycle(graph))
 
 
@@ -100,7 +128,7 @@ def _private_uses(tree) -> list:
 
 
 def test_private_use_finder_sees_both_forms():
-    tree = ast.parse("from .study import _write_json\nfrom . import provenance\nprovenance._parse(p)\n"
+    tree = ast.parse("from .study import _write_json\nfrom .store import provenance\nprovenance._parse(p)\n"
                      "from ocp import methods as M\nM._x\nself._y\n")
     assert sorted(u[:2] for u in _private_uses(tree)) == [("methods", "_x"), ("provenance", "_parse"),
                                                            ("study", "_write_json")]
@@ -110,4 +138,4 @@ def test_private_use_finder_sees_both_forms():
 def test_no_private_name_is_used_across_modules(name):
     tree = _modules()[name]
     uses = _private_uses(tree)
-    assert not uses, f"compare/{name}.py uses private names of other modules: {uses}"
+    assert not uses, f"compare/{name.replace('.', '/')}.py uses private names of other modules: {uses}"

@@ -7,7 +7,9 @@ import json
 
 import pytest
 
-from compare import cli, mesh, reference, study
+from compare import cli
+from compare.sweeps import mesh, study
+from compare.judge import reference
 from test_fuzz import _configs
 
 MESH_TOML = """

@@ -8,12 +8,12 @@ import scipy.sparse as sps
 
 import scvx
 from compare import solvers
-from compare.validate import state_distance
+from compare.judge.validate import state_distance
 from ocp import ConfigError
 from ocp.problem import load_problem, straight_line_guess
 from ocp.transcription import Transcription
 from scvx.build import subproblem_for
-from compare.stored_options import fingerprint_view
+from compare.store.stored_options import fingerprint_view
 from scvx.polish import KKTPattern, NewtonPolish, polisher_for
 
 
@@ -143,8 +143,8 @@ def test_polish_options_are_checked_and_neutral_in_fingerprints():
 def test_a_code_revision_makes_the_solves_under_its_setting_stale(monkeypatch):
     """A bumped polish revision changes the fingerprint of every polished solve and of no other; with no
     revisions (today) the views are what they were before the mechanism existed."""
-    import compare.stored_options as so
-    from compare import provenance
+    import compare.store.stored_options as so
+    from compare.store import provenance
     plain, pol = _fo().to_dict(), _fo(polish="newton").to_dict()
     assert not any(k.startswith("code_") for k in {**fingerprint_view(plain), **fingerprint_view(pol)})
     now_plain, now_pol = provenance.fingerprint(options=plain), provenance.fingerprint(options=pol)

@@ -8,7 +8,7 @@ import pytest
 
 import compare.cli as cli
 from ocp import methods as M
-from compare.dispersion_report import wilson
+from compare.sweeps.dispersion_report import wilson
 
 
 def _run(argv, capsys):

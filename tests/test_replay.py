@@ -1,10 +1,10 @@
-"""compare.replay: open loop through the continuous dynamics, and through each scheme's own map."""
+"""compare.judge.replay: open loop through the continuous dynamics, and through each scheme's own map."""
 import time
 
 import numpy as np
 import pytest
 
-from compare.replay import (MapReplay, Replay, ReplayError, eps_ol, node_defects, open_loop,
+from compare.judge.replay import (MapReplay, Replay, ReplayError, eps_ol, node_defects, open_loop,
                             quaternion_drift, through_map)
 from ocp import load_problem, straight_line_guess
 from ocp.map_replay import interval_functions

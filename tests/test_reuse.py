@@ -2,7 +2,7 @@
 import json
 from pathlib import Path
 
-from compare import provenance, reuse
+from compare.store import provenance, reuse
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -52,8 +52,8 @@ def test_failed_and_corrupt_cases_are_not_reused(tmp_path):
 
 def test_committed_divert_and_variants_cases_are_reused():
     from ocp import load_problem
-    from compare import divert, scp
-    from compare.validate import load_validation
+    from compare.sweeps import divert, scp
+    from compare.judge.validate import load_validation
 
     p, cfg, vcfg = load_problem(), divert.load_divert(), load_validation()
     n = 0
@@ -76,9 +76,10 @@ def test_committed_divert_and_variants_cases_are_reused():
 
 def test_committed_adversarial_and_projection_cases_are_reused():
     from ocp import adversary as A, load_problem
-    from compare import adversarial, projection
-    from compare.reference import load_reference
-    from compare.validate import load_validation
+    from compare.sweeps import adversarial
+    from compare.analyses import projection
+    from compare.judge.reference import load_reference
+    from compare.judge.validate import load_validation
 
     p, vcfg, R = load_problem(), load_validation(), ROOT / "results"
     refs = {n: load_reference(R, n) for n in ("max-fuel", "min-fuel")}
@@ -108,7 +109,7 @@ def test_an_option_the_recorded_variant_never_reads_is_no_difference():
 
 
 def test_variant_only_names_real_options():
-    from compare.stored_options import VARIANT_ONLY
+    from compare.store.stored_options import VARIANT_ONLY
     from scvx.options import ALGORITHMS, KEYS
 
     assert set(VARIANT_ONLY) <= set(KEYS)

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from compare import cli, provenance
+from compare import cli
+from compare.store import provenance
 from test_fuzz import REDUCED, _configs
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -168,9 +169,9 @@ def test_case_and_reference_for_another_problem_are_not_reused(reduced):
     """In process, no solve: the fingerprint and the legacy rule both see a changed problem."""
     import dataclasses
 
-    from compare.reference import reference_config, stored_reference
-    from compare.study import _reusable, case_path, solver_function
-    from compare.validate import load_validation
+    from compare.judge.reference import reference_config, stored_reference
+    from compare.sweeps.study import _reusable, case_path, solver_function
+    from compare.judge.validate import load_validation
     from ocp import load_problem
     from ocp.config import set_config_dir
 

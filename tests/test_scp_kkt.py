@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 import scvx
-from compare import kkt, scp, solvers
-from compare.validate import load_validation
+from compare.judge import kkt
+from compare.sweeps import scp
+from compare import solvers
+from compare.judge.validate import load_validation
 from ocp.problem import load_problem, straight_line_guess
 from ocp.transcription import Transcription
 

@@ -178,7 +178,7 @@ def test_same_as_ipopt_is_judged_again_when_the_ipopt_case_changes(tmp_path, cap
     from pathlib import Path
 
     import compare.cli as cli
-    from compare import scp
+    from compare.sweeps import scp
 
     root = Path(__file__).resolve().parent.parent / "results"
     out = tmp_path / "out"

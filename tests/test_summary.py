@@ -1,8 +1,8 @@
-"""A sweep's summary (compare/summary.py): a rerun that makes the same summary under other run facts leaves
+"""A sweep's summary (compare/store/summary.py): a rerun that makes the same summary under other run facts leaves
 the stored file byte for byte as it is; any other change writes the new summary with this run's facts."""
 import json
 
-from compare.summary import RUN_FACTS, write_summary
+from compare.store.summary import RUN_FACTS, write_summary
 
 
 def _summary(wall_s=12.0, machine="host-a", executor="serial, in this process", rows=None):

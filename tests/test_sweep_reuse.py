@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 import ocp
-from compare import adversarial, divert, provenance, reuse, solvers
-from compare.validate import load_validation
+from compare.sweeps import adversarial, divert
+from compare.store import provenance, reuse
+from compare import solvers
+from compare.judge.validate import load_validation
 from ocp import straight_line_guess
 from ocp.transcription import Transcription
 
@@ -126,7 +128,7 @@ def test_limit_json_is_fingerprinted_and_reused_only_when_it_matches(tmp_path, m
 
 
 def test_committed_limit_is_current_and_jr_study_cases_are_reused():
-    from compare.reference import load_reference
+    from compare.judge.reference import load_reference
 
     p, vcfg, R = ocp.load_problem(), load_validation(), ROOT / "results"
     assert divert.stored_limit(p, divert.load_divert(), R / "divert", print)[0] is not None

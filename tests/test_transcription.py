@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import ocp
-from compare.replay import through_map
+from compare.judge.replay import through_map
 from ocp import methods as M
 from ocp.constraints import PATH_CONSTRAINTS
 from ocp.problem import IQ, IR, IV, IW, NU, NX

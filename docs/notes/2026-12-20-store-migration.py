@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path.cwd()))
-from compare import provenance  # noqa: E402
+from compare.store import provenance  # noqa: E402
 
 REMOVED = ("active_tol", "aug_increase", "aug_sigma_max", "aug_rho_grow", "aug_model")
 RENAMED = {"scvx": "scvx-fo", "ptr": "ptr", "default": "scvx", "default-aa": "scvx-aa"}

@@ -26,7 +26,10 @@ from ocp.problem import IM, IR, IV
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import executor, fmt, provenance, reuse, solvers, validate
+from compare.store import executor
+from compare import fmt, solvers
+from compare.store import provenance, reuse
+from compare.judge import validate
 
 COMMAND = "dispersion"
 HELP = "Monte-Carlo dispersions of the initial state: convergence and OL pass rates per scheme"
@@ -374,7 +377,7 @@ def settings(args, problem) -> dict:
 
 
 def run(args, problem) -> int:
-    from .dispersion_report import write_report
+    from compare.sweeps.dispersion_report import write_report
 
     t0 = time.perf_counter()
     cfg = settings(args, problem)

@@ -31,12 +31,14 @@ from ocp.transcription import Transcription
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
-from . import executor, fmt, provenance, reuse, solvers
-from .divert_report import write_report
-from .divert_sites import check_limit, site_problem
-from .replay import open_loop
-from .validate import load_validation
-from .provenance import is_failed
+from compare.store import executor
+from compare import fmt, solvers
+from compare.store import provenance, reuse
+from compare.sweeps.divert_report import write_report
+from compare.sweeps.divert_sites import check_limit, site_problem
+from compare.judge.replay import open_loop
+from compare.judge.validate import load_validation
+from compare.store.provenance import is_failed
 
 COMMAND = "divert"
 HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or more solvers"

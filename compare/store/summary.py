@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import provenance
+from compare.store import provenance
 
 RUN_FACTS = ("machine", "cores", "executor", "versions", "wall_s", "load_average")
 

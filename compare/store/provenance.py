@@ -23,7 +23,7 @@ import numpy as np
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
-from . import stored_options
+from compare.store import stored_options
 
 # validation settings that only decide marks from stored numbers (validate.rejudge applies them without a
 # solve); the others (replay and map tolerances) change the stored numbers themselves

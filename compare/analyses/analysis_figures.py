@@ -11,8 +11,8 @@ import numpy as np  # noqa: E402
 
 from ocp import methods as M  # noqa: E402
 
-from .validate import canonical  # noqa: E402
-from .provenance import save_figure
+from compare.judge.validate import canonical  # noqa: E402
+from compare.store.provenance import save_figure
 
 NONDIM = "nondimensional"
 # fixed colours so a scheme looks the same in every figure

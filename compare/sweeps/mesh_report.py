@@ -4,7 +4,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from . import fmt, provenance
+from compare import fmt
+from compare.store import provenance
 
 OBJ_KEYS = (("min-fuel", "min_fuel", ("optim", "ol")), ("max-fuel", "max_fuel", ("optim", "ol", "ref_ol")))
 LABELS = {"optim": "Optim", "ol": "OL", "ref_ol": "Ref OL"}

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import provenance, stored_options
+from compare.store import provenance, stored_options
 
 
 # parts compared on the keys the legacy record has: settings added to a config since (with the value the

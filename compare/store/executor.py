@@ -288,7 +288,7 @@ def _cluster(workers: int | None):
 
     n = available_cores() if workers is None else workers
     return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                        silence_logs=logging.ERROR, env=dict(THREAD_ENV), preload=["compare.executor"],
+                        silence_logs=logging.ERROR, env=dict(THREAD_ENV), preload=["compare.store.executor"],
                         # the scheduler's HTTP endpoints (health, metrics) on a free port: no clash, no warning
                         scheduler_kwargs={"dashboard_address": ":0"})
 

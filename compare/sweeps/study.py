@@ -17,8 +17,11 @@ from ocp.transcription import Transcription
 
 from ocp import interrupt
 
-from . import executor, fmt, provenance, reuse, solvers, validate
-from .reference import reference_arrays
+from compare.store import executor
+from compare import fmt, solvers
+from compare.store import provenance, reuse
+from compare.judge import validate
+from compare.judge.reference import reference_arrays
 
 
 def solver_function(name: str, options=None):

@@ -15,10 +15,13 @@ from pathlib import Path
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import executor, provenance, reuse, solvers, validate
-from .reference import reference_arrays
-from .study import case_path
-from .provenance import read_json
+from compare.store import executor
+from compare.store import provenance, reuse
+from compare import solvers
+from compare.judge import validate
+from compare.judge.reference import reference_arrays
+from compare.sweeps.study import case_path
+from compare.store.provenance import read_json
 
 STARTS = ("multistart", "best-known")
 # what the comparison shows for every case, projected and unprojected alike

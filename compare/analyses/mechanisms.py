@@ -25,9 +25,9 @@ from ocp.problem import IR, NU, NX, Problem
 from ocp.properties import rk_order
 from ocp.transcription import Transcription
 
-from .bseries import ElementaryDifferentials, principal_error
-from .replay import open_loop, through_map
-from .rkstep import fine_flow, rk_step
+from compare.analyses.bseries import ElementaryDifferentials, principal_error
+from compare.judge.replay import open_loop, through_map
+from compare.analyses.rkstep import fine_flow, rk_step
 
 
 GROUPS = {"m": slice(0, 1), "r": IR, "v": slice(4, 7), "q": slice(7, 11), "omega": slice(11, 14)}

@@ -23,9 +23,12 @@ from ocp.problem import starting_set
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from . import executor, kkt, provenance, reuse, solvers
-from .validate import load_validation, relative_gap, same_point, state_distance
-from .provenance import is_failed, write_text
+from compare.store import executor
+from compare.judge import kkt
+from compare.store import provenance, reuse
+from compare import solvers
+from compare.judge.validate import load_validation, relative_gap, same_point, state_distance
+from compare.store.provenance import is_failed, write_text
 
 COMMAND = "scp"
 HELP = ("the SCP recipes (scvx: the default, scvx-aa: with Anderson acceleration, scvx-fo: first-order SCvx, "

@@ -27,12 +27,15 @@ from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
 from nlp.solver import warm_options
 
-from . import executor, fmt, provenance, reuse, solvers, validate
-from .reference import load_reference, save_reference
-from .study import case_path
-from .study import run_case as study_case
-from .summary import write_summary
-from .provenance import read_json, save_figure, write_text
+from compare.store import executor
+from compare import fmt, solvers
+from compare.store import provenance, reuse
+from compare.judge import validate
+from compare.judge.reference import load_reference, save_reference
+from compare.sweeps.study import case_path
+from compare.sweeps.study import run_case as study_case
+from compare.store.summary import write_summary
+from compare.store.provenance import read_json, save_figure, write_text
 
 COMMAND = "adversarial"
 HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min-fuel by it (Fig. 1)"
@@ -457,7 +460,7 @@ def figure(path: Path, trajectories: dict) -> None:
 
 
 def _trajectory(problem, X, U, s, vcfg):
-    from .replay import open_loop
+    from compare.judge.replay import open_loop
     X, U, _ = validate.canonical(np.asarray(X), np.asarray(U))
     rep = open_loop(problem, U, s, rtol=vcfg["replay_rtol"], atol=vcfg["replay_atol"])
     return rep.X, X

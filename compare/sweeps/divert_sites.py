@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import provenance
+from compare.store import provenance
 
 LIMIT_KEYS = ("method", "solver", "last_feasible", "first_infeasible", "limit", "half_width", "steps")
 

@@ -18,16 +18,18 @@ from ocp.config import check_keys, config_path, load_toml, number
 from ocp.solution import versions
 from ocp.transcription import Transcription
 
-from . import analysis_figures as figs
-from . import executor, fmt, provenance
-from . import mechanisms as mech
-from .projection import STARTS, compare_case, projected_path, projection_cases
-from .reference import load_reference, reference_arrays
-from .study import case_path
-from .summary import write_summary
-from .validate import load_validation, same_point, state_distance
-from .provenance import write_text
-from .provenance import read_json
+from compare.analyses import analysis_figures as figs
+from compare.store import executor
+from compare import fmt
+from compare.store import provenance
+from compare.analyses import mechanisms as mech
+from compare.analyses.projection import STARTS, compare_case, projected_path, projection_cases
+from compare.judge.reference import load_reference, reference_arrays
+from compare.sweeps.study import case_path
+from compare.store.summary import write_summary
+from compare.judge.validate import load_validation, same_point, state_distance
+from compare.store.provenance import write_text
+from compare.store.provenance import read_json
 
 COMMAND = "analyze"
 HELP = "the paper's Sec. V mechanisms: quaternion drift, projection, per-step LTE, stiffness, global error"

@@ -29,9 +29,9 @@ from pathlib import Path
 from ocp.solution import versions
 from scvx.options import CONIC_SOLVERS, Options
 
-from .provenance import write_json, write_text
+from compare.store.provenance import write_json, write_text
 
-from . import solvers
+from compare import solvers
 
 COMMAND = "bench"
 HELP = "repeated warm solves of one or more solvers, side by side (median, min, max)"

@@ -16,7 +16,7 @@ from ocp.solution import Solution
 
 from ocp.map_replay import NEWTON_MAX_ITER, NEWTON_TOL
 
-from .replay import eps_ol, quaternion_drift, through_map
+from compare.judge.replay import eps_ol, quaternion_drift, through_map
 
 # z -> -z reflection. The problem is symmetric under it; minimizers come in mirror pairs.
 # A solve's or a start's status that means it converged: SCvx's, and the NLP families' (Ipopt's statuses,
@@ -46,7 +46,7 @@ def load_study(path: str = "study.toml") -> dict:
     from ocp import methods as M
     from ocp.config import ConfigError, check_keys, choice_list
 
-    from . import solvers
+    from compare import solvers
 
     file = config_path(path)
     d = load_toml(file)

@@ -14,9 +14,9 @@ import numpy as np
 from ocp import methods as M
 from ocp.solution import versions
 
-from . import fmt, solvers
-from .provenance import save_figure, write_text
-from .summary import write_summary
+from compare import fmt, solvers
+from compare.store.provenance import save_figure, write_text
+from compare.store.summary import write_summary
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: a two-sided 95 % interval
 
