@@ -30,17 +30,15 @@ from ocp.solver import multistart_set
 from ocp import methods as M
 from ocp.solution import versions
 
-from compare import report
+from compare import report, solvers
 from compare.judge.reference import ensure_references, reference_config
-from compare.sweeps.study import run_study, solver_function
 from compare.judge.validate import load_study, load_validation
+from compare.store import executor, provenance
+from compare.store.summary import write_summary
+from compare.sweeps.study import run_study, solver_function
 
 import importlib
 
-from compare.store import executor
-from compare.store import provenance
-from compare import solvers
-from compare.store.summary import write_summary
 
 # Subcommands defined in their own modules (see the module docstring).
 PLUGINS = ("compare.sweeps.bench", "compare.analyses.analyze", "compare.plot", "compare.sweeps.divert", "compare.sweeps.scp",

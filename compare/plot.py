@@ -18,8 +18,7 @@ import numpy as np  # noqa: E402
 
 from ocp.model import dcm_rows  # noqa: E402
 from ocp.problem import Problem  # noqa: E402
-from compare.store.provenance import save_figure
-from compare.store.provenance import read_json
+from compare.store.provenance import read_json, save_figure
 
 COMMAND = "plot"
 HELP = "plot one stored case: 3-D path, states and controls with limits, SCvx convergence history"

@@ -19,8 +19,8 @@ from ocp import methods as M
 from ocp.config import check_keys, load_checked, number
 
 from compare import fmt
-from compare.store.provenance import read_json, write_text
 from compare.judge.validate import CONVERGED_STATUSES
+from compare.store.provenance import read_json, write_text
 
 COMMAND = "recommend"
 HELP = "the cheapest scheme that passes the stress test at N nodes, from the stored sweeps (no solving)"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import ocp
-from compare.sweeps import adversarial, divert
+from compare.sweeps import adversarial, divert, jr_study
 from compare.store import provenance, reuse
 from compare import solvers
 from compare.judge.validate import load_validation
@@ -42,32 +42,32 @@ def _no_solve(*_, **__):
 
 def test_jr_study_case_reuse_is_fingerprint_keyed(small, start, tmp_path, monkeypatch):
     vcfg, msgs = load_validation(), []
-    recs = adversarial.run_jr_study(small, 2, tmp_path, start, vcfg, ["gl3"], force=False, progress=msgs.append,
+    recs = jr_study.run_jr_study(small, 2, tmp_path, start, vcfg, ["gl3"], force=False, progress=msgs.append,
                                     workers=0)
-    path = adversarial.case_path(tmp_path, "ipopt", "gl3", "j_r-p2")
+    path = jr_study.case_path(tmp_path, "ipopt", "gl3", "j_r-p2")
     stored = json.loads(path.read_text())
     assert recs[0]["success"] and stored["fingerprint"] == recs[0]["fingerprint"]
     assert stored["start_objective"] == start["objective"]
     opts = solvers.get("ipopt").load_options()
 
     with monkeypatch.context() as mp:  # the same setup: reused, not solved
-        mp.setattr(adversarial, "jr_study_case", _no_solve)
-        again = adversarial.run_jr_study(small, 2, tmp_path, start, vcfg, ["gl3"], force=False,
+        mp.setattr(jr_study, "jr_study_case", _no_solve)
+        again = jr_study.run_jr_study(small, 2, tmp_path, start, vcfg, ["gl3"], force=False,
                                          progress=msgs.append, workers=0)
     assert again[0]["fingerprint"] == stored["fingerprint"] and any("reused" in m for m in msgs)
 
     # another start point (same objective value, other nodes): stale, naming the part that changed
     moved = dict(start, X=(np.array(start["X"]) * (1 + 1e-9)).tolist())
-    fp, legacy = adversarial.jr_study_setup(small, "gl3", moved, vcfg, opts)
+    fp, legacy = jr_study.jr_study_setup(small, "gl3", moved, vcfg, opts)
     said = []
     assert reuse.stored(path, fp, legacy, said.append) is None and "reference changed" in said[0]
     # other Ipopt options: stale
-    fp, legacy = adversarial.jr_study_setup(small, "gl3", start, vcfg, {**opts, "ipopt": {**opts["ipopt"], "tol": 1e-7}})
+    fp, legacy = jr_study.jr_study_setup(small, "gl3", start, vcfg, {**opts, "ipopt": {**opts["ipopt"], "tol": 1e-7}})
     said = []
     assert reuse.stored(path, fp, legacy, said.append) is None and "options changed" in said[0]
 
     # a legacy record (no fingerprint) is compared on what it records, the start by its objective
-    fp, legacy = adversarial.jr_study_setup(small, "gl3", start, vcfg, opts)
+    fp, legacy = jr_study.jr_study_setup(small, "gl3", start, vcfg, opts)
     provenance.write_json(path, {k: v for k, v in stored.items() if k != "fingerprint"})
     assert reuse.stored(path, fp, legacy, print) is not None
     provenance.write_json(path, {**{k: v for k, v in stored.items() if k != "fingerprint"},
@@ -80,8 +80,8 @@ def test_jr_study_case_reuse_is_fingerprint_keyed(small, start, tmp_path, monkey
     assert reuse.stored(path, fp, legacy, print) is None and path.exists()
     path.write_text("{")
     with monkeypatch.context() as mp:  # the sweep itself recomputes it (here: a record of the attempt)
-        mp.setattr(adversarial, "jr_study_case", lambda *a: {**stored, "status": "recomputed"})
-        out = adversarial.run_jr_study(small, 2, tmp_path, start, vcfg, ["gl3"], force=False,
+        mp.setattr(jr_study, "jr_study_case", lambda *a: {**stored, "status": "recomputed"})
+        out = jr_study.run_jr_study(small, 2, tmp_path, start, vcfg, ["gl3"], force=False,
                                        progress=msgs.append, workers=0)
     assert out[0]["status"] == "recomputed" and (path.parent / f"{path.name}.bad-1").exists()
     assert any("set aside" in m for m in msgs)
@@ -137,7 +137,7 @@ def test_committed_limit_is_current_and_jr_study_cases_are_reused():
     assert len(files) == 14
     for f in files:
         m = f.stem.split("_")[0]
-        fp, legacy = adversarial.jr_study_setup(p, m, ref, vcfg, opts)
+        fp, legacy = jr_study.jr_study_setup(p, m, ref, vcfg, opts)
         assert reuse.stored(f, fp, legacy, print, parse=lambda f, m=m: provenance.check_case(f, m, "j_r-p3", "ipopt")) \
             is not None, f
 

@@ -26,8 +26,8 @@ from ocp.properties import rk_order
 from ocp.transcription import Transcription
 
 from compare.analyses.bseries import ElementaryDifferentials, principal_error
-from compare.judge.replay import open_loop, through_map
 from compare.analyses.rkstep import fine_flow, rk_step
+from compare.judge.replay import open_loop, through_map
 
 
 GROUPS = {"m": slice(0, 1), "r": IR, "v": slice(4, 7), "q": slice(7, 11), "omega": slice(11, 14)}

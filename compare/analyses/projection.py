@@ -15,13 +15,12 @@ from pathlib import Path
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from compare.store import executor
-from compare.store import provenance, reuse
 from compare import solvers
 from compare.judge import validate
 from compare.judge.reference import reference_arrays
-from compare.sweeps.study import case_path
+from compare.store import executor, provenance, reuse
 from compare.store.provenance import read_json
+from compare.sweeps.study import case_path
 
 STARTS = ("multistart", "best-known")
 # what the comparison shows for every case, projected and unprojected alike

@@ -16,9 +16,9 @@ import numpy as np
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
-from compare.store import provenance
 from compare import solvers
 from compare.judge.validate import relative_gap, state_distance
+from compare.store import provenance
 
 # A recovered s is trusted when the nodes satisfy the discrete dynamics with it to this (max over rows):
 # the SCP answers hold them to feas_tol = 1e-8, so a larger defect means the nodes are not that answer.

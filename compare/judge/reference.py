@@ -13,10 +13,9 @@ from ocp import methods as M
 from ocp.config import ConfigError, choice, choice_list, config_path, load_toml, number
 from ocp.transcription import Transcription
 
-from compare.store import executor
-from compare.store import provenance
 from compare import solvers
 from compare.judge.validate import relative_gap, state_distance
+from compare.store import executor, provenance
 
 
 def reference_config(path: str = "study.toml") -> dict:

@@ -29,9 +29,9 @@ from pathlib import Path
 from ocp.solution import versions
 from scvx.options import CONIC_SOLVERS, Options
 
+from compare import solvers
 from compare.store.provenance import write_json, write_text
 
-from compare import solvers
 
 COMMAND = "bench"
 HELP = "repeated warm solves of one or more solvers, side by side (median, min, max)"

@@ -26,10 +26,9 @@ from ocp.problem import IM, IR, IV
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from compare.store import executor
 from compare import fmt, solvers
-from compare.store import provenance, reuse
 from compare.judge import validate
+from compare.store import executor, provenance, reuse
 
 COMMAND = "dispersion"
 HELP = "Monte-Carlo dispersions of the initial state: convergence and OL pass rates per scheme"

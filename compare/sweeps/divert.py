@@ -31,14 +31,13 @@ from ocp.transcription import Transcription
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
-from compare.store import executor
 from compare import fmt, solvers
-from compare.store import provenance, reuse
-from compare.sweeps.divert_report import write_report
-from compare.sweeps.divert_sites import check_limit, site_problem
 from compare.judge.replay import open_loop
 from compare.judge.validate import load_validation
+from compare.store import executor, provenance, reuse
 from compare.store.provenance import is_failed
+from compare.sweeps.divert_report import write_report
+from compare.sweeps.divert_sites import check_limit, site_problem
 
 COMMAND = "divert"
 HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or more solvers"

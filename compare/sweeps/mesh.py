@@ -22,14 +22,13 @@ from ocp.problem import NODES_RANGE
 from ocp.solution import versions
 from ocp.transcription import Transcription, check_grid
 
-from compare.store import executor
-from compare.sweeps import mesh_report
-from compare.store import provenance, reuse
 from compare import solvers
 from compare.judge.reference import ensure_references, reference_config
-from compare.sweeps.study import case_path, run_study
-from compare.store.summary import write_summary
 from compare.judge.validate import load_study, load_validation
+from compare.store import executor, provenance, reuse
+from compare.store.summary import write_summary
+from compare.sweeps import mesh_report
+from compare.sweeps.study import case_path, run_study
 
 COMMAND = "mesh"
 HELP = "Table I's marks against the number of nodes N (references recomputed per N), warm-solve times"

@@ -23,11 +23,10 @@ from ocp.problem import starting_set
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from compare.store import executor
-from compare.judge import kkt
-from compare.store import provenance, reuse
 from compare import solvers
+from compare.judge import kkt
 from compare.judge.validate import load_validation, relative_gap, same_point, state_distance
+from compare.store import executor, provenance, reuse
 from compare.store.provenance import is_failed, write_text
 
 COMMAND = "scp"

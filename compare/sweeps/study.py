@@ -17,11 +17,10 @@ from ocp.transcription import Transcription
 
 from ocp import interrupt
 
-from compare.store import executor
 from compare import fmt, solvers
-from compare.store import provenance, reuse
 from compare.judge import validate
 from compare.judge.reference import reference_arrays
+from compare.store import executor, provenance, reuse
 
 
 def solver_function(name: str, options=None):
