@@ -258,3 +258,15 @@ def test_one_scp_case_validates_its_options_once(tmp_path, monkeypatch, capsys):
     rec = __import__("json").loads((tmp_path / "scvx" / "variants" / "cases" / "ptr_rk4_min-fuel.json").read_text())
     assert rec["starts"] == 15 and rec["median_iterations"] == 3  # every start ran, at the cap
     assert len(calls) == 1
+
+
+def test_one_name_per_recipe_everywhere():
+    """Every SCvx recipe has one name, the same under --solver, scp --variants and the results: the
+    registry's SCvx-family entries, the recipes and the scp table's variants are one set, with no alias."""
+    from compare.sweeps import scp
+    from scvx.recipes import RECIPES, SOLVERS
+
+    family = {name for name, target in solvers.REGISTRY.items() if target.startswith("scvx.")}
+    assert family == set(RECIPES) == set(SOLVERS) == set(scp.VARIANTS)
+    assert len({tuple(sorted(pinned.items())) for _, pinned in RECIPES.values()}) == len(RECIPES)  # no alias
+    assert all(solvers.get(n).name == n for n in family)
