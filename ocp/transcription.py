@@ -96,6 +96,24 @@ def check_grid(problem: Problem, method) -> None:
                          f"steps of {method.id}: it needs grid.nodes >= {k + 1}")
 
 
+def lifted_per_interval(method, intervals: int, lifting: str = "paper", project_quaternion: bool = False) -> list:
+    """The lifted variables of each interval (stage states, the projected end state): the layout's only
+    scheme-dependent part, without building any expression, so a stored answer's variable count can be
+    checked against its scheme cheaply (Transcription uses the same count)."""
+    method = M.get(method) if isinstance(method, str) else method
+    if isinstance(method, M.BDF):
+        return [NX if (project_quaternion and k >= method.k - 1) else 0 for k in range(intervals)]
+    plan = _StagePlan(method, lifting)
+    extra = NX if (project_quaternion and plan.uses_end) else 0
+    return [plan.n_lifted * NX + extra] * intervals
+
+
+def variable_count(method, nodes: int, lifting: str = "paper", project_quaternion: bool = False) -> int:
+    """The length of the decision vector z (X, U, s, lifted stages) of a transcription on `nodes` nodes."""
+    return nodes * NX + (nodes - 1) * NU + 1 + sum(lifted_per_interval(method, nodes - 1, lifting,
+                                                                         project_quaternion))
+
+
 class Transcription:
     def __init__(self, problem: Problem, method, lifting: str = "paper", project_quaternion: bool = False,
                  objective="min-fuel"):
@@ -137,11 +155,9 @@ class Transcription:
             startup = getattr(p, f"{self.method.id}_startup", "rk4")
             self._startup = M.get(startup)
             self.plans = [("startup" if k < self.method.k - 1 else "bdf") for k in range(K)]
-            lift_per = [NX if (project_quaternion and pl == "bdf") else 0 for pl in self.plans]
         else:
             self.stage_plan = _StagePlan(self.method, lifting)
-            extra = NX if (project_quaternion and self.stage_plan.uses_end) else 0
-            lift_per = [self.stage_plan.n_lifted * NX + extra] * K
+        lift_per = lifted_per_interval(self.method, K, lifting, project_quaternion)
         self.lift_per_interval = lift_per
 
         # --- layout -----------------------------------------------------------------------------

@@ -11,7 +11,7 @@ from compare.judge.replay import through_map
 from ocp import methods as M
 from ocp.constraints import PATH_CONSTRAINTS
 from ocp.problem import IQ, IR, IV, IW, NU, NX
-from ocp.transcription import LIFTINGS, OBJECTIVES, Transcription
+from ocp.transcription import LIFTINGS, OBJECTIVES, Transcription, variable_count
 
 ALL = M.ALL_IDS
 EXPLICIT = ("rk38", "rk4", "dopri5", "rk6", "dop853")
@@ -92,6 +92,7 @@ def test_paper_and_minimal_variable_counts(trans, mid):
         assert trm.n_z == MINIMAL_VARS[mid]
         assert trm.lift_per_interval == [(MINIMAL_VARS[mid] - BASE) // K] * K
     assert tr.describe()["vars"] == tr.n_z and tr.describe()["lifting"] == "paper"
+    assert variable_count(mid, tr.N) == tr.n_z  # the count the store checks stored answers by, no build
 
 
 @pytest.mark.parametrize("mid, lifting", LIFTING_CASES)
@@ -101,6 +102,7 @@ def test_projection_adds_the_unprojected_end_where_the_map_is_implicit_in_it(tra
     extra = _projection_extra(mid, lifting)
     assert [a - b for a, b in zip(proj.lift_per_interval, base.lift_per_interval)] == extra
     assert proj.n_z == base.n_z + sum(extra)
+    assert variable_count(mid, proj.N, lifting, True) == proj.n_z
     assert proj.describe()["project_quaternion"] is True
 
 
