@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -28,7 +27,7 @@ from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
 from compare import fmt, solvers
 from compare.judge import validate
-from compare.store import executor, provenance, reuse
+from compare.store import executor, provenance, reuse, view
 
 COMMAND = "dispersion"
 HELP = "Monte-Carlo dispersions of the initial state: convergence and OL pass rates per scheme"
@@ -45,6 +44,7 @@ SAMPLES_RANGE = (1, 10000)   # each sample costs one solve per scheme x objectiv
 SEED_RANGE = (0, 2 ** 32 - 1)
 START_MODES = ("nominal", "multistart", "best")
 OBJECTIVES = ("min-fuel", "max-fuel")
+OUT, RESULTS = Path("results/dispersion"), Path("results")  # the defaults of --out and --results
 
 
 # --- configuration ------------------------------------------------------------------------------
@@ -148,19 +148,27 @@ def nominal_path(results: Path, solver: str, method: str, objective: str) -> Pat
     return Path(results) / solver / "cases" / f"{method}_{objective}.json"
 
 
-def nominal_guess(results: Path, solver: str, method: str, objective: str) -> dict:
-    """The same scheme's stored answer to the nominal problem, as {X, U, s}. A missing or failed case is
-    a one-line error naming the command that makes it."""
+def nominal_guess(results: Path, solver: str, method: str, objective: str, nodes: int | None = None) -> dict:
+    """The same scheme's stored answer to the nominal problem (of `nodes` nodes), as {X, U, s}. A missing,
+    malformed or failed case is a one-line error naming the file and the command that makes it: a bad start
+    would fail every sample, and a 0 % pass rate would read as the scheme's."""
     path = nominal_path(results, solver, method, objective)
     make = f"python -m compare --solver {solver} --methods {method} --objectives {objective}"
     if not path.is_file():
         raise ValueError(f"{path} is missing: the nominal answer that starts every {method} {objective} sample; "
                          f"run `{make}` (or set start.mode = \"multistart\" in configs/dispersion.toml)")
-    rec = provenance.read_json(path)
+    try:
+        rec = provenance.check_case(path, method, objective, solver)
+    except provenance.BadFile as exc:
+        raise ValueError(f"{path}: not a usable nominal {method} {objective} answer ({exc}); rerun "
+                         f"`{make} --force` or use start.mode = \"multistart\"") from None
     sol = rec.get("solution") or {}
-    if not rec.get("success") or any(sol.get(k) is None for k in ("X", "U", "s")):
+    if not rec["success"] or any(sol.get(k) is None for k in ("X", "U", "s")):
         raise ValueError(f"{path}: the nominal {method} {objective} answer did not converge, so it cannot start "
                          f"the samples; rerun `{make} --force` or use start.mode = \"multistart\"")
+    if nodes is not None and len(sol["X"]) != nodes:
+        raise ValueError(f"{path}: the nominal {method} {objective} answer has {len(sol['X'])} nodes, the problem "
+                         f"{nodes}; rerun `{make} --force` for this problem")
     return {"X": sol["X"], "U": sol["U"], "s": sol["s"], "source": str(path)}
 
 
@@ -286,7 +294,8 @@ def sweep(problem, cfg: dict, out: Path, results: Path, vcfg: dict, force: bool 
     start = cfg["start"]
     combos = [(s, m, o) for s in cfg["solvers"] for o in cfg["objectives"] for m in cfg["methods"]]
     opts = {s: solvers.get(s).load_options() for s in cfg["solvers"]}
-    nominals = {c: (nominal_guess(results, *c) if start["mode"] != "multistart" else None) for c in combos}
+    nominals = {c: (nominal_guess(results, *c, problem.nodes) if start["mode"] != "multistart" else None)
+                for c in combos}
     bar = executor.Progress(len(combos) * len(samples), "dispersion", quiet=quiet, log=progress)
     records, tasks, fps = {}, [], {}
     t0 = time.perf_counter()
@@ -335,10 +344,63 @@ def sweep(problem, cfg: dict, out: Path, results: Path, vcfg: dict, force: bool 
     wall = time.perf_counter() - t0
     if tasks:
         progress(f"dispersion: {len(tasks)} cases solved ({info['where']}), {reused} reused, in {wall:.1f} s")
-    ordered = [records[(s, m, o, smp["index"])] for (s, m, o) in combos for smp in samples]
-    return {"samples": samples, "records": ordered, "solved": len(tasks), "reused": reused, "wall_s": wall,
-            "nominals": {f"{s}/{m}/{o}": (n or {}).get("source") for (s, m, o), n in nominals.items()},
-            "options": opts}
+    # the summary covers every sound case of the seed's folder, not this run's subset (compare.store.view)
+    records.update(stored_cases(problem, cfg, out, results, vcfg, set(records), opts, nominals, progress))
+    shown = covered(cfg, records, load_config())
+    samples = draw_samples(cfg["ranges"], shown["samples"], cfg["seed"])
+    ordered = [records[k] for s, o, m in itertools.product(shown["solvers"], shown["objectives"], shown["methods"])
+               for k in sorted(k for k in records if k[:3] == (s, m, o))]
+    return {"samples": samples, "records": ordered, "solved": len(tasks), "reused": len(records) - len(tasks),
+            "run_reused": reused, "wall_s": wall, "config": shown, "options": {s: opts[s] for s in shown["solvers"]},
+            "nominals": {f"{s}/{m}/{o}": (nominals.get((s, m, o)) or {}).get("source")
+                         for s in shown["solvers"] for o in shown["objectives"] for m in shown["methods"]}}
+
+
+def stored_cases(problem, cfg: dict, out: Path, results: Path, vcfg: dict, skip: set, opts: dict, nominals: dict,
+                 say=print) -> dict:
+    """{(solver, method, objective, index): record} of the sound cases of the seed's folder that this run did
+    not reach and that belong to its setup (the box, the start, each solver's options, the validation
+    settings: the fingerprint). `opts` and `nominals` are filled in for the solvers and schemes found."""
+    found, paths = {}, []
+    for p in view.files(Path(out) / "cases" / f"seed{cfg['seed']}", "*/*.json"):
+        name = p.stem.split("_")  # <method>_<objective>_<index>, in <solver>/
+        if (len(name) == 3 and p.parent.name in solvers.names() and name[0] in M.ALL_IDS and name[1] in OBJECTIVES
+                and name[2].isdigit()):
+            paths.append((p, p.parent.name, name[0], name[1], int(name[2])))
+    draw = draw_samples(cfg["ranges"], max((x[4] for x in paths), default=-1) + 1, cfg["seed"])
+    for path, s, m, o, i in paths:
+        if (s, m, o, i) in skip:
+            continue
+        try:
+            if s not in opts:
+                opts[s] = solvers.get(s).load_options()
+            if (s, m, o) not in nominals:
+                nominals[(s, m, o)] = (None if cfg["start"]["mode"] == "multistart"
+                                       else nominal_guess(results, s, m, o, problem.nodes))
+        except (ConfigError, ValueError) as exc:  # no current setup to judge the case by
+            say(f"left out of the dispersion summary: {path} ({exc})")
+            nominals.setdefault((s, m, o), None)
+            continue
+        fp = case_fingerprint(problem, draw[i], m, o, s, opts[s], cfg["start"], nominals[(s, m, o)], vcfg)
+        rec, why = view.sound(path, fp, parse=lambda p, m=m, o=o, s=s, i=i: _parse(p, m, o, s, i),
+                              legacy_diff=lambda r: ["fingerprint"])
+        if rec is None:
+            view.note_left_out(say, "the dispersion summary", path, why)
+            continue
+        judged = validate.rejudge(rec, vcfg)  # the current ol_tol, in memory (the run that reaches it stores it)
+        found[(s, m, o, i)] = judged if judged.get("ol") != rec.get("ol") else rec
+    return found
+
+
+def covered(cfg: dict, records: dict, base: dict) -> dict:
+    """The config of what the summary shows: the solvers, objectives and schemes of the records in the order
+    of configs/dispersion.toml (`base`; whichever order a run's flags named them in), and the draw up to the
+    last sample present."""
+    keys = list(records)
+    return {**cfg, "samples": max(k[3] for k in keys) + 1 if keys else cfg["samples"],
+            "solvers": view.in_order({k[0] for k in keys}, base["solvers"], solvers.names()),
+            "objectives": view.in_order({k[2] for k in keys}, base["objectives"], OBJECTIVES),
+            "methods": view.in_order({k[1] for k in keys}, base["methods"], M.ALL_IDS)}
 
 
 # --- CLI ------------------------------------------------------------------------------------------------
@@ -351,8 +413,8 @@ def add_arguments(p, csv) -> None:
     p.add_argument("--objectives", type=csv("objective", OBJECTIVES), default=None)
     p.add_argument("--solver", type=csv("solver", solvers.names()), default=None)
     p.add_argument("--start", choices=START_MODES, default=None, help="the start of each sample (default: start.mode)")
-    p.add_argument("--out", type=Path, default=Path("results/dispersion"))
-    p.add_argument("--results", type=Path, default=Path("results"),
+    p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--results", type=Path, default=RESULTS,
                    help="where the nominal answers are (<results>/<solver>/cases/, from the Table I study)")
     p.add_argument("--force", action="store_true", help="solve every case again")
     executor.add_arguments(p)
@@ -376,7 +438,7 @@ def settings(args, problem) -> dict:
 
 
 def run(args, problem) -> int:
-    from compare.sweeps.dispersion_report import write_report
+    from compare.sweeps.dispersion_report import summary_command, write_report
 
     t0 = time.perf_counter()
     cfg = settings(args, problem)
@@ -390,29 +452,16 @@ def run(args, problem) -> int:
         f"on {executor.describe(ex['workers'], ex['scheduler'])}")
     res = sweep(problem, cfg, args.out, args.results, vcfg, force=args.force, progress=say,
                 workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
-    command = "python -m compare " + " ".join(_reproducing(sys.argv[1:])) if sys.argv[1:2] == ["dispersion"] else None
-    summary = write_report(problem, cfg, vcfg, res, args.out, command=command,
+    shown = res["config"]
+    summary = write_report(problem, shown, vcfg, res, args.out,
+                           command=summary_command(shown, load_config(), [
+                               f"{flag} {path}" for flag, path, default in (("--out", args.out, OUT),
+                                                                            ("--results", args.results, RESULTS))
+                               if Path(path) != default]),
                            executor=executor.describe(ex["workers"], ex["scheduler"]),
                            wall_s=time.perf_counter() - t0)
     print(summary["text"])
-    print(f"wrote {args.out / 'dispersion.md'}, dispersion.json and the figures; "
-          f"wall time {time.perf_counter() - t0:.1f} s ({res['solved']} solved, {res['reused']} reused)")
+    print(f"wrote {args.out / 'dispersion.md'}, dispersion.json and the figures, from the {len(res['records'])} "
+          f"sound cases stored; wall time {time.perf_counter() - t0:.1f} s ({res['solved']} solved, "
+          f"{res['run_reused']} reused)")
     return 0
-
-
-def _reproducing(argv: list) -> list:
-    """The command line without the executor's options (--workers, --scheduler, --quiet): where the cases
-    ran does not change what they are, so a rerun elsewhere states the same command."""
-    out, skip = [], False
-    for a in argv:
-        if skip:
-            skip = False
-            continue
-        name = a.split("=", 1)[0]
-        if name in ("--workers", "--scheduler"):
-            skip = "=" not in a
-            continue
-        if a == "--quiet":
-            continue
-        out.append(a)
-    return out

@@ -211,6 +211,19 @@ def figure_eps(records: list, cfg: dict, ol_tol: float, path: Path) -> Path:
     return path
 
 
+def summary_command(shown: dict, base: dict, where: list) -> str:
+    """The command that makes this summary from an empty folder: what it covers (`shown`), named by the flags
+    that differ from configs/dispersion.toml (`base`), and `where` (--out, --results when not the defaults);
+    not where a run's cases ran, nor the subset a run named (the summary covers every sound case stored)."""
+    cmd = ["python -m compare dispersion", f"--samples {shown['samples']}", f"--seed {shown['seed']}"]
+    for flag, key in (("--methods", "methods"), ("--objectives", "objectives"), ("--solver", "solvers")):
+        if shown[key] != base[key]:
+            cmd.append(f"{flag} {','.join(shown[key])}")
+    if shown["start"]["mode"] != base["start"]["mode"]:
+        cmd.append(f"--start {shown['start']['mode']}")
+    return " ".join(cmd + list(where))
+
+
 def write_report(problem, cfg: dict, vcfg: dict, res: dict, out: Path, command=None, executor: str = "",
                  wall_s: float | None = None) -> dict:
     out = Path(out)
