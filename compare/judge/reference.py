@@ -1,7 +1,8 @@
 """Best-known minimizers (paper Sec. IV): solved with two high-fidelity transcriptions from the same
 multi-start set, accepted only when both agree. Stored in `results/reference/<objective>.json`;
 `ensure_references` is the one search every command uses (the stored one when sound and current, else
-solved on the executor).
+solved on the executor). A failed solve is never a reference: when a reference method does not succeed,
+nothing is stored and the run ends with one line (`ReferenceFailed`).
 """
 from __future__ import annotations
 
@@ -70,7 +71,12 @@ def load_reference(out: Path, objective: str) -> dict | None:
     if not p.is_file():
         return None
     try:
-        return provenance.check_reference(p, objective)
+        rec = provenance.check_reference(p, objective)
+        failed = failed_methods(rec)
+        if failed:
+            raise provenance.BadFile("a failed solve is no reference: "
+                                     + ", ".join(f"{m} {s}" for m, s in failed.items()))
+        return rec
     except provenance.BadFile as exc:
         raise ValueError(f"stored reference {p} is not usable ({exc}); run `python -m compare reference` "
                          f"to compute it again") from None
@@ -85,24 +91,60 @@ def reference_arrays(record: dict) -> dict:
             "objective": float(record["objective"])}
 
 
-def stored_reference(problem, out, obj, fp, opts, progress):
-    """The stored reference for `obj` if it is sound and was computed for this problem and these options."""
+class ReferenceFailed(ValueError):
+    """The reference solves of an objective did not succeed: no best-known minimizer, so nothing to judge a
+    case by. A ValueError, so the CLI's error boundary ends the run with this one line and exit 2, as for a
+    refused input: every value was in range, but the problem they make has no answer the tool can trust
+    (exit 1 is a finished run with a negative verdict, such as reference methods that converge and disagree)."""
+
+
+def failed_methods(rec: dict) -> dict:
+    """{method: status} of the reference methods whose solve did not succeed: a failed solve is never a
+    best-known minimizer, whatever its m_N (a record written before this rule may hold one)."""
+    sols = rec.get("solutions") if isinstance(rec.get("solutions"), dict) else {}
+    return {m: str((s or {}).get("status") if isinstance(s, dict) else s)
+            for m, s in sols.items() if not (isinstance(s, dict) and s.get("success") is True)}
+
+
+def sound_reference(problem, out, obj, fp, opts) -> tuple[dict | None, str | None]:
+    """(the stored reference for `obj`, None) if it is sound, solved by every method and computed for this
+    problem and these options; else (None, why), why starting with "bad" for a file to set aside. Reads only."""
     path = reference_path(out, obj)
     if not path.is_file():
-        return None
+        return None, None
     try:
         rec = provenance.check_reference(path, obj)
     except provenance.BadFile as exc:
-        aside = provenance.set_aside(path)
-        progress(f"bad stored reference {path} ({exc}); set aside as {aside.name}, recomputing")
-        return None
+        return None, f"bad: {exc}"
+    failed = failed_methods(rec)
+    if failed:
+        return None, f"bad: a failed solve is no reference ({', '.join(f'{m}: {s}' for m, s in failed.items())})"
     stored = rec.get("fingerprint")
     diff = (provenance.legacy_reference_changes(rec, problem, opts) if stored is None
             else provenance.changed(stored, fp))
-    if diff:
-        progress(f"stored reference {path} is stale ({', '.join(diff)} changed); recomputing")
-        return None
+    return (None, f"stale ({', '.join(diff)} changed)") if diff else (rec, None)
+
+
+def stored_reference(problem, out, obj, fp, opts, progress):
+    """The stored reference for `obj` if it is sound and was computed for this problem and these options (a
+    bad one is set aside, so that no command that only reads references uses it)."""
+    rec, why = sound_reference(problem, out, obj, fp, opts)
+    path = reference_path(out, obj)
+    if why is not None and why.startswith("bad"):
+        aside = provenance.set_aside(path)
+        progress(f"bad stored reference {path} ({why[len('bad: '):]}); set aside as {aside.name}, recomputing")
+    elif why is not None:
+        progress(f"stored reference {path} is {why}; recomputing")
     return rec
+
+
+def failure_line(problem, failed: dict) -> str:
+    """One line on the objectives whose reference solves did not all succeed ({objective: {method:
+    Solution}}): what each solve ended with, and that nothing was stored."""
+    ends = "; ".join(f"{obj}: " + ", ".join(f"{m} {s.status}" for m, s in sols.items()) for obj, sols in failed.items())
+    return (f"no best-known {' or '.join(failed)} minimizer for the {problem.nodes}-node problem, the reference "
+            f"solves did not succeed ({ends}); nothing stored as best-known: a problem without one has no answer "
+            f"to judge cases by (check the values of rocket.toml, or the reference solver's options)")
 
 
 def disagreement(objective: str, rec: dict, cfg: dict) -> str:
@@ -134,6 +176,7 @@ def ensure_references(problem, solver_name, out, objectives, force=False, progre
         else:
             refs[obj] = rec
     sols: dict = {}
+    failed: dict = {}
 
     def done(task, sol):
         obj, m = task.key
@@ -142,7 +185,9 @@ def ensure_references(problem, solver_name, out, objectives, force=False, progre
         progress(f"  reference {obj} {m}: {sol.status}, m_N = {sol.m_final:.7f}, t_f = {sol.t_final:.4f} "
                  f"({sol.stats.get('multistart_wall_s', sol.stats.get('wall_s', 0.0)):.1f} s)")
         sols.setdefault(obj, {})[m] = sol
-        if len(sols[obj]) == len(cfg["methods"]):  # both methods in: judge, store
+        if len(sols[obj]) == len(cfg["methods"]) and not all(s.success for s in sols[obj].values()):
+            failed[obj] = sols[obj]  # said once, after the other objective's solves
+        elif len(sols[obj]) == len(cfg["methods"]):  # both methods in: judge, store
             rec = assemble_reference(obj, sols[obj], solver_name, cfg)
             rec["fingerprint"] = fps[obj]
             rec["problem"] = problem.to_dict()
@@ -153,4 +198,6 @@ def ensure_references(problem, solver_name, out, objectives, force=False, progre
                 progress(disagreement(obj, rec, cfg))
 
     executor.run(tasks, done, workers=workers, scheduler=scheduler)
+    if failed:
+        raise ReferenceFailed(failure_line(problem, failed))
     return {obj: refs[obj] for obj in objectives}
