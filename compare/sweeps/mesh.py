@@ -5,7 +5,7 @@ For each N of the node list: the best-known minimizers recomputed on the N-node 
 Table I's (`study.run_study` with that problem and folder: reuse, fingerprints and resume as the study's),
 then each case re-solved warm from its own answer `repeats` times (one executor task a case, stored in
 `<out>/mesh/N<k>/<solver>/warm/`, fingerprinted and reused). Writes `<out>/mesh/mesh.md`, `mesh.json` and
-two figures.
+the figures, from every N and case stored for the current setup, whichever run solved them (`stored_view`).
 """
 from __future__ import annotations
 
@@ -23,9 +23,10 @@ from ocp.solution import versions
 from ocp.transcription import Transcription, check_grid
 
 from compare import solvers
-from compare.judge.reference import ensure_references, reference_config
+from compare.judge import validate
+from compare.judge.reference import ReferenceFailed, ensure_references, reference_config, sound_reference
 from compare.judge.validate import load_study, load_validation
-from compare.store import executor, provenance, reuse
+from compare.store import executor, provenance, reuse, view
 from compare.store.summary import write_summary
 from compare.sweeps import mesh_report
 from compare.sweeps.study import case_path, run_study
@@ -235,15 +236,17 @@ def run(args, problem) -> int:
     say(f"mesh: N = {', '.join(map(str, cfg['nodes']))}; {solver}; {len(cfg['methods'])} schemes x "
         f"{len(cfg['objectives'])} objectives; {len(opts['multistart']['s']) * len(opts['multistart']['lateral_thrust'])}"
         f" starts; cases run on: {executor.describe(ex['workers'], ex['scheduler'])}")
-    records, timings, refs_by_n, skipped = {}, {}, {}, {}
+    records, timings, refs_by_n = {}, {}, {}
     for n in cfg["nodes"]:
         p = node_problem(problem, n)
         folder = root / f"N{n}"
         methods = [m for m in cfg["methods"] if applicable(p, m) is None]
-        skipped[n] = {m: applicable(p, m) for m in cfg["methods"] if m not in methods}
         tn = time.perf_counter()
-        refs = ensure_references(p, ref_cfg["solver"], folder, cfg["objectives"], force=args.force, progress=say,
-                                 options=ref_opts, workers=ex["workers"], scheduler=ex["scheduler"])
+        try:
+            refs = ensure_references(p, ref_cfg["solver"], folder, cfg["objectives"], force=args.force,
+                                     progress=say, options=ref_opts, workers=ex["workers"], scheduler=ex["scheduler"])
+        except ReferenceFailed as exc:  # no case at this N could be judged: the N is refused, naming it
+            raise ReferenceFailed(f"mesh N = {n}: {exc}; leave N = {n} out of --nodes / mesh.nodes") from None
         refs_by_n[n] = refs
         recs = run_study(p, solver, methods, cfg["objectives"], folder, refs, vcfg, force=args.force,
                          options=opts, progress=say, workers=ex["workers"], scheduler=ex["scheduler"],
@@ -254,6 +257,10 @@ def run(args, problem) -> int:
         timings.update(_time_cases(problem, cfg, solver, opts, here, root, args.force, say, ex))
         say(f"mesh N = {n}: references, {len(recs)} cases and their warm-solve timing in "
             f"{time.perf_counter() - tn:.1f} s")
+    # the summary covers every N and case stored for this setup, not this run's subset (compare.store.view)
+    cfg = stored_view(problem, cfg, solver, opts, ref_opts, vcfg, root, records, timings, refs_by_n, say)
+    skipped = {n: {m: applicable(node_problem(problem, n), m) for m in cfg["methods"]
+                   if applicable(node_problem(problem, n), m) is not None} for n in cfg["nodes"]}
     meta = {"solver": solver, "nodes": cfg["nodes"], "versions": versions(), "problem": problem.to_dict(),
             "validation": vcfg, "methods": cfg["methods"], "objectives": cfg["objectives"],
             "multistart": opts["multistart"], "multistart_starts": len(opts["multistart"]["s"])
@@ -262,7 +269,8 @@ def run(args, problem) -> int:
                        "executor": executor.describe(cfg["timing_workers"], None)},
             "executor": executor.describe(ex["workers"], ex["scheduler"]), "machine": platform.platform(),
             "cores": executor.available_cores(),
-            "references": {str(n): {o: _ref_summary(r) for o, r in refs.items()} for n, refs in refs_by_n.items()},
+            "references": {str(n): {o: _ref_summary(refs_by_n[n][o]) for o in OBJECTIVES if o in refs_by_n[n]}
+                           for n in cfg["nodes"] if n in refs_by_n},
             "skipped": {str(n): s for n, s in skipped.items() if s}, "wall_s": time.perf_counter() - t0}
     rows = build_rows(cfg, solver, records, timings, problem)
     data = {"meta": meta, "rows": rows}
@@ -278,6 +286,42 @@ def run(args, problem) -> int:
     return 0
 
 
+def stored_view(problem, cfg, solver, opts, ref_opts, vcfg, root, records, timings, refs_by_n, say) -> dict:
+    """Complete `records`, `timings` and `refs_by_n` (in place) with every sound record of `root`'s N folders
+    that this run did not reach and that belongs to its setup (the N-node problem, the options, the validation
+    settings, that N's stored references: the fingerprints); returns the config of what the summary shows:
+    the N, schemes and objectives present, in the order of configs/mesh.toml."""
+    ref_cfg = reference_config()
+    for folder in sorted(f for f in Path(root).glob("N*") if f.is_dir() and f.name[1:].isdigit()):
+        n, p = int(folder.name[1:]), node_problem(problem, int(folder.name[1:]))
+        if not NODES_RANGE[0] <= n <= NODES_RANGE[1]:
+            continue
+        refs = dict(refs_by_n.get(n) or {})
+        for o in set(OBJECTIVES) - set(refs):
+            fp = provenance.fingerprint(**provenance.reference_parts(p, ref_opts, ref_cfg, o))
+            refs[o] = sound_reference(p, folder, o, fp, ref_opts)[0]
+        for path in view.files(folder / solver / "cases"):
+            m, _, o = path.stem.rpartition("_")
+            if (n, m, o) in records or m not in M.ALL_IDS or o not in OBJECTIVES:
+                continue
+            fp = provenance.fingerprint(**provenance.case_parts(p, opts, vcfg, m, o, solver, refs.get(o)))
+            rec, why = view.sound(path, fp, parse=lambda f, m=m, o=o: provenance.check_case(f, m, o, solver),
+                                  legacy_diff=lambda r: ["fingerprint"])  # every mesh case records one
+            view.note_left_out(say, "the mesh summary", path, why or "")
+            if rec is not None:
+                records[(n, m, o)] = validate.rejudge(rec, vcfg)  # current marks, in memory
+                t, _ = view.sound(warm_path(folder, solver, m, o), warm_fingerprint(problem, cfg, solver, opts,
+                                                                                    (n, m, o), rec))
+                if t is not None:
+                    timings[(n, m, o)] = t
+        if any(k[0] == n for k in records):
+            refs_by_n[n] = {o: r for o, r in refs.items() if o in {k[2] for k in records if k[0] == n}}
+    base, keys = load_config(), list(records)
+    return {**cfg, "nodes": sorted({k[0] for k in keys} | set(cfg["nodes"])),
+            "methods": view.in_order({k[1] for k in keys} | set(cfg["methods"]), base["methods"], M.ALL_IDS),
+            "objectives": view.in_order({k[2] for k in keys} | set(cfg["objectives"]), base["objectives"], OBJECTIVES)}
+
+
 def _ref_summary(ref: dict | None):
     if not ref:
         return None
@@ -285,11 +329,20 @@ def _ref_summary(ref: dict | None):
             "agreement": ref.get("agreement")}
 
 
+def warm_fingerprint(problem, cfg, solver, opts, key, rec) -> dict:
+    """What the warm-solve timing of the case `key` = (N, method, objective) with record `rec` depends on."""
+    n, m, o = key
+    return provenance.fingerprint(problem=node_problem(problem, n).to_dict(), options=opts,
+                                  case=(rec.get("fingerprint") or {}).get("sha256"),
+                                  scheme={"method": m, "objective": o, "solver": solver},
+                                  timing={"repeats": cfg["repeats"], "workers": max(cfg["timing_workers"], 1),
+                                          "warm": True})
+
+
 def _time_cases(problem, cfg, solver, opts, records, root, force, say, ex) -> dict:
     """The warm re-solve timing of every case with an answer: stored ones reused (fingerprint rule), the
     rest run on their own executor (`timing.workers` at once) and written as each finishes."""
     workers = cfg["timing_workers"]
-    timing_part = {"repeats": cfg["repeats"], "workers": max(workers, 1), "warm": True}
     out, tasks, fps = {}, [], {}
     cases = [k for k, r in records.items() if _answer(r) is not None]
     bar = executor.Progress(len(cases), f"{solver} warm timing", quiet=ex["quiet"], log=say)
@@ -297,9 +350,7 @@ def _time_cases(problem, cfg, solver, opts, records, root, force, say, ex) -> di
         n, m, o = key
         rec = records[key]
         path = warm_path(root / f"N{n}", solver, m, o)
-        fp = provenance.fingerprint(problem=node_problem(problem, n).to_dict(), options=opts,
-                                    case=(rec.get("fingerprint") or {}).get("sha256"),
-                                    scheme={"method": m, "objective": o, "solver": solver}, timing=timing_part)
+        fp = warm_fingerprint(problem, cfg, solver, opts, key, rec)
         old = None if force else reuse.stored(path, fp, None, lambda msg: bar.note(f"warm {n} {m} {o}: {msg}"),
                                               legacy_diff=lambda r: ["fingerprint"])
         if old is not None:
