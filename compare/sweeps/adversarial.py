@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp import adversary as A
+from ocp import methods as M
 from ocp.config import config_path, load_toml
 from ocp.solution import Solution, versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
@@ -30,10 +31,10 @@ from nlp.solver import warm_options
 from compare import fmt, solvers
 from compare.judge import validate
 from compare.judge.reference import load_reference, save_reference
-from compare.store import executor, provenance, reuse
+from compare.store import executor, provenance, reuse, view
 from compare.store.provenance import save_figure, write_text
 from compare.store.summary import write_summary
-from compare.sweeps.jr_study import guess_of, run_jr_study, study_markdown
+from compare.sweeps.jr_study import guess_of, run_jr_study, stored_jr_cases, study_markdown
 
 COMMAND = "adversarial"
 HELP = "maximize the paper's J_r (p = 2, 3, 4) on GL3 and score max-fuel and min-fuel by it (Fig. 1)"
@@ -409,10 +410,15 @@ def run(args, problem) -> int:
     if args.study and ref is None:
         raise SystemExit(f"no converged J_r p={ps} maximizer to start the study from")
     # without --study the report still covers the study's stored cases that are current (nothing solved)
+    methods = args.methods or _study_methods()
     records = [] if ref is None else run_jr_study(
-        problem, ps, out / "adversarial", ref, vcfg, args.methods or _study_methods(), args.force and args.study,
+        problem, ps, out / "adversarial", ref, vcfg, methods, args.force and args.study,
         progress=say if args.study else _quiet, workers=ex["workers"], scheduler=ex["scheduler"],
         quiet=ex["quiet"] or not args.study, solve=args.study)
+    if ref is not None:  # and every other scheme stored for this setup, not this run's subset (compare.store.view)
+        have = {r["method"]: r for r in records}
+        have.update(stored_jr_cases(problem, ps, out / "adversarial", ref, vcfg, set(methods), say))
+        records = [have[m] for m in view.in_order(have, _study_methods(), M.ALL_IDS)]
     if records:
         study_md = study_markdown(records, ps, out)
         summary["study"] = {"p": ps, "start": "warm, GL3 J_r maximizer", "rows": [

@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from ocp import adversary as A
+from ocp import methods as M
 from ocp.transcription import TRANSCRIPTION_VERSION
 
 from nlp.solver import warm_options
 
 from compare import fmt, solvers
 from compare.judge import validate
-from compare.store import executor, provenance, reuse
+from compare.store import executor, provenance, reuse, view
 from compare.store.provenance import read_json
 from compare.sweeps.study import case_path, run_case as study_case
 
@@ -121,6 +122,24 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
     finally:
         bar.close()
     return [records[m] for m in methods if m in records]
+
+
+def stored_jr_cases(problem, p: int, out: Path, ref: dict, vcfg: dict, skip, progress=print) -> dict:
+    """{method: record} of the J_r study cases stored in `out` for schemes other than `skip` (the run's) that
+    belong to this setup (`jr_study_setup`: problem, options, validation, the GL3 maximizer they start from),
+    re-judged in memory: the table shows every scheme stored, whichever run solved it (compare.store.view)."""
+    opts = solvers.get("ipopt").load_options()
+    name, found = f"{A.PREFIX}{p}", {}
+    for path in view.files(case_path(out, "ipopt", "any", name).parent, f"*_{name}.json"):
+        m = path.name[:-len(f"_{name}.json")]
+        if m in skip or m not in M.ALL_IDS:
+            continue
+        fp, legacy = jr_study_setup(problem, m, ref, vcfg, opts)
+        rec, why = view.sound(path, fp, legacy, parse=lambda f, m=m: provenance.check_case(f, m, name, "ipopt"))
+        view.note_left_out(progress, "the J_r study table", path, why or "")
+        if rec is not None:
+            found[m] = validate.rejudge(rec, vcfg)
+    return found
 
 
 def _max_fuel_marks(out: Path, method: str):
