@@ -167,6 +167,12 @@ def test_divert_sweep_serial_and_on_dask_give_the_same_records(tmp_path):
     assert divert.concurrency(None, "tcp://h:1", 5)["at_once"] is None  # a cluster's size is its own
 
 
-def test_divert_report_command_leaves_out_where_the_cases_ran():
-    argv = ["divert", "--workers", "2", "--methods", "gl2", "--scheduler=tcp://h:1", "--quiet", "--force"]
-    assert divert.without_executor_args(argv) == ["divert", "--methods", "gl2", "--force"]
+def test_divert_report_command_names_what_the_report_covers():
+    """Not the subset a run typed, nor where its cases ran: the report covers every case stored."""
+    cfg = divert.load_divert()
+    every = {(x["site"], m, s): {} for x in cfg["sites"] for m in cfg["methods"] for s in cfg["solvers"]}
+    assert divert.summary_command(cfg, every, [], divert.OUT) == "python -m compare divert"
+    some = {k: v for k, v in every.items() if k[1] in ("gl2", "rk4") and k[2] == "ipopt" and k[0] != "D2"}
+    assert divert.summary_command(cfg, some, ["ipopt:phase1.enabled=false"], Path("elsewhere")) == (
+        "python -m compare divert --solver ipopt --methods rk4,gl2 --sites D1,D3,D4,D5,D6 "
+        "--option ipopt:phase1.enabled=false --out elsewhere")

@@ -9,8 +9,8 @@ from the Solution's shared statistics), iterations, status, t_f and the open-loo
 eps_OL = |r_OL(t_f) - r_site| (controls replayed through the continuous dynamics).
 
 Each case is written to `<out>/cases/<site>_<method>_<solver>.json` when it finishes (atomic rename) and
-reused by a rerun unless `--force`; `divert.json`, `divert.md` and the figures are rebuilt from the case
-files every run.
+reused by a rerun unless `--force`; `divert.json`, `divert.md` and the figures are rebuilt every run from
+every case file of the current setup, whichever run wrote it (`stored_cases`).
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ from ocp.transcription import TRANSCRIPTION_VERSION
 from compare import fmt, solvers
 from compare.judge.replay import open_loop
 from compare.judge.validate import load_validation
-from compare.store import executor, provenance, reuse
+from compare.store import executor, provenance, reuse, view
 from compare.store.provenance import is_failed
 from compare.sweeps.divert_report import write_report
 from compare.sweeps.divert_sites import check_limit, site_problem
@@ -45,6 +45,7 @@ HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or m
 
 # --- configuration ------------------------------------------------------------------------------
 MAX_SITES = 50
+OUT = Path("results/divert")  # the default of --out
 MAX_REPEATS = 1000  # the range of timing.repeats, for --repeats too
 DIVERT_KEYS = ("sites.distances", "guess.s", "guess.lateral_thrust", "timing.repeats", "study.methods",
                "study.solvers", "study.trajectory_method", "study.scaling_methods", "limit.method",
@@ -322,7 +323,7 @@ def add_arguments(p, csv) -> None:
     p.add_argument("--methods", type=csv("method", M.ALL_IDS), default=None)
     p.add_argument("--sites", type=str, default=None, help="comma-separated site names (D1..D6) to run")
     p.add_argument("--repeats", type=int, default=None, help="warm repeats per case (default: timing.repeats)")
-    p.add_argument("--out", type=Path, default=Path("results/divert"))
+    p.add_argument("--out", type=Path, default=OUT)
     p.add_argument("--force", action="store_true", help="solve every selected case again")
     p.add_argument("--find-limit", action="store_true",
                    help="bisect the feasibility limit on the distance ([limit] of configs/divert.toml) "
@@ -349,19 +350,6 @@ def parse_overrides(items) -> dict:
             out.setdefault(name, {})[key] = tomllib.loads(f"v = {value}")["v"]
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"--option {item!r}: the value is not a TOML value ({exc})") from exc
-    return out
-
-
-def without_executor_args(argv) -> list:
-    """argv without --workers, --scheduler and --quiet: they decide where the cases run, not what they are."""
-    out, skip = [], False
-    for a in argv:
-        if skip:
-            skip = False
-        elif a in ("--workers", "--scheduler"):
-            skip = True
-        elif a != "--quiet" and not a.startswith(("--workers=", "--scheduler=")):
-            out.append(a)
     return out
 
 
@@ -397,13 +385,53 @@ def run(args, problem) -> int:
     print(f"divert: {len(sites)} sites x {len(methods)} schemes x {', '.join(names)}, {repeats} warm repeats"
           + (f", overrides {overrides}" if overrides else ""))
     say(f"cases run on: {executor.describe(ex['workers'], ex['scheduler'])}")
-    sweep(problem, cfg, out, names, methods, sites, repeats, force=args.force, overrides=overrides, progress=say,
-          workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
+    recs = sweep(problem, cfg, out, names, methods, sites, repeats, force=args.force, overrides=overrides,
+                 progress=say, workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
     if args.no_report:
         return 0
-    import sys
-
-    # the command as typed: the report says how it was made (where the cases ran is in each case file)
-    write_report(problem, cfg, out, command="python -m compare " + " ".join(without_executor_args(sys.argv[1:])))
-    print(f"wrote {out / 'divert.md'}, {out / 'divert.json'} and the figures")
+    # the report covers every case stored for this setup, not this run's subset (compare.store.view)
+    recs = {(r["site"], r["method"], r["solver"]): r for r in recs}
+    recs.update(stored_cases(problem, cfg, out, overrides, set(recs), say))
+    write_report(problem, cfg, out, command=summary_command(cfg, recs, args.option, out), records=list(recs.values()))
+    print(f"wrote {out / 'divert.md'}, {out / 'divert.json'} and the figures, from the {len(recs)} cases stored")
     return 0
+
+
+def stored_cases(problem, cfg: dict, out: Path, overrides: dict, skip: set, say=print) -> dict:
+    """{(site, method, solver): record} of the cases stored in `out/cases` that this run did not reach and that
+    belong to its setup (`case_setup`: the site's problem, the options with this run's overrides, the guess,
+    the replay tolerances); a site the config no longer has is another setup's."""
+    vcfg, by_site, found, skip_solvers = load_validation(), {x["site"]: x for x in cfg["sites"]}, {}, set()
+    for path in view.files(Path(out) / "cases"):
+        key = tuple(path.stem.split("_"))  # <site>_<method>_<solver>
+        if len(key) != 3 or key in skip or key[0] not in by_site or key[1] not in M.ALL_IDS \
+                or key[2] not in solvers.names():
+            continue
+        try:
+            fp, legacy = case_setup(problem, by_site[key[0]], key[1], key[2], cfg, vcfg, overrides.get(key[2], {}))
+        except ConfigError as exc:  # a solver this run does not use, with a bad config: no setup to judge by
+            if key[2] not in skip_solvers:
+                say(f"left out of the divert report: the {key[2]} cases ({exc})")
+            skip_solvers.add(key[2])
+            continue
+        rec, why = view.sound(path, fp, legacy)
+        view.note_left_out(say, "the divert report", path, why or "")
+        if rec is not None:
+            found[key] = rec
+    return found
+
+
+def summary_command(cfg: dict, recs: dict, options: list, out: Path) -> str:
+    """The command that makes this report from an empty folder: the sites, schemes and solvers it covers,
+    named by the flags that differ from configs/divert.toml, the option overrides and a --out other than the
+    default; not where the cases ran, nor the subset a run named."""
+    cmd = ["python -m compare divert"]
+    for flag, key, i, order in (("--solver", "solvers", 2, solvers.names()), ("--methods", "methods", 1, M.ALL_IDS)):
+        shown = view.in_order({k[i] for k in recs}, cfg[key], order)
+        if shown and shown != cfg[key]:
+            cmd.append(f"{flag} {','.join(shown)}")
+    sites = [x["site"] for x in cfg["sites"] if any(k[0] == x["site"] for k in recs)]
+    if sites and len(sites) < len(cfg["sites"]):
+        cmd.append(f"--sites {','.join(sites)}")
+    cmd += [f"--option {o}" for o in options]
+    return " ".join(cmd + ([f"--out {out}"] if Path(out) != OUT else []))

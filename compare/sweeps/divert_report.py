@@ -36,9 +36,16 @@ def load_records(out: Path) -> list:
             print(f"left out of the report: {exc}")
             continue
         if isinstance(rec, dict) and all(k in rec for k in ("site", "distance", "method", "solver")):
-            recs.append({**{k: None for k in ROW_KEYS}, **rec})
+            recs.append(rec)
         else:
             print(f"left out of the report: {p} (not a divert case record)")
+    return ordered(recs)
+
+
+def ordered(recs: list) -> list:
+    """Case records, each with every row key (None where a case that ended in an exception has no number),
+    in site, Table I and solver order."""
+    recs = [{**{k: None for k in ROW_KEYS}, **r} for r in recs]
     order = {m: i for i, m in enumerate(M.TABLE_ORDER)}
     sorder = {n: i for i, n in enumerate(solvers.names())}
     return sorted(recs, key=lambda r: (r["distance"], order.get(r["method"], 99), sorder.get(r["solver"], 99)))
@@ -432,9 +439,11 @@ def fig_scaling(recs, methods, path: Path) -> None:
     plt.close(fig)
 
 
-def write_report(problem, cfg: dict, out: Path, command: str = "python -m compare divert") -> None:
+def write_report(problem, cfg: dict, out: Path, command: str = "python -m compare divert", records=None) -> None:
+    """divert.json, divert.md and the figures from `records` (the sound cases of the current setup, as
+    `divert.run` gathers them), else from every readable case file of `out`."""
     out = Path(out)
-    recs = [r for r in load_records(out) if "status" in r]
+    recs = [r for r in (load_records(out) if records is None else ordered(records)) if "status" in r]
     limit_path = out / "limit.json"
     limit = None
     if limit_path.is_file():
