@@ -351,13 +351,16 @@ def test_help_alone_prints_the_top_level_help(capsys):
 # ---- stored files: each is named, refused, and (in the study) set aside and recomputed -------------------
 
 def _case_record():
+    from ocp import load_problem
+
     return {"method": "rk4", "objective": "min-fuel", "solver": "ipopt", "status": "Solve_Succeeded",
-            "success": True, "problem": {"nodes": 3}, "m_final": 1.6, "eps_ol": 1e-3, "optim": True,
-            "iterations": 30, "solution": {"X": [[1.0] * 14] * 3, "U": [[0.0, 0.0, 1.0]] * 2, "s": 5.0}}
+            "success": True, "problem": {**load_problem().to_dict(), "nodes": 3}, "m_final": 1.6, "eps_ol": 1e-3,
+            "optim": True, "iterations": 30,
+            "solution": {"X": [[1.6] + [1.0] * 13] * 3, "U": [[0.0, 0.0, 1.0]] * 2, "s": 5.0}}
 
 
 def _ref_record():
-    return {"objective_name": "min-fuel", "objective": -1.6, "X": [[1.0] * 14] * 3, "U": [[1.0, 0.0, 0.0]] * 2,
+    return {"objective_name": "min-fuel", "objective": -1.6, "X": [[1.6] + [1.0] * 13] * 3, "U": [[1.0, 0.0, 0.0]] * 2,
             "s": 4.9, "agreed": True, "agreement": {"objective_rgap": 1e-6, "state_distance": 1e-4},
             "m_final": 1.6, "t_final": 4.9, "method": "dop853", "solver": "ipopt"}
 

@@ -6,8 +6,9 @@ version) and of all of them together. A rerun reuses a file only when the finger
 which parts changed otherwise. Files written before fingerprints existed ("legacy") are reused only when
 the problem, options and validation settings they record equal the current ones.
 
-Reading a stored file checks it (it parses, has the keys a record needs, its arrays are finite numbers, it
-is the scheme its name says); a bad file is set aside as `<name>.bad-<n>` (never deleted) and recomputed.
+Reading a stored file checks it (compare.store.read: a regular file of bounded JSON; compare.store.records: the
+schema of its kind and the plausibility of its answer); a bad file is set aside as `<name>.bad-<n>` (never
+deleted) and recomputed.
 All writes go through `write_text` / `write_json` / `save_figure`: a temporary file in the same folder,
 then a rename, so an interrupted run never leaves half a file.
 """
@@ -23,7 +24,7 @@ import numpy as np
 
 from ocp.transcription import TRANSCRIPTION_VERSION
 
-from compare.store import stored_options
+from compare.store import read, records, stored_options
 
 # validation settings that only decide marks from stored numbers (validate.rejudge applies them without a
 # solve); the others (replay and map tolerances) change the stored numbers themselves
@@ -112,14 +113,13 @@ def check_writable_folder(folder: str | Path, what: str = "--out") -> None:
 
 
 def read_json(path: str | Path):
-    """A stored JSON file; a parse error names the file (ValueError, one line at the CLI's boundary)."""
+    """A stored JSON file, read as `load_json` does; a bad one names the file (ValueError, one line at the
+    CLI's boundary)."""
     path = Path(path)
     try:
-        return json.loads(path.read_text())
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+        return load_json(path)
+    except BadFile as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 # ---- fingerprints --------------------------------------------------------------------------------------
@@ -244,162 +244,16 @@ def legacy_reference_changes(rec: dict, problem, options) -> list:
 
 
 # ---- reading stored files ------------------------------------------------------------------------------
-
-class BadFile(ValueError):
-    """A stored result that cannot be used (unparseable, incomplete, non-finite, or another scheme's)."""
-
-
-CASE_KEYS = ("method", "objective", "solver", "status", "success")
-REFERENCE_KEYS = ("objective_name", "objective", "X", "U", "s", "agreed", "agreement", "m_final", "t_final",
-                  "method", "solver")
-
-
-def _finite_array(value, name: str) -> None:
-
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise BadFile(f"'{name}' is not an array of numbers") from None
-    if a.size == 0 or not np.all(np.isfinite(a)):
-        raise BadFile(f"'{name}' holds non-finite numbers (NaN or inf)" if a.size else f"'{name}' is empty")
-
-
-def read_record(path: Path) -> dict:
-    """A stored file as a JSON object; BadFile when it is not UTF-8, not JSON or not an object."""
-    try:
-        rec = json.loads(path.read_text())
-    except UnicodeDecodeError:
-        raise BadFile("not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise BadFile(f"not valid JSON ({exc})") from None
-    if not isinstance(rec, dict):
-        raise BadFile("not a JSON object")
-    return rec
-
-
-# What the tables, the re-judging and the reuse rule read from a stored record, with the type each must have
-# (None allowed for the numbers and marks: a check that did not run). A file off this schema is bad, whatever
-# else it holds: a string, NaN or inf where a number is read would flip a mark or end the run in a traceback.
-CASE_NUMBERS = ("objective_value", "m_final", "t_final", "wall_s", "transcription_build_s", "case_wall_s",
-                "objective_gap", "state_distance", "basin_objective_gap", "basin_state_distance",
-                "answer_vs_basin_gap", "answer_vs_basin_distance", "signed_objective_gap", "eps_ol", "eps_ref_ol",
-                "ol_qnorm_drift_max", "solution_qnorm_drift_max", "ref_map_qnorm_drift_max")
-CASE_INTEGERS = ("iterations", "vars")
-CASE_MARKS = ("optim", "ol", "ref_ol", "reference_agreed", "better_than_basin")
-CASE_TABLES = ("problem", "validation_config", "versions", "basin_solution", "ol_path_violation")
-REFERENCE_NUMBERS = ("m_final", "t_final")
-
-
-def _finite_number(value, name: str, optional: bool = True) -> None:
-    if value is None and optional:
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise BadFile(f"'{name}' = {value!r} is not a finite number")
-
-
-def _check_fields(rec: dict, numbers=(), integers=(), marks=(), tables=()) -> None:
-    for key in numbers:
-        _finite_number(rec.get(key), key)
-    for key in integers:
-        v = rec.get(key)
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
-            raise BadFile(f"'{key}' = {v!r} is not an integer")
-    for key in marks:
-        v = rec.get(key)
-        if v is not None and not isinstance(v, bool):
-            raise BadFile(f"'{key}' = {v!r} is not true, false or null")
-    for key in tables:
-        if key in rec and rec[key] is not None and not isinstance(rec[key], dict):
-            raise BadFile(f"'{key}' is not a JSON object")
-
-
-def _check_fingerprint(rec: dict) -> None:
-    fp = rec.get("fingerprint")
-    if fp is None:
-        return
-    if not (isinstance(fp, dict) and isinstance(fp.get("sha256"), str) and isinstance(fp.get("parts"), dict)
-            and all(isinstance(v, str) for v in fp["parts"].values())):
-        raise BadFile("'fingerprint' is not {sha256: string, parts: {name: string}}")
-
-
-def _check_trajectory(X, U, name: str, nodes=None) -> None:
-    """X (N, 14) and U (N - 1 or N, 3), finite, N the recorded node count when there is one."""
-
-    _finite_array(X, f"{name}X")
-    _finite_array(U, f"{name}U")
-    X, U = np.asarray(X, float), np.asarray(U, float)
-    n = X.shape[0] if X.ndim == 2 else None
-    if X.ndim != 2 or X.shape[1] != 14 or (isinstance(nodes, int) and n != nodes):
-        raise BadFile(f"'{name}X' has shape {X.shape}, not ({nodes if isinstance(nodes, int) else 'N'}, 14)")
-    if U.ndim != 2 or U.shape[1] != 3 or U.shape[0] not in (n - 1, n):
-        raise BadFile(f"'{name}U' has shape {U.shape}, not ({n - 1} or {n}, 3)")
-
-
-def _nodes(rec: dict):
-    prob = rec.get("problem")
-    return prob.get("nodes") if isinstance(prob, dict) else None
-
-
-def check_case(path: Path, method: str, objective: str, solver: str) -> dict:
-    rec = read_record(path)
-    missing = [k for k in CASE_KEYS if k not in rec]
-    if missing:
-        raise BadFile(f"missing keys {', '.join(missing)}")
-    claimed = (rec["method"], rec["objective"], rec["solver"])
-    if claimed != (method, objective, solver):
-        raise BadFile(f"holds {'/'.join(map(str, claimed))}, but its name says {method}/{objective}/{solver}")
-    if not isinstance(rec["status"], str) or not isinstance(rec["success"], bool):
-        raise BadFile(f"'status' must be a string and 'success' true or false, got {rec['status']!r}, "
-                      f"{rec['success']!r}")
-    _check_fields(rec, CASE_NUMBERS, CASE_INTEGERS, CASE_MARKS, CASE_TABLES)
-    _check_fingerprint(rec)
-    sol = rec.get("solution")
-    if rec["success"]:
-        if not isinstance(sol, dict):
-            raise BadFile("a successful case without a 'solution' object")
-        _check_trajectory(sol.get("X"), sol.get("U"), "solution.", _nodes(rec))
-        _finite_number(sol.get("s"), "solution.s", optional=False)
-    basin = rec.get("basin_solution")
-    if isinstance(basin, dict) and basin.get("X") is not None:
-        _check_trajectory(basin.get("X"), basin.get("U"), "basin_solution.", _nodes(rec))
-    return rec
-
-
-def check_reference(path: Path, objective: str) -> dict:
-    rec = read_record(path)
-    missing = [k for k in REFERENCE_KEYS if k not in rec]
-    if missing:
-        raise BadFile(f"missing keys {', '.join(missing)}")
-    if rec["objective_name"] != objective:
-        raise BadFile(f"holds objective {rec['objective_name']!r}, but its name says {objective!r}")
-    _check_trajectory(rec["X"], rec["U"], "", _nodes(rec))
-    for key in ("s", "objective"):
-        _finite_number(rec[key], key, optional=False)
-    for key in REFERENCE_NUMBERS:
-        _finite_number(rec[key], key, optional=False)
-    _check_fields(rec, marks=("agreed",), tables=("problem", "solutions", "found_by"))
-    if not isinstance(rec["agreement"], dict):
-        raise BadFile("'agreement' is not a JSON object")
-    for key in ("objective_rgap", "state_distance"):
-        # a reference judged by two methods (agreed true or false) records how far apart they were
-        _finite_number(rec["agreement"].get(key), f"agreement.{key}", optional=rec["agreed"] is None)
-    for key in ("method", "solver"):
-        if not isinstance(rec[key], str):
-            raise BadFile(f"'{key}' = {rec[key]!r} is not a string")
-    _check_fingerprint(rec)
-    return rec
+# Reading (compare.store.read) and each record kind's schema and plausibility (compare.store.records) have their
+# own modules; their names are kept here too, where the commands have always found them.
+BadFile, load_json, read_record = read.BadFile, read.load_json, read.read_record
+is_failed, check_case, check_reference = records.is_failed, records.check_case, records.check_reference
 
 
 def set_aside(path: Path) -> Path:
     """Rename a bad file to `<name>.bad-<n>` (the first n free); never delete it."""
     n = 1
-    while (target := path.with_name(f"{path.name}.bad-{n}")).exists():
+    while os.path.lexists(target := path.with_name(f"{path.name}.bad-{n}")):
         n += 1
     path.replace(target)
     return target
-
-
-def is_failed(rec: dict) -> bool:
-    """A case that ended in an exception or a setup error: never reused as finished."""
-    status = str(rec.get("status", ""))
-    return status.startswith(("exception:", "setup_error", "error:")) or "traceback" in rec

@@ -6,10 +6,12 @@ the rule the study applies to its own cases (compare.provenance):
   says which parts changed and recomputes;
 - a legacy record (no fingerprint) is reused only when what it records equals the current setup, part by
   part (`legacy`: part name -> (recorded value, current value)); a part it does not record counts as changed;
-- a record that ended in an exception or setup error is never reused; an unreadable one is set aside.
+- a record that ended in an exception or setup error is never reused; one that fails its kind's check
+  (compare.store.records) is named in one line, set aside and recomputed.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from compare.store import provenance, stored_options
@@ -61,11 +63,12 @@ def legacy_changes(legacy: dict) -> list:
 def stored(path: Path, fp: dict, legacy, progress=print, parse=None, legacy_diff=None) -> dict | None:
     """The record at `path` if it may be reused for the setup `fp` / `legacy` describe, else None (and why).
 
-    `parse(path)` reads and checks the file (default: `provenance.read_record`; the study's also checks the scheme
-    and objective the file claims); `legacy_diff(rec)` lists the changed parts of a record without a
-    fingerprint (default: `legacy_changes(legacy(rec))`)."""
+    `parse(path)` reads and checks the file: every command passes its record kind's check
+    (`compare.store.records`: the schema, the names the file claims, the answer's plausibility; the default,
+    `provenance.read_record`, only reads a JSON object); `legacy_diff(rec)` lists the changed parts of a
+    record without a fingerprint (default: `legacy_changes(legacy(rec))`)."""
     path = Path(path)
-    if not path.is_file():
+    if not os.path.lexists(path):  # a FIFO, a folder or a dangling symlink in its place is a bad file, named
         return None
     try:
         rec = (parse or provenance.read_record)(path)
