@@ -26,7 +26,7 @@ from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 from compare import solvers
 from compare.judge import kkt
 from compare.judge.validate import load_validation, relative_gap, same_point, state_distance
-from compare.store import executor, provenance, reuse
+from compare.store import executor, provenance, reuse, view
 from compare.store.provenance import is_failed, write_text
 
 COMMAND = "scp"
@@ -253,17 +253,19 @@ def markdown(records: list, max_iter: int, kkt_tol: float) -> str:
     return "\n".join(out)
 
 
-def _table_records(out, problem, max_iter: int, vcfg: dict) -> list:
-    """Every sound variants case in the folder for this problem and cap (whichever run made it), its Ipopt
-    columns judged against the Ipopt case stored now; unreadable or failed files are left out, named."""
-    records, current = [], provenance.canonical(problem.to_dict())
-    for path in sorted((Path(out) / "scvx" / "variants" / "cases").glob("*.json")):
+def _table_records(out, problem, max_iter: int, vcfg: dict, options=None) -> list:
+    """Every sound variants case in the folder for this setup (whichever run made it: `case_setup`, the
+    problem, the cap and the variant's current options), its Ipopt columns judged against the Ipopt case
+    stored now; unreadable or failed files are left out, named. `options`: the variants' validated options
+    (others are loaded here)."""
+    records, options = [], dict(options or {})
+    for path in view.files(Path(out) / "scvx" / "variants" / "cases"):
         try:
             rec = provenance.read_record(path)
         except (OSError, provenance.BadFile) as exc:
             print(f"left out of the table: {path} ({exc})")
             continue
-        if is_failed(rec) or rec.get("max_iter") != max_iter or provenance.canonical(rec.get("problem")) != current:
+        if is_failed(rec) or rec.get("max_iter") != max_iter:
             continue
         if rec.get("variant") not in VARIANTS:
             print(f"left out of the table: {path} (variant {str(rec.get('variant'))[:40]!r} is not a recipe: "
@@ -273,6 +275,12 @@ def _table_records(out, problem, max_iter: int, vcfg: dict) -> list:
                                "median_wall_s", "best_objective", "runs", "best_X", "best_U") if k not in rec]
         if missing:
             print(f"left out of the table: {path} (missing keys {', '.join(missing)})")
+            continue
+        if rec["variant"] not in options:  # the variant's options now: a case solved under others is stale
+            options[rec["variant"]] = variant_options(rec["variant"], max_iter)
+        fp, legacy = case_setup(problem, rec["variant"], rec["method"], rec["objective"], max_iter,
+                                options[rec["variant"]])
+        if view.sound(path, fp, legacy, parse=lambda _, rec=rec: rec)[0] is None:
             continue
         rec, changed = rejudge_against_ipopt(out, rec, vcfg)
         rec, checked = kkt_columns(rec, problem, vcfg)
@@ -345,7 +353,7 @@ def run(args, problem) -> int:
         executor.run(tasks, done, workers=ex["workers"], scheduler=ex["scheduler"])
     finally:
         bar.close()
-    records = _table_records(args.out, problem, args.max_iter, vcfg)
+    records = _table_records(args.out, problem, args.max_iter, vcfg, opts)
     md = markdown(records, args.max_iter, vcfg["kkt_node_tol"])
     base = Path(args.out) / "scvx" / "variants"
     provenance.write_json(base.parent / "variants.json", {"max_iter": args.max_iter, "versions": versions(),
