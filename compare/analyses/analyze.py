@@ -20,10 +20,10 @@ from ocp.transcription import Transcription
 
 from compare.analyses import analysis_figures as figs, mechanisms as mech
 from compare.analyses.analysis_report import claims, markdown
-from compare.analyses.projection import compare_case, projected_path, projection_cases, STARTS
+from compare.analyses.projection import compare_case, projected_path, projection_cases, stored_cases, STARTS
 from compare.judge.reference import load_reference, reference_arrays
 from compare.judge.validate import load_validation, same_point, state_distance
-from compare.store import executor, provenance
+from compare.store import executor, provenance, view
 from compare.store.provenance import read_json, write_text
 from compare.store.summary import write_summary
 from compare.sweeps.study import case_path
@@ -233,21 +233,16 @@ def projection(problem, results: Path, out: Path, solve_for: tuple, methods, sta
     solved = projection_cases(problem, [n for n in ("ipopt", "scvx") if n in solve_for], methods, ref, vcfg,
                               out / "projection", start, force, progress, workers, scheduler, quiet)
     for solver in ("ipopt", "scvx"):
-        recs = dict(solved.get(solver, {}))
-        for m in methods:  # stored cases of either start, the multi-start ones first
-            for st in STARTS:
-                p = projected_path(out / "projection", solver, m, st)
-                key = m if st == "multistart" else f"{m} (warm)"
-                if key in recs:
-                    continue
-                if st == start and m in recs:
-                    recs[key] = recs.pop(m)
-                elif p.is_file():
-                    recs[key] = read_json(p)
-        # one order, whichever family this run solved: the multi-start cases, then the warm ones, each in
-        # `methods` order (the report and figures of a rerun that solves the other family stay the same)
-        order = [*methods, *(f"{m} (warm)" for m in methods)]
-        recs = {k: recs[k] for k in sorted(recs, key=lambda k: order.index(k) if k in order else len(order))}
+        # this run's cases and every other one stored for this setup, of either start, whichever run solved
+        # it (not only --projection-methods: compare.store.view)
+        have = {(m, start): r for m, r in solved.get(solver, {}).items()}
+        for key, rec in stored_cases(problem, solver, ref, vcfg, out / "projection", progress).items():
+            have.setdefault(key, rec)
+        # one order, whichever family and schemes this run solved: the multi-start cases, then the warm ones,
+        # each in PROJECTION_METHODS order (a rerun that solves another subset leaves the report the same)
+        shown = view.in_order({m for m, _ in have}, PROJECTION_METHODS, M.ALL_IDS)
+        recs = {m if st == "multistart" else f"{m} (warm)": have[(m, st)]
+                for st in STARTS for m in shown if (m, st) in have}
         if recs:
             res[solver] = {}
             for key, rec in recs.items():

@@ -12,14 +12,16 @@ import time
 import traceback
 from pathlib import Path
 
+from ocp import methods as M
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
 from compare import solvers
 from compare.judge import validate
 from compare.judge.reference import reference_arrays
-from compare.store import executor, provenance, reuse
+from compare.store import executor, provenance, reuse, view
 from compare.store.provenance import read_json
+from compare.store.records import check_projected
 from compare.sweeps.study import case_path
 
 STARTS = ("multistart", "best-known")
@@ -97,7 +99,8 @@ def projection_cases(problem, solver_names, methods, ref: dict, vcfg: dict, out:
     for n, m in cases:
         path = projected_path(out, n, m, start)
         fp, legacy = case_setup(problem, n, m, ref, vcfg, start)
-        if not force and (rec := reuse.stored(path, fp, legacy, bar.note)) is not None:
+        parse = (lambda f, n=n, m=m: check_projected(f, m, n, start, problem))
+        if not force and (rec := reuse.stored(path, fp, legacy, bar.note, parse=parse)) is not None:
             recs[n][m] = validate.rejudge(rec, vcfg)
             bar.step(f"projection {n} {m} ({start}): reused {path}")
             continue
@@ -122,6 +125,24 @@ def projection_cases(problem, solver_names, methods, ref: dict, vcfg: dict, out:
     finally:
         bar.close()
     return {n: {m: recs[n][m] for m in methods} for n in solver_names}
+
+
+def stored_cases(problem, solver_name: str, ref: dict, vcfg: dict, out: Path, progress=print) -> dict:
+    """{(method, start): record} of the projected cases stored in `out/<solver>/` that belong to this setup
+    (`case_setup`: problem, options, validation, start, the best-known minimizer), re-judged in memory: the
+    analysis shows every one stored, whichever run solved it (compare.store.view)."""
+    found = {}
+    for path in view.files(Path(out) / solver_name, "*_max-fuel_projected*.json"):
+        method, _, tail = path.stem.partition("_max-fuel_projected")
+        start = {"": "multistart", "_warm": "best-known"}.get(tail)
+        if start is None or method not in M.ALL_IDS:
+            continue
+        fp, legacy = case_setup(problem, solver_name, method, ref, vcfg, start)
+        rec, why = view.sound(path, fp, legacy)
+        view.note_left_out(progress, "the analysis", path, why or "")
+        if rec is not None:
+            found[(method, start)] = validate.rejudge(rec, vcfg)
+    return found
 
 
 def run_projection(problem, solver_name: str, methods, ref: dict, vcfg: dict, out: Path, start: str = "multistart",
