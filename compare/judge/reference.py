@@ -6,6 +6,7 @@ nothing is stored and the run ends with one line (`ReferenceFailed`).
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,7 @@ def load_reference(out: Path, objective: str) -> dict | None:
     objective its name says); None when there is none. A bad file is named (ValueError), not used: the
     commands that only read references leave it in place for `python -m compare reference` to replace."""
     p = reference_path(out, objective)
-    if not p.is_file():
+    if not os.path.lexists(p):
         return None
     try:
         rec = provenance.check_reference(p, objective)
@@ -110,10 +111,10 @@ def sound_reference(problem, out, obj, fp, opts) -> tuple[dict | None, str | Non
     """(the stored reference for `obj`, None) if it is sound, solved by every method and computed for this
     problem and these options; else (None, why), why starting with "bad" for a file to set aside. Reads only."""
     path = reference_path(out, obj)
-    if not path.is_file():
+    if not os.path.lexists(path):  # a FIFO or a folder in its place is a bad file, named and set aside
         return None, None
     try:
-        rec = provenance.check_reference(path, obj)
+        rec = provenance.check_reference(path, obj, problem)
     except provenance.BadFile as exc:
         return None, f"bad: {exc}"
     failed = failed_methods(rec)

@@ -33,6 +33,7 @@ from compare.judge import validate
 from compare.judge.reference import load_reference, save_reference
 from compare.store import executor, provenance, reuse, view
 from compare.store.provenance import save_figure, write_text
+from compare.store.records import check_maximizer
 from compare.store.summary import write_summary
 from compare.sweeps.jr_study import guess_of, run_jr_study, stored_jr_cases, study_markdown
 
@@ -349,7 +350,9 @@ def maximizers(problem, cfg: dict, refs: dict, vcfg: dict, out: Path, force: boo
     for p in cfg["p"]:
         path = maximizer_path(out, cfg, p)
         fp, legacy = case_setup(problem, p, cfg, refs, vcfg)
-        rec = None if force else reuse.stored(path, fp, legacy, lambda msg, p=p: bar.note(f"J_r p={p}: {msg}"))
+        rec = None if force else reuse.stored(path, fp, legacy, lambda msg, p=p: bar.note(f"J_r p={p}: {msg}"),
+                                              parse=lambda f, p=p: check_maximizer(f, p, cfg["maximize"]["method"],
+                                                                                   problem))
         if rec is not None and ("restarts" in rec or not rec["success"]):
             cases[p] = rec
             bar.step(f"J_r p={p}: reused {path}")

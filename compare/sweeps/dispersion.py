@@ -28,6 +28,7 @@ from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 from compare import fmt, solvers
 from compare.judge import validate
 from compare.store import executor, provenance, reuse, view
+from compare.store.records import check_dispersion
 
 COMMAND = "dispersion"
 HELP = "Monte-Carlo dispersions of the initial state: convergence and OL pass rates per scheme"
@@ -272,16 +273,10 @@ def case_fingerprint(problem, sample, method, objective, solver, options, start,
         validation=reuse.validation_part(vcfg), code={"transcription": TRANSCRIPTION_VERSION})
 
 
-def _parse(path: Path, method: str, objective: str, solver: str, index: int) -> dict:
-    rec = provenance.read_record(path)
-    missing = [k for k in ("index", "method", "objective", "solver", "status", "success", "eps_ol") if k not in rec]
-    if missing:
-        raise provenance.BadFile(f"missing keys {', '.join(missing)}")
-    claimed = (rec["method"], rec["objective"], rec["solver"], rec["index"])
-    if claimed != (method, objective, solver, index):
-        raise provenance.BadFile(f"holds {'/'.join(map(str, claimed))}, but its name says "
-                                 f"{method}/{objective}/{solver}/{index}")
-    return rec
+def _parse(path: Path, method: str, objective: str, solver: str, index: int, problem) -> dict:
+    """A sample's case, checked by the store against the nominal problem's bounds (it records its initial
+    state, not its problem)."""
+    return check_dispersion(path, method, objective, solver, index, problem)
 
 
 # --- the sweep -----------------------------------------------------------------------------------------
@@ -306,7 +301,7 @@ def sweep(problem, cfg: dict, out: Path, results: Path, vcfg: dict, force: bool 
             fp = case_fingerprint(problem, smp, m, o, s, opts[s], start, nominals[(s, m, o)], vcfg)
             rec = None if force else reuse.stored(
                 path, fp, None, lambda msg: bar.note(msg),
-                parse=lambda p, m=m, o=o, s=s, i=smp["index"]: _parse(p, m, o, s, i),
+                parse=lambda p, m=m, o=o, s=s, i=smp["index"]: _parse(p, m, o, s, i, problem),
                 legacy_diff=lambda r: ["fingerprint"])
             if rec is not None:
                 judged = validate.rejudge(rec, vcfg)  # the current ol_tol, no new solve
@@ -382,7 +377,7 @@ def stored_cases(problem, cfg: dict, out: Path, results: Path, vcfg: dict, skip:
             nominals.setdefault((s, m, o), None)
             continue
         fp = case_fingerprint(problem, draw[i], m, o, s, opts[s], cfg["start"], nominals[(s, m, o)], vcfg)
-        rec, why = view.sound(path, fp, parse=lambda p, m=m, o=o, s=s, i=i: _parse(p, m, o, s, i),
+        rec, why = view.sound(path, fp, parse=lambda p, m=m, o=o, s=s, i=i: _parse(p, m, o, s, i, problem),
                               legacy_diff=lambda r: ["fingerprint"])
         if rec is None:
             view.note_left_out(say, "the dispersion summary", path, why)

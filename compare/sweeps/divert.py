@@ -37,7 +37,8 @@ from compare.judge.validate import load_validation
 from compare.store import executor, provenance, reuse, view
 from compare.store.provenance import is_failed
 from compare.sweeps.divert_report import write_report
-from compare.sweeps.divert_sites import check_limit, site_problem
+from compare.store.records import check_divert, check_limit
+from compare.sweeps.divert_sites import site_problem
 
 COMMAND = "divert"
 HELP = "the lateral-divert feasibility benchmark (paper Sec. V-C) under one or more solvers"
@@ -199,7 +200,9 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
         site, method, name = by_site[key[0]], key[1], key[2]
         path = case_path(out, *key)
         fp, legacy = case_setup(problem, site, method, name, cfg, vcfg, overrides.get(name, {}))
-        if not force and (rec := reuse.stored(path, fp, legacy, bar.note)) is not None:
+        if not force and (rec := reuse.stored(path, fp, legacy, bar.note,
+                                              parse=lambda f, s=site, m=method, n=name: check_divert(f, s, m, n))) \
+                is not None:
             records[key] = rec
             bar.step()  # counted, not listed: a rerun of the whole benchmark would print every case
         else:
@@ -414,7 +417,7 @@ def stored_cases(problem, cfg: dict, out: Path, overrides: dict, skip: set, say=
                 say(f"left out of the divert report: the {key[2]} cases ({exc})")
             skip_solvers.add(key[2])
             continue
-        rec, why = view.sound(path, fp, legacy)
+        rec, why = view.sound(path, fp, legacy, parse=lambda f, k=key: check_divert(f, by_site[k[0]], k[1], k[2]))
         view.note_left_out(say, "the divert report", path, why or "")
         if rec is not None:
             found[key] = rec

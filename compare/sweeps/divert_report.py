@@ -15,7 +15,8 @@ from compare.judge.replay import open_loop
 from compare.judge.validate import load_validation
 from compare.store import provenance
 from compare.store.provenance import is_failed, read_json, save_figure, write_text
-from compare.sweeps.divert_sites import check_limit, site_problem
+from compare.store.records import check_limit
+from compare.sweeps.divert_sites import site_problem
 
 # How the paper names the three schemes of its claims (RK5 is Dormand-Prince 5(4), our dopri5).
 PAPER_NAME = {"dopri5": "RK5", "rk6": "RK6", "gl2": "GL2"}

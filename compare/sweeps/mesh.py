@@ -27,6 +27,7 @@ from compare.judge import validate
 from compare.judge.reference import ReferenceFailed, ensure_references, reference_config, sound_reference
 from compare.judge.validate import load_study, load_validation
 from compare.store import executor, provenance, reuse, view
+from compare.store.records import check_warm
 from compare.store.summary import write_summary
 from compare.sweeps import mesh_report
 from compare.sweeps.study import case_path, run_study
@@ -311,7 +312,8 @@ def stored_view(problem, cfg, solver, opts, ref_opts, vcfg, root, records, timin
             if rec is not None:
                 records[(n, m, o)] = validate.rejudge(rec, vcfg)  # current marks, in memory
                 t, _ = view.sound(warm_path(folder, solver, m, o), warm_fingerprint(problem, cfg, solver, opts,
-                                                                                    (n, m, o), rec))
+                                                                                    (n, m, o), rec),
+                                  parse=lambda f, n=n, m=m, o=o: check_warm(f, m, o, solver, n))
                 if t is not None:
                     timings[(n, m, o)] = t
         if any(k[0] == n for k in records):
@@ -352,6 +354,7 @@ def _time_cases(problem, cfg, solver, opts, records, root, force, say, ex) -> di
         path = warm_path(root / f"N{n}", solver, m, o)
         fp = warm_fingerprint(problem, cfg, solver, opts, key, rec)
         old = None if force else reuse.stored(path, fp, None, lambda msg: bar.note(f"warm {n} {m} {o}: {msg}"),
+                                              parse=lambda f, n=n, m=m, o=o: check_warm(f, m, o, solver, n),
                                               legacy_diff=lambda r: ["fingerprint"])
         if old is not None:
             out[key] = old

@@ -28,6 +28,7 @@ from compare.judge import kkt
 from compare.judge.validate import load_validation, relative_gap, same_point, state_distance
 from compare.store import executor, provenance, reuse, view
 from compare.store.provenance import is_failed, write_text
+from compare.store.records import check_variants
 
 COMMAND = "scp"
 HELP = ("the SCP recipes (scvx: the default, scvx-aa: with Anderson acceleration, scvx-fo: first-order SCvx, "
@@ -321,7 +322,8 @@ def run(args, problem) -> int:
     for v, m, o in cases:
         path = case_file(args.out, v, m, o)
         fp, legacy = case_setup(problem, v, m, o, args.max_iter, opts[v])
-        stored = None if args.force else reuse.stored(path, fp, legacy, bar.note)
+        stored = None if args.force else reuse.stored(path, fp, legacy, bar.note,
+                                                      parse=lambda f, v=v, m=m, o=o: check_variants(f, v, m, o))
         if stored is not None:
             rec, changed = rejudge_against_ipopt(args.out, stored, vcfg)
             if changed:  # Ipopt's case (or the same-point tolerances) changed since: only the columns move
