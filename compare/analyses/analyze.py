@@ -8,6 +8,7 @@ stored projected cases of the other family are still read and shown.
 """
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from compare.judge.reference import load_reference, reference_arrays
 from compare.judge.validate import load_validation, same_point, state_distance
 from compare.store import executor, provenance, view
 from compare.store.provenance import read_json, write_text
+from compare.store.records import check_part, input_case
 from compare.store.summary import write_summary
 from compare.sweeps.study import case_path
 
@@ -91,10 +93,22 @@ def _answer_sources(results: Path) -> dict:
 
 
 def _stored_case(results: Path, solver: str, method: str, objective: str) -> dict | None:
-    p = case_path(results, solver, method, objective)
-    if not p.is_file():
-        return None
-    return read_json(p)
+    """A study case the analysis reads, checked as the study checks it (a bad one is a one-line error)."""
+    return input_case(case_path(results, solver, method, objective), method, objective, solver)
+
+
+def _stored_parts(have: dict, progress) -> dict | None:
+    """The stored parts, each checked (compare.store.records.check_part); a bad one is named, set aside and
+    measured again with the others (None)."""
+    out = {}
+    for p, f in have.items():
+        schemes = {"qnorm_drift": M.TABLE_ORDER, "lte": mech.one_step_schemes(), "gte": mech.one_step_schemes()}
+        try:
+            out[p] = check_part(f, p, schemes.get(p, ()), PARTS_FORMAT)
+        except provenance.BadFile as exc:
+            progress(f"bad stored file {f} ({exc}); set aside as {provenance.set_aside(f).name}, measuring again")
+            return None
+    return out
 
 
 # the estimate as h -> 0 on the rocket field itself, from the true states of these intervals (1-based)
@@ -139,9 +153,9 @@ def measure(problem, results: Path, cfg: dict, parts_dir: Path, force: bool, pro
     (`measure_scheme`) on the executor."""
     have = {p: parts_dir / f"{p}.json" for p in PARTS}
     sources = _answer_sources(results)
-    if not force and all(f.is_file() for f in have.values()):
-        out = {p: _load(f) for p, f in have.items()}
-        if (all(out[p].get("config") == cfg and out[p].get("format") == PARTS_FORMAT for p in PARTS)
+    if not force and all(os.path.lexists(f) for f in have.values()):
+        out = _stored_parts(have, progress)
+        if out is not None and (all(out[p].get("config") == cfg and out[p].get("format") == PARTS_FORMAT for p in PARTS)
                 and out["stiffness"].get("sources") == sources):
             progress(f"analysis parts: reused {parts_dir}")
             return out
@@ -251,7 +265,7 @@ def projection(problem, results: Path, out: Path, solve_for: tuple, methods, sta
                 c["start"] = rec.get("start", "multistart")
                 c["projected_X"] = rec.get("solution", {}).get("X")
                 unp = _stored_case(results, solver, mid, "max-fuel")
-                c["unprojected_X"] = None if unp is None else unp["solution"]["X"]
+                c["unprojected_X"] = None if unp is None else (unp.get("solution") or {}).get("X")
                 res[solver][key] = c
     # the SCvx projected answers against Ipopt's projected answer of the same scheme (same discrete problem)
     for key, c in res.get("scvx", {}).items():

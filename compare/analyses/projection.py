@@ -20,8 +20,7 @@ from compare import solvers
 from compare.judge import validate
 from compare.judge.reference import reference_arrays
 from compare.store import executor, provenance, reuse, view
-from compare.store.provenance import read_json
-from compare.store.records import check_projected
+from compare.store.records import check_projected, input_case
 from compare.sweeps.study import case_path
 
 STARTS = ("multistart", "best-known")
@@ -138,7 +137,8 @@ def stored_cases(problem, solver_name: str, ref: dict, vcfg: dict, out: Path, pr
         if start is None or method not in M.ALL_IDS:
             continue
         fp, legacy = case_setup(problem, solver_name, method, ref, vcfg, start)
-        rec, why = view.sound(path, fp, legacy)
+        rec, why = view.sound(path, fp, legacy,
+                              parse=lambda f, m=method, st=start: check_projected(f, m, solver_name, st, problem))
         view.note_left_out(progress, "the analysis", path, why or "")
         if rec is not None:
             found[(method, start)] = validate.rejudge(rec, vcfg)
@@ -165,9 +165,7 @@ def summary(rec: dict | None, m_init: float) -> dict | None:
 def compare_case(results: Path, solver_name: str, method: str, projected: dict | None, m_init: float) -> dict:
     """{"unprojected": stored Table I case, "projected": ...} as summaries, and the ratios between them."""
     p = case_path(results, solver_name, method, "max-fuel")
-    unproj = None
-    if p.is_file():
-        unproj = read_json(p)
+    unproj = input_case(p, method, "max-fuel", solver_name)
     a, b = summary(unproj, m_init), summary(projected, m_init)
     out = {"unprojected": a, "projected": b}
     if a and b:

@@ -9,6 +9,7 @@ and recomputes (`compare.store.reuse.stored`), whichever command reads it.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -336,3 +337,17 @@ def check_part(path: Path, name: str, schemes, format_: int) -> dict:
         for obj in ("min-fuel", "max-fuel"):
             fields(rec[obj], {"max_ratio": "num!", "max_h_lambda": "num!"}, f"{obj}.")
     return rec
+
+
+def input_case(path: Path, method: str, objective: str, solver: str) -> dict | None:
+    """A study case that another command reads as its input (the analysis, the projection's comparison),
+    checked as the study checks it; None when there is none. A bad one is a one-line error (ValueError)
+    naming the file and the run that replaces it: the reading command does not solve study cases."""
+    if not os.path.lexists(path):
+        return None
+    try:
+        return check_case(path, method, objective, solver)
+    except BadFile as exc:
+        raise ValueError(f"{path}: not a usable {solver} {method} {objective} case ({exc}); `python -m compare "
+                         f"--solver {solver} --methods {method} --objectives {objective}` sets it aside and "
+                         f"solves it again") from None
