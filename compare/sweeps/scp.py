@@ -281,7 +281,11 @@ def _table_records(out, problem, max_iter: int, vcfg: dict, options=None) -> lis
             options[rec["variant"]] = variant_options(rec["variant"], max_iter)
         fp, legacy = case_setup(problem, rec["variant"], rec["method"], rec["objective"], max_iter,
                                 options[rec["variant"]])
-        if view.sound(path, fp, legacy, parse=lambda _, rec=rec: rec)[0] is None:
+        named = path.stem.split("_")  # <variant>_<method>_<objective>: what the file claims to hold
+        rec, why = view.sound(path, fp, legacy, parse=lambda f, r=rec, n=named: check_variants(
+            f, *(n if len(n) == 3 else (r["variant"], r["method"], r["objective"]))))
+        view.note_left_out(print, "the table", path, why or "")
+        if rec is None:
             continue
         rec, changed = rejudge_against_ipopt(out, rec, vcfg)
         rec, checked = kkt_columns(rec, problem, vcfg)
