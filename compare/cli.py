@@ -31,9 +31,9 @@ from ocp import methods as M
 from ocp.solution import versions
 
 from compare import report, solvers
-from compare.judge.reference import ensure_references, reference_config
+from compare.judge.reference import current_references, ensure_references, reference_config
 from compare.judge.validate import load_study, load_validation
-from compare.store import executor, provenance
+from compare.store import executor, provenance, view
 from compare.store.summary import write_summary
 from compare.sweeps.study import run_study, solver_function
 
@@ -155,6 +155,23 @@ def _all_cases(out: Path, solver: str, fresh: list, problem=None, say=print) -> 
     return records
 
 
+def _in_study_order(records: list, study: dict) -> list:
+    """The table's records objective by objective, scheme by scheme, in the order of study.toml: the table
+    (its JSON keys too) is the same whichever run solved which case."""
+    objs = view.in_order({r["objective"] for r in records}, study["objectives"])
+    meths = view.in_order({r["method"] for r in records}, study["methods"], M.ALL_IDS)
+    return sorted(records, key=lambda r: (objs.index(r["objective"]), meths.index(r["method"])))
+
+
+def _shown_references(problem, out: Path, refs: dict, records: list) -> dict:
+    """The best-known minimizers of every objective the table shows, in the study's order: this run's, and
+    the stored ones of the objectives only other runs solved (a --objectives run keeps the table's lines)."""
+    shown = {r.get("objective") for r in records} - {None}
+    others = current_references(problem, reference_config()["solver"], out, shown - set(refs))
+    every = {**others, **refs}
+    return {o: every[o] for o in view.in_order(every, load_study()["objectives"])}
+
+
 def cmd_study(args, problem) -> int:
     vcfg = load_validation()
     study = load_study()
@@ -173,9 +190,9 @@ def cmd_study(args, problem) -> int:
     for solver in names:
         fresh = run_study(problem, solver, methods, objectives, args.out, refs, vcfg, force=args.force,
                           progress=say, workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
-        records = _all_cases(args.out, solver, fresh, problem, say)
+        records = _in_study_order(_all_cases(args.out, solver, fresh, problem, say), study)
         rows = report.table1(records, problem)
-        md = report.table1_markdown(rows, solver, refs)
+        md = report.table1_markdown(rows, solver, _shown_references(problem, args.out, refs, records))
         cmp_md, summary = report.paper_comparison(rows)
         md += "\n\n## Against the paper's Table I\n\n" + cmp_md + "\n"
         _write(args.out / solver / "table1.md", md)

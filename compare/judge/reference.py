@@ -139,6 +139,16 @@ def stored_reference(problem, out, obj, fp, opts, progress):
     return rec
 
 
+def current_references(problem, solver_name, out, objectives, options=None) -> dict:
+    """{objective: reference} of those of `objectives` whose stored reference is sound and current; nothing
+    solved, nothing set aside: what a table made from stored cases shows beside the run's own references."""
+    cfg = reference_config()
+    opts = options if options is not None else solvers.get(solver_name).load_options()
+    found = {o: sound_reference(problem, out, o, provenance.fingerprint(**provenance.reference_parts(
+        problem, opts, cfg, o)), opts)[0] for o in objectives}
+    return {o: r for o, r in found.items() if r is not None}
+
+
 def failure_line(problem, failed: dict) -> str:
     """One line on the objectives whose reference solves did not all succeed ({objective: {method:
     Solution}}): what each solve ended with, and that nothing was stored."""
