@@ -24,7 +24,7 @@ from ocp.transcription import Transcription, check_grid
 
 from compare import solvers
 from compare.judge import validate
-from compare.judge.reference import ReferenceFailed, ensure_references, reference_config, sound_reference
+from compare.judge.reference import ReferenceFailed, current_references, ensure_references, reference_config
 from compare.judge.validate import load_study, load_validation
 from compare.store import executor, provenance, reuse, view
 from compare.store.records import check_warm
@@ -292,15 +292,13 @@ def stored_view(problem, cfg, solver, opts, ref_opts, vcfg, root, records, timin
     that this run did not reach and that belongs to its setup (the N-node problem, the options, the validation
     settings, that N's stored references: the fingerprints); returns the config of what the summary shows:
     the N, schemes and objectives present, in the order of configs/mesh.toml."""
-    ref_cfg = reference_config()
+    ref_solver = reference_config()["solver"]
     for folder in sorted(f for f in Path(root).glob("N*") if f.is_dir() and f.name[1:].isdigit()):
         n, p = int(folder.name[1:]), node_problem(problem, int(folder.name[1:]))
         if not NODES_RANGE[0] <= n <= NODES_RANGE[1]:
             continue
         refs = dict(refs_by_n.get(n) or {})
-        for o in set(OBJECTIVES) - set(refs):
-            fp = provenance.fingerprint(**provenance.reference_parts(p, ref_opts, ref_cfg, o))
-            refs[o] = sound_reference(p, folder, o, fp, ref_opts)[0]
+        refs.update(current_references(p, ref_solver, folder, set(OBJECTIVES) - set(refs), ref_opts))
         for path in view.files(folder / solver / "cases"):
             m, _, o = path.stem.rpartition("_")
             if (n, m, o) in records or m not in M.ALL_IDS or o not in OBJECTIVES:
