@@ -713,3 +713,201 @@ def test_every_boundary_and_vehicle_value_has_a_range(tmp_path, capsys, no_solve
     rc, _, err = _run(["--configs", d, "--solver", "ipopt", "--out", tmp_path / "out"], capsys)
     _assert_refused(rc, err, must)
     assert "outside the allowed range" in err
+
+
+# ---- stored records the store refuses, in the command that reads them ------------------------------------
+# Copies of committed records, edited as a careless or hostile user might, in a temporary results folder;
+# each is read by its command's own reuse call. The solve a refused record triggers is replaced by one that
+# records it was asked for (no solve runs).
+
+RESULTS = ROOT / "results"
+
+
+@pytest.fixture
+def no_hang():
+    """A read that blocks (a FIFO opened for reading waits for a writer) fails the test instead of hanging it."""
+    def hung(*_):
+        raise TimeoutError("a stored file's read blocked")
+    old = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(20)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, old)
+
+
+def _copy_edited(src: Path, dst: Path, edit) -> Path:
+    rec = json.loads(src.read_text())
+    edit(rec)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_text(json.dumps(rec))
+    return dst
+
+
+def _as_rk6(rec):  # a Lobatto IIIA case passed off as RK6, every name inside it edited too
+    from ocp import methods as M
+
+    rec.update(method="rk6", name=M.get("rk6").name)
+    rec["solution"]["method"] = "rk6"
+    rec["solution"]["transcription"]["method"] = "rk6"
+
+
+def _below_dry_mass(rec):
+    rec["m_final"] = rec["solution"]["m_final"] = rec["solution"]["X"][-1][0] = 0.8
+
+
+def _above_s_max(rec):
+    rec["t_final"] = rec["solution"]["t_final"] = rec["solution"]["s"] = 25.0
+
+
+def _long_integer(path: Path) -> None:  # beyond what int() converts: json.loads raised a ValueError naming no file
+    text = (RESULTS / "ipopt" / "cases" / "rk4_min-fuel.json").read_text()
+    path.write_text(re.sub(r'"iterations": \d+', '"iterations": ' + "9" * 10000, text, count=1))
+
+
+def _fifo_behind_symlink(path: Path) -> None:
+    os.mkfifo(path.parent / "elsewhere.fifo")
+    path.symlink_to(path.parent / "elsewhere.fifo")
+
+
+STUDY_RECORDS = [  # (committed source, case name, edit of the record or of the file, what the line says)
+    ("lobatto3a_max-fuel", "rk6_max-fuel", _as_rk6, "is not rk6's 253 variables on 15 nodes"),
+    ("rk4_min-fuel", "rk4_min-fuel", _below_dry_mass, "= 0.8 is outside [m_dry, m_wet] = [1, 2]"),
+    ("gl2_max-fuel", "gl2_max-fuel", _above_s_max, "'solution.s' = 25 is outside [s_min, s_max] = [1, 20]"),
+    (None, "rk4_min-fuel", _long_integer, "integer of 10000 digits"),
+    (None, "rk4_min-fuel", _fifo_behind_symlink, "a FIFO, not a regular file"),
+    (None, "trapezoidal_min-fuel", lambda p: p.write_text("[" * 100000 + "]" * 100000), "nested 100000 deep"),
+]
+
+
+@pytest.mark.parametrize("src,name,edit,must", STUDY_RECORDS, ids=["copied-scheme", "below-dry-mass", "above-s-max",
+                                                                 "long-integer", "fifo-symlink", "deep-nesting"])
+def test_the_study_sets_an_implausible_record_aside_and_solves_it_again(tmp_path, monkeypatch, no_hang, src, name,
+                                                                        edit, must):
+    from compare import solvers
+    from compare.judge.validate import load_validation
+    from compare.sweeps import study
+    from ocp import load_problem
+
+    path = tmp_path / "ipopt" / "cases" / f"{name}.json"
+    if src is None:
+        path.parent.mkdir(parents=True)
+        edit(path)
+    else:
+        _copy_edited(RESULTS / "ipopt" / "cases" / f"{src}.json", path, edit)
+    asked = []
+    monkeypatch.setattr(study, "study_case", lambda _p, solver, _o, m, o, *a: asked.append((m, o)) or
+                        {"method": m, "objective": o, "solver": solver, "status": "asked", "success": False})
+    said = []
+    method, objective = name.rsplit("_", 1)
+    study.run_study(load_problem(), "ipopt", [method], [objective], tmp_path, {}, load_validation(),
+                    options=solvers.get("ipopt").load_options(), progress=said.append, workers=0)
+    bad = [s for s in said if "bad stored file" in s]
+    assert len(bad) == 1 and "\n" not in bad[0] and str(path) in bad[0] and must in bad[0], said
+    assert os.path.lexists(path.with_name(path.name + ".bad-1")) and asked == [(method, objective)]
+
+
+def test_a_fifo_in_the_cases_folder_is_named_in_the_table(tmp_path, no_hang):
+    from compare.cli import _all_cases
+
+    (tmp_path / "ipopt" / "cases").mkdir(parents=True)
+    os.mkfifo(tmp_path / "ipopt" / "cases" / "gl3_max-fuel.json")
+    said = []
+    assert _all_cases(tmp_path, "ipopt", [], None, said.append) == []  # no hang: named, left out
+    assert len(said) == 1 and "gl3_max-fuel.json" in said[0] and "a FIFO" in said[0]
+
+
+def test_divert_sets_a_wrong_typed_case_aside(tmp_path, monkeypatch):
+    from compare.sweeps import divert
+    from ocp import load_problem
+
+    cfg = divert.load_divert()
+    site = next(s for s in cfg["sites"] if s["site"] == "D2")
+    path = _copy_edited(RESULTS / "divert" / "cases" / "D2_rk4_ipopt.json", tmp_path / "cases" / "D2_rk4_ipopt.json",
+                        lambda r: r.update(iterations="40"))
+    asked = []
+    monkeypatch.setattr(divert, "run_case", lambda _p, s, m, n, *a, **k: asked.append((s["site"], m, n)) or
+                        {"site": s["site"], "distance": s["distance"], "method": m, "solver": n, "status": "asked",
+                         "feasible": False})
+    said = []
+    divert.sweep(load_problem(), cfg, tmp_path, ["ipopt"], ["rk4"], [site], 1, progress=said.append, workers=0)
+    bad = [s for s in said if "bad stored file" in s]
+    assert len(bad) == 1 and str(path) in bad[0] and "'iterations' = '40' is not an integer" in bad[0], said
+    assert path.with_name(path.name + ".bad-1").exists() and asked == [("D2", "rk4", "ipopt")]
+
+
+def _record_rows():
+    """(committed record, the command's setup of its reuse (fp, legacy, parse), an edit, what the line says):
+    one per record kind the sweeps reuse without a full command here."""
+    from compare.judge.reference import load_reference
+    from compare.judge.validate import load_validation
+    from compare.store import records
+    from compare.sweeps import adversarial, divert, scp
+    from ocp import adversary as A, load_problem
+
+    p, vcfg = load_problem(), load_validation()
+    refs = {n: load_reference(RESULTS, n) for n in ("max-fuel", "min-fuel")}
+    jr = A.load_config()
+    limit_fp, limit_legacy = divert.limit_setup(p, divert.load_divert())
+    return [
+        ("scvx/variants/cases/ptr_rk4_min-fuel.json", scp.case_setup(p, "ptr", "rk4", "min-fuel", 300),
+         lambda f: records.check_variants(f, "ptr", "rk4", "min-fuel"), lambda r: r.update(starts="15"),
+         "'starts' = '15' is not an integer"),
+        ("adversarial/cases/gl3_j_r-p4.json", adversarial.case_setup(p, 4, jr, refs, vcfg),
+         lambda f: records.check_maximizer(f, 4, "gl3", p), lambda r: r["restarts"][0].update(success="yes"),
+         "'restarts[0].success' = 'yes' is not true, false or null"),
+        ("divert/limit.json", (limit_fp, limit_legacy), records.check_limit,
+         lambda r: r["steps"][2].update(distance=[17.5]), "'steps[2].distance' = [17.5] is not a finite number"),
+        ("dispersion/cases/seed0/ipopt/gl2_max-fuel_0007.json", (None, None),
+         lambda f: records.check_dispersion(f, "gl2", "max-fuel", "ipopt", 7, p),
+         lambda r: r["solution"].update(s=0.5), "'solution.s' = 0.5 is outside [s_min, s_max]"),
+        ("mesh/N10/ipopt/warm/rk4_min-fuel.json", (None, None),
+         lambda f: records.check_warm(f, "rk4", "min-fuel", "ipopt", 10), lambda r: r.update(nodes=15),
+         "'nodes' = 15, but its folder is N10"),
+        ("analysis/projection/ipopt/lobatto3a_max-fuel_projected.json", (None, None),
+         lambda f: records.check_projected(f, "lobatto3a", "ipopt", "multistart", p), lambda r: r.update(vars=253),
+         "'vars' = 253 is not lobatto3a's 841 variables"),
+    ]
+
+
+@pytest.mark.parametrize("i", range(6))
+def test_every_record_kind_is_checked_on_reuse(tmp_path, i):
+    from compare.store import reuse
+
+    src, (fp, legacy), parse, edit, must = _record_rows()[i]
+    path = _copy_edited(RESULTS / src, tmp_path / Path(src).name, edit)
+    said = []
+    assert reuse.stored(path, fp or {"parts": {}}, legacy, said.append, parse=parse,
+                        legacy_diff=None if legacy else (lambda r: [])) is None
+    assert len(said) == 1 and "\n" not in said[0] and str(path) in said[0] and must in said[0], said
+    assert path.with_name(path.name + ".bad-1").exists() and not path.exists()
+
+
+def test_a_reference_nested_without_bound_is_set_aside(tmp_path):
+    from compare import solvers
+    from compare.judge import reference
+    from compare.store import provenance
+    from ocp import load_problem
+
+    p, opts = load_problem(), solvers.get("ipopt").load_options()
+    path = reference.reference_path(tmp_path, "max-fuel")
+    path.parent.mkdir(parents=True)
+    path.write_text('{"X": ' + "[" * 100000 + "]" * 100000 + "}")
+    said = []
+    fp = provenance.fingerprint(**provenance.reference_parts(p, opts, reference.reference_config(), "max-fuel"))
+    assert reference.stored_reference(p, tmp_path, "max-fuel", fp, opts, said.append) is None
+    assert len(said) == 1 and str(path) in said[0] and "nested 100001 deep" in said[0]
+    assert path.with_name("max-fuel.json.bad-1").exists()
+
+
+def test_every_command_reads_its_records_through_a_record_check():
+    """Each reuse (`reuse.stored`) and view (`view.sound`) call in compare passes its kind's check as `parse`:
+    without it a record is read as any JSON object, and a wrong-typed value ends a run in a traceback."""
+    import ast
+
+    calls = []
+    for f in sorted((ROOT / "compare").rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and (getattr(node.func.value, "id", None), node.func.attr) in (("reuse", "stored"), ("view", "sound"))):
+                calls.append((f.name, node.lineno, any(k.arg == "parse" for k in node.keywords)))
+    assert len(calls) >= 12 and all(ok for *_, ok in calls), [c for c in calls if not c[2]]
