@@ -165,3 +165,54 @@ def test_shared_build_is_the_fresh_transcription_of_the_sample():
     assert a.success and b.success and a.stats["iterations"] == b.stats["iterations"]
     assert a.m_final == pytest.approx(b.m_final, abs=1e-12)
     assert np.allclose(a.X, b.X, atol=1e-10)
+
+
+def test_a_subset_run_writes_the_summary_of_every_stored_case(tmp_path, capsys, monkeypatch):
+    """The summary is a view of the store (compare.store.view): a run naming a subset of what is stored, from
+    committed records, solves nothing and writes the summary of the whole set byte for byte; an unreadable
+    case it does not reach is named and left in place, not set aside."""
+    results, out = tmp_path / "results", tmp_path / "disp"
+    cases = out / "cases" / "seed0" / "ipopt"
+    for folder in (results / "ipopt" / "cases", cases):
+        folder.mkdir(parents=True)
+    for m in ("rk4", "gl3"):
+        for o in ("min-fuel", "max-fuel"):
+            shutil.copy(ROOT / "results" / "ipopt" / "cases" / f"{m}_{o}.json", results / "ipopt" / "cases")
+            for i in range(3):
+                shutil.copy(ROOT / "results" / "dispersion" / "cases" / "seed0" / "ipopt" / f"{m}_{o}_{i:04d}.json",
+                            cases)
+    (cases / "rk6_min-fuel_0000.json").write_text('{"index": 0')
+    called = []
+    monkeypatch.setattr(dispersion, "run_case", lambda *a, **k: called.append(a))
+    base = ["dispersion", "--seed", "0", "--workers", "0", "--results", results, "--out", out]
+    rc, text, _ = _run(base + ["--samples", "3", "--methods", "gl3,rk4"], capsys)
+    assert rc == 0 and "(0 solved, 12 reused)" in text, text
+    whole = {f: (out / f).read_bytes() for f in ("dispersion.json", "dispersion.md")}
+    rows = json.loads(whole["dispersion.json"])["rows"]
+    assert [(r["method"], r["objective"], r["samples"]) for r in rows] == [
+        ("rk4", "min-fuel", 3), ("gl3", "min-fuel", 3), ("rk4", "max-fuel", 3), ("gl3", "max-fuel", 3)]
+    rc, text, _ = _run(base + ["--samples", "2", "--methods", "gl3", "--objectives", "max-fuel"], capsys)
+    assert rc == 0 and "(0 solved, 2 reused)" in text and "left out of the dispersion summary" in text
+    assert {f: (out / f).read_bytes() for f in whole} == whole and not called
+    assert (cases / "rk6_min-fuel_0000.json").is_file()
+    assert b"--methods rk4,gl3 " in whole["dispersion.md"]  # what the summary covers, in the config's order
+
+
+@pytest.mark.parametrize("edit, must", [
+    (lambda rec: rec["solution"]["U"][3].__setitem__(1, None), "solution.U"),
+    (lambda rec: rec["solution"].update(X=[x[:13] for x in rec["solution"]["X"]]), "solution.X"),
+])
+def test_a_malformed_nominal_case_is_refused_naming_the_file(tmp_path, capsys, monkeypatch, edit, must):
+    """A nominal answer starts every sample: a malformed one would fail them all and read as a 0 % pass rate
+    of the scheme. It is refused before any solve, in one line naming the file."""
+    nominal = tmp_path / "results" / "ipopt" / "cases" / "gl2_max-fuel.json"
+    nominal.parent.mkdir(parents=True)
+    rec = json.loads((ROOT / "results" / "ipopt" / "cases" / nominal.name).read_text())
+    edit(rec)
+    nominal.write_text(json.dumps(rec))
+    called = []
+    monkeypatch.setattr(dispersion, "run_case", lambda *a, **k: called.append(a))
+    rc, _, err = _run(["dispersion", "--samples", "2", "--methods", "gl2", "--objectives", "max-fuel", "--workers",
+                       "0", "--results", tmp_path / "results", "--out", tmp_path / "disp"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and str(nominal) in err and must in err, err
+    assert not called and not (tmp_path / "disp" / "dispersion.json").exists()

@@ -911,3 +911,41 @@ def test_every_command_reads_its_records_through_a_record_check():
                     and (getattr(node.func.value, "id", None), node.func.attr) in (("reuse", "stored"), ("view", "sound"))):
                 calls.append((f.name, node.lineno, any(k.arg == "parse" for k in node.keywords)))
     assert len(calls) >= 12 and all(ok for *_, ok in calls), [c for c in calls if not c[2]]
+
+
+# ---- a failed solve is never a reference -------------------------------------------------------------
+# Every value in range, but Ipopt stopped after one or two iterations: both reference solves fail in seconds.
+FAILING_REFERENCES = REDUCED + [("ipopt.toml", "phase1", "max_iter", "2"), ("ipopt.toml", "phase2", "max_iter", "1")]
+
+
+@pytest.mark.parametrize("argv, must", [
+    (["reference", "--objectives", "max-fuel"], "no best-known max-fuel minimizer for the 8-node problem"),
+    (["mesh", "--nodes", "5", "--methods", "gl2", "--objectives", "min-fuel"], "mesh N = 5: no best-known min-fuel"),
+])
+def test_failed_reference_solves_are_refused_and_nothing_is_stored(tmp_path, capsys, argv, must):
+    cfg = _configs(tmp_path / "cfg", FAILING_REFERENCES)
+    rc, _, err = _run(["--configs", cfg, *argv, "--workers", "0", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err, err
+    assert "Maximum_Iterations_Exceeded" in err and "nothing stored as best-known" in err
+    assert not list((tmp_path / "out").rglob("*.json"))
+
+
+def test_a_stored_reference_holding_a_failed_solve_is_never_used(tmp_path):
+    """A reference file written before the rule (both solves stored although one failed) is refused by the
+    commands that read references and set aside by the search, which solves again."""
+    from compare import solvers
+    from compare.judge import reference
+    from ocp import load_problem
+
+    p, opts = load_problem(), solvers.get("ipopt").load_options()
+    rec = json.loads((ROOT / "results" / "reference" / "min-fuel.json").read_text())
+    rec["solutions"]["gl3"].update(success=False, status="Restoration_Failed")
+    path = reference.reference_path(tmp_path, "min-fuel")
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(rec))
+    with pytest.raises(ValueError, match="gl3 Restoration_Failed"):
+        reference.load_reference(tmp_path, "min-fuel")
+    said = []
+    fp = provenance.fingerprint(**provenance.reference_parts(p, opts, reference.reference_config(), "min-fuel"))
+    assert reference.stored_reference(p, tmp_path, "min-fuel", fp, opts, said.append) is None
+    assert len(said) == 1 and "failed solve" in said[0] and path.with_name("min-fuel.json.bad-1").exists()
