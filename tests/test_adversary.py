@@ -193,3 +193,24 @@ def test_ipopt_maximizes_j_r_on_a_reduced_gl3_case():
     assert np.min(np.linalg.norm(Y[:, :, 4:7], axis=2)) >= A.load_config()["speed_floor"] - 1e-7
     assert A.jr_value(small, sol.X, sol.U, sol.s, 2, A.load_config()["r"], samples="stages", Y=Y)["J_r"] == \
         pytest.approx(j, rel=1e-10)
+
+
+def test_the_jr_study_table_covers_every_scheme_stored(problem, tmp_path):
+    """The J_r study table is a view of the store: the committed cases of the schemes a run did not name are
+    listed (current setup, re-judged in memory), the run's own left to it, a case of another start left out."""
+    import json
+    import shutil
+
+    from compare.judge.validate import load_validation
+    from compare.sweeps.jr_study import stored_jr_cases
+
+    cases = tmp_path / "ipopt" / "cases"
+    cases.mkdir(parents=True)
+    for f in (RESULTS / "adversarial" / "ipopt" / "cases").glob("*_j_r-p3.json"):
+        shutil.copy(f, cases)
+    rec = json.loads((cases / "gl2_j_r-p3.json").read_text())
+    (cases / "gl2_j_r-p3.json").write_text(json.dumps({**rec, "start_objective": 1.0, "fingerprint": None}))
+    ref = load_reference(RESULTS, "j_r-p3")
+    found = stored_jr_cases(problem, 3, tmp_path, ref, load_validation(), {"rk4"}, print)
+    assert set(found) == {f.name.split("_")[0] for f in cases.glob("*.json")} - {"rk4", "gl2"}
+    assert all(r["objective"] == "j_r-p3" and r["start"] for r in found.values())

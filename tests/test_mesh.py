@@ -10,7 +10,7 @@ import pytest
 from compare import cli
 from compare.sweeps import mesh, study
 from compare.judge import reference
-from test_fuzz import _configs
+from test_fuzz import ROOT, _configs
 
 MESH_TOML = """
 [mesh]
@@ -131,3 +131,25 @@ def test_bad_config_is_one_line(tmp_path, capsys):
     assert cli.main(["--configs", str(tmp_path), "mesh", "--out", str(tmp_path / "out")]) == 2
     assert "unknown config key 'extra" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_summary_covers_every_case_stored_not_the_runs_subset(tmp_path):
+    """mesh.json is a view of the store (compare.store.view): from the committed N = 8 folder and a run that
+    reached one case, the rows of every scheme and objective stored there with their timings, as committed."""
+    import shutil
+
+    from ocp import load_problem
+    from compare.judge.validate import load_validation
+
+    root = tmp_path / "mesh"
+    shutil.copytree(ROOT / "results" / "mesh" / "N8", root / "N8")
+    p, cfg = load_problem(), mesh.load_config()
+    run = {**cfg, "nodes": [8], "methods": ["gl3"], "objectives": ["max-fuel"]}
+    opts, ref_opts = mesh.options_for(cfg["solver"], cfg), mesh.options_for(reference.reference_config()["solver"], cfg)
+    records, timings, refs = {}, {}, {}
+    shown = mesh.stored_view(p, run, cfg["solver"], opts, ref_opts, load_validation(), root, records, timings,
+                             refs, print)
+    assert (shown["nodes"], shown["methods"], shown["objectives"]) == ([8], cfg["methods"], cfg["objectives"])
+    assert len(records) == 28 and set(refs[8]) == {"min-fuel", "max-fuel"}
+    committed = json.loads((ROOT / "results" / "mesh" / "mesh.json").read_text())["rows"]
+    assert mesh.build_rows(shown, cfg["solver"], records, timings, p) == [r for r in committed if r["nodes"] == 8]
