@@ -17,7 +17,7 @@ from nlp.solver import warm_options
 from compare import fmt, solvers
 from compare.judge import validate
 from compare.store import executor, provenance, reuse, view
-from compare.store.provenance import read_json
+from compare.store.records import input_case
 from compare.sweeps.study import case_path, run_case as study_case
 
 JR_STUDY_START = "warm: GL3 J_r maximizer"
@@ -144,11 +144,8 @@ def stored_jr_cases(problem, p: int, out: Path, ref: dict, vcfg: dict, skip, pro
 
 def _max_fuel_marks(out: Path, method: str):
     """OL and Ref OL of the stored Ipopt max-fuel case (the surrogate's Table I), if there is one."""
-    path = case_path(out, "ipopt", method, "max-fuel")
-    if not path.is_file():
-        return None, None
-    rec = read_json(path)
-    return rec.get("ol"), rec.get("ref_ol")
+    rec = input_case(case_path(out, "ipopt", method, "max-fuel"), method, "max-fuel", "ipopt")
+    return (None, None) if rec is None else (rec.get("ol"), rec.get("ref_ol"))
 
 
 def study_markdown(records: list, p: int, results_dir: Path = Path("results")) -> str:
