@@ -152,7 +152,8 @@ def current_references(problem, solver_name, out, objectives, options=None) -> d
 def failure_line(problem, failed: dict) -> str:
     """One line on the objectives whose reference solves did not all succeed ({objective: {method:
     Solution}}): what each solve ended with, and that nothing was stored."""
-    ends = "; ".join(f"{obj}: " + ", ".join(f"{m} {s.status}" for m, s in sols.items()) for obj, sols in failed.items())
+    ends = "; ".join(f"{obj}: " + ", ".join(f"{m} {str(s.status)[:160]}" for m, s in sols.items())
+                     for obj, sols in failed.items())
     return (f"no best-known {' or '.join(failed)} minimizer for the {problem.nodes}-node problem, the reference "
             f"solves did not succeed ({ends}); nothing stored as best-known: a problem without one has no answer "
             f"to judge cases by (check the values of rocket.toml, or the reference solver's options)")
@@ -191,12 +192,14 @@ def ensure_references(problem, solver_name, out, objectives, force=False, progre
 
     def done(task, sol):
         obj, m = task.key
-        if isinstance(sol, executor.Failure):
-            raise RuntimeError(f"reference {obj} {m} failed: {sol.message}")
-        progress(f"  reference {obj} {m}: {sol.status}, m_N = {sol.m_final:.7f}, t_f = {sol.t_final:.4f} "
-                 f"({sol.stats.get('multistart_wall_s', sol.stats.get('wall_s', 0.0)):.1f} s)")
+        if isinstance(sol, executor.Failure):  # a solve that raised is a failed solve too, said the same way
+            progress(f"  reference {obj} {m}: {sol.status[:200]}")
+        else:
+            progress(f"  reference {obj} {m}: {sol.status}, m_N = {sol.m_final:.7f}, t_f = {sol.t_final:.4f} "
+                     f"({sol.stats.get('multistart_wall_s', sol.stats.get('wall_s', 0.0)):.1f} s)")
         sols.setdefault(obj, {})[m] = sol
-        if len(sols[obj]) == len(cfg["methods"]) and not all(s.success for s in sols[obj].values()):
+        if len(sols[obj]) == len(cfg["methods"]) and not all(getattr(s, "success", False) is True
+                                                            for s in sols[obj].values()):
             failed[obj] = sols[obj]  # said once, after the other objective's solves
         elif len(sols[obj]) == len(cfg["methods"]):  # both methods in: judge, store
             rec = assemble_reference(obj, sols[obj], solver_name, cfg)
