@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import re
 import sys
 import time
 import tomllib
@@ -25,7 +26,8 @@ from pathlib import Path
 
 from ocp import load_problem
 from ocp import interrupt
-from ocp.config import CONFIG_DIR, CONFIGS_ENV, ConfigError, clear_files_read, config_path, files_read, set_config_dir
+from ocp.config import (CONFIG_DIR, CONFIGS_ENV, ConfigError, clear_files_read, clip, config_path, files_read,
+                        set_config_dir)
 from ocp.solver import multistart_set
 from ocp import methods as M
 from ocp.solution import versions
@@ -55,10 +57,11 @@ def _csv(kind, allowed):
         items = [t.strip() for t in text.split(",") if t.strip()]
         bad = [t for t in items if t not in allowed]
         if bad or not items:
-            raise argparse.ArgumentTypeError(f"unknown {kind} {', '.join(bad) or '(none)'}; allowed: {', '.join(allowed)}")
+            named = clip(', '.join(bad), 160) or '(none)'
+            raise argparse.ArgumentTypeError(f"unknown {kind} {named}; allowed: {', '.join(allowed)}")
         twice = sorted({t for t in items if items.count(t) > 1})
         if twice:  # the same case twice is two solves of one question (and one file written twice)
-            raise argparse.ArgumentTypeError(f"{kind} {', '.join(twice)} given twice")
+            raise argparse.ArgumentTypeError(f"{kind} {clip(', '.join(twice), 160)} given twice")
         return items
     return parse
 
@@ -68,9 +71,16 @@ def _solver_list(text):
     return _csv("solver", solvers.names())(both if text == "both" else text)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with its error line bounded like every other: an invalid choice of 100,000
+    characters is quoted, not echoed whole (the subcommands' parsers are of this class too)."""
+
+    def error(self, message):
+        super().error(bounded(message))
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m compare", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = _Parser(prog="python -m compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--problem", default="rocket.toml", help="problem config (default configs/rocket.toml)")
     ap.add_argument("--debug", action="store_true", help=GLOBAL_HELP["--debug"])
     ap.add_argument("--configs", metavar="DIR", help=GLOBAL_HELP["--configs"])
@@ -245,13 +255,21 @@ def _split_globals(argv: list) -> tuple[list, dict]:
     return rest, glob
 
 
+def bounded(text: str) -> str:
+    """An error text as one line of bounded length, whoever wrote it: each run of more than 160 non-blank
+    characters (a user value, a path) cut to its head and tail, then the line to 1,000 characters. The
+    messages quote their values shortly themselves (ocp.config.short); this holds where one does not."""
+    text = " ".join(str(text).split())
+    text = re.sub(r"\S{161,}", lambda m: clip(m.group(), 160), text)
+    return clip(text, 1000)
+
+
 def _error_line(exc: BaseException) -> str:
     if isinstance(exc, json.JSONDecodeError):
-        return f"not valid JSON: {exc}"
+        return bounded(f"not valid JSON: {exc}")
     if isinstance(exc, OSError) and exc.filename is not None:
-        return f"{exc.filename}: {exc.strerror or exc}"
-    text = " ".join(str(exc).split())  # one line
-    return text or type(exc).__name__
+        return bounded(f"{exc.filename}: {exc.strerror or exc}")
+    return bounded(str(exc)) or type(exc).__name__
 
 
 def _study_outputs(args) -> tuple[list, list]:
@@ -450,7 +468,7 @@ def main(argv=None) -> int:
             raise
         if debug:
             raise
-        print(f"error: {' '.join(exc.code.split())}", file=sys.stderr)  # e.g. plot's "case: no such file"
+        print(f"error: {bounded(exc.code)}", file=sys.stderr)  # e.g. plot's "case: no such file"
         return 2
     finally:
         set_config_dir(None)

@@ -58,6 +58,8 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML (not UTF-8 text: {exc.reason})") from None
+    except ValueError as exc:  # an integer past Python's digit limit (tomllib's int() refuses it)
+        raise ConfigError(f"{path}: not readable as TOML: {clip(str(exc).split(';')[0], 200)}") from None
     _read.append(str(path))
     return data
 
@@ -151,29 +153,40 @@ def number(data: dict, key: str, lo: float = -math.inf, hi: float = math.inf,
     rng = (f"{'(' if lo_open or lo == -math.inf else '['}{lo}, {hi}"
            f"{')' if hi_open or hi == math.inf else ']'}")
     if isinstance(val, bool) or not isinstance(val, (int, float)):
-        raise ConfigError(f"config key '{key}' must be a number in {rng}, got {val!r}")
+        raise ConfigError(f"config key '{key}' must be a number in {rng}, got {short(val)}")
     # finiteness first: int(inf) raises OverflowError and int(nan) a plain ValueError
-    if not math.isfinite(val):
-        raise ConfigError(f"config key '{key}' must be a finite number in {rng}, got {val!r}")
+    if not _finite(val) and isinstance(val, int):  # too large for a float: beyond every key's range
+        raise ConfigError(f"config key '{key}' = {short(val)} is outside the allowed range {rng}")
+    if not _finite(val):
+        raise ConfigError(f"config key '{key}' must be a finite number in {rng}, got {short(val)}")
     if integer and int(val) != val:
-        raise ConfigError(f"config key '{key}' must be an integer in {rng}, got {val!r}")
+        raise ConfigError(f"config key '{key}' must be an integer in {rng}, got {short(val)}")
     bad_lo = val <= lo if lo_open else val < lo
     bad_hi = val >= hi if hi_open else val > hi
     if bad_lo or bad_hi:
-        raise ConfigError(f"config key '{key}' = {val!r} is outside the allowed range {rng}")
+        raise ConfigError(f"config key '{key}' = {short(val)} is outside the allowed range {rng}")
     return int(val) if integer else float(val)
+
+
+def _finite(val) -> bool:
+    """math.isfinite, with an integer too large for a float (a 400-digit TOML integer) not finite: no
+    key's range reaches it, and float() of it would raise OverflowError."""
+    try:
+        return math.isfinite(val)
+    except OverflowError:
+        return False
 
 
 def vector(data: dict, key: str, size: int, lo: float = -math.inf, hi: float = math.inf) -> tuple:
     val = _lookup(data, key)
     if not isinstance(val, list) or len(val) != size:
-        raise ConfigError(f"config key '{key}' must be a list of {size} numbers, got {val!r}")
+        raise ConfigError(f"config key '{key}' must be a list of {size} numbers, got {short(val)}")
     out = []
     for i, v in enumerate(val):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ConfigError(f"config key '{key}[{i}]' must be a finite number, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
+            raise ConfigError(f"config key '{key}[{i}]' must be a finite number, got {short(v)}")
         if not lo <= v <= hi:
-            raise ConfigError(f"config key '{key}[{i}]' = {v!r} is outside the allowed range [{lo}, {hi}]")
+            raise ConfigError(f"config key '{key}[{i}]' = {short(v)} is outside the allowed range [{lo}, {hi}]")
         out.append(float(v))
     return tuple(out)
 
@@ -181,7 +194,7 @@ def vector(data: dict, key: str, size: int, lo: float = -math.inf, hi: float = m
 def choice(data: dict, key: str, allowed: tuple[str, ...]) -> str:
     val = _lookup(data, key)
     if val not in allowed:
-        raise ConfigError(f"config key '{key}' = {val!r} must be one of {', '.join(map(repr, allowed))}")
+        raise ConfigError(f"config key '{key}' = {short(val)} must be one of {', '.join(map(repr, allowed))}")
     return val
 
 
@@ -191,26 +204,41 @@ def number_list(data: dict, key: str, lo: float = -math.inf, hi: float = math.in
     at least min_len and at most max_len entries."""
     val = _lookup(data, key)
     if not isinstance(val, list) or len(val) < min_len:
-        raise ConfigError(f"config key '{key}' must be a list of at least {min_len} numbers, got {_short(val)}")
+        raise ConfigError(f"config key '{key}' must be a list of at least {min_len} numbers, got {short(val)}")
     if max_len is not None and len(val) > max_len:
         raise ConfigError(f"config key '{key}' holds {len(val)} values, at most {max_len} allowed")
     out = []
     for i, v in enumerate(val):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ConfigError(f"config key '{key}[{i}]' must be a finite number, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
+            raise ConfigError(f"config key '{key}[{i}]' must be a finite number, got {short(v)}")
         if (v <= lo if lo_open else v < lo) or v > hi:
-            raise ConfigError(f"config key '{key}[{i}]' = {v!r} is outside the allowed range "
+            raise ConfigError(f"config key '{key}[{i}]' = {short(v)} is outside the allowed range "
                               f"{'(' if lo_open or lo == -math.inf else '['}{lo}, {hi}{')' if hi == math.inf else ']'}")
         if integer and int(v) != v:
-            raise ConfigError(f"config key '{key}[{i}]' must be an integer, got {v!r}")
+            raise ConfigError(f"config key '{key}[{i}]' must be an integer, got {short(v)}")
         out.append(int(v) if integer else float(v))
     return out
 
 
-def _short(val) -> str:
-    """repr of a value, cut to one readable line (a 2,000-entry list is not echoed whole)."""
-    text = repr(val)
-    return text if len(text) <= 120 else text[:117] + "..."
+def short(val, limit: int = 120) -> str:
+    """repr of a value for an error line, cut to `limit` characters with its length said: a 2,000-entry list
+    or a 100,000-character string is quoted, not echoed whole (an integer past Python's digit limit for
+    repr is described, where repr would raise)."""
+    try:
+        text = repr(val)
+    except ValueError:
+        return f"an integer of about {int(abs(val).bit_length() * 0.30103) + 1:,} digits"
+    return clip(text, limit)
+
+
+def clip(text: str, limit: int = 120) -> str:
+    """text itself when it fits in `limit` characters, else its head and tail around how much is left out
+    (the tail kept: a long path ends with the file's name)."""
+    if len(text) <= limit:
+        return text
+    tail = max(limit // 4, 1)
+    head = max(limit - tail - 30, 1)
+    return f"{text[:head]}[... {len(text) - head - tail:,} characters ...]{text[-tail:]}"
 
 
 def choice_list(data: dict, key: str, allowed, min_len: int = 1) -> list:
@@ -218,19 +246,19 @@ def choice_list(data: dict, key: str, allowed, min_len: int = 1) -> list:
     val = _lookup(data, key)
     if not isinstance(val, list) or len(val) < min_len:
         raise ConfigError(f"config key '{key}' must be a list of names (e.g. [\"{next(iter(allowed))}\"]), "
-                          f"got {val!r}")
+                          f"got {short(val)}")
     for i, v in enumerate(val):
         if v not in allowed:
             near = difflib.get_close_matches(str(v), list(allowed), n=1) if isinstance(v, str) else []
             hint = f"; did you mean {near[0]!r}?" if near else ""
-            raise ConfigError(f"config key '{key}[{i}]' = {v!r} must be one of {', '.join(map(repr, allowed))}{hint}")
+            raise ConfigError(f"config key '{key}[{i}]' = {short(v)} must be one of {', '.join(map(repr, allowed))}{hint}")
     if len(set(val)) != len(val):
-        raise ConfigError(f"config key '{key}' lists a name twice: {val!r}")
+        raise ConfigError(f"config key '{key}' lists a name twice: {short(val)}")
     return list(val)
 
 
 def flag(data: dict, key: str) -> bool:
     val = _lookup(data, key)
     if not isinstance(val, bool):
-        raise ConfigError(f"config key '{key}' must be true or false, got {val!r}")
+        raise ConfigError(f"config key '{key}' must be true or false, got {short(val)}")
     return val
