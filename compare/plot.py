@@ -8,6 +8,7 @@ the case (same stem) unless --out.
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -17,7 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ocp.model import dcm_rows  # noqa: E402
-from ocp.problem import Problem  # noqa: E402
+from ocp.config import short  # noqa: E402
+from ocp.problem import Problem, check_problem  # noqa: E402
 from compare.store.provenance import read_json, save_figure
 
 COMMAND = "plot"
@@ -30,28 +32,75 @@ def add_arguments(ap, csv) -> None:
     ap.add_argument("--out", type=Path, default=None, help="folder for the PNG (default: next to the case)")
 
 
+HISTORY_KEYS = ("iteration", "objective", "virtual_control", "radius", "rho")  # what the SCvx panels draw
+
+
+def _kind(value) -> str:
+    return "null" if value is None else f"a JSON {type(value).__name__}".replace("dict", "object").replace(
+        "str", "string").replace("NoneType", "null")
+
+
 def load_case(path: Path) -> dict:
+    """The record of a stored case, refused in one line naming the file and key where it is not one
+    plot can draw (another shape, non-numbers, non-finite states or final time)."""
     if not path.is_file():
         raise SystemExit(f"case: no such file {path}")
     rec = read_json(path)
+    if not isinstance(rec, dict):
+        raise SystemExit(f"case: {path} is not a stored case (a JSON object); it holds {_kind(rec)}")
     sol = rec.get("solution")
     if not isinstance(sol, dict) or not all(k in sol for k in ("X", "U", "s")):
-        raise SystemExit(f"case: {path} has no solution with X, U and s (status {rec.get('status')!r})")
-    X, U = np.asarray(sol["X"], float), np.asarray(sol["U"], float)
+        raise SystemExit(f"case: {path} has no solution with X, U and s (status {short(rec.get('status'))})")
+    try:
+        X, U = np.asarray(sol["X"], float), np.asarray(sol["U"], float)
+    except (TypeError, ValueError):
+        raise SystemExit(f"case: {path} solution X must be finite (N, 14) and U (N-1, 3) arrays of numbers, "
+                         f"got {_kind(sol['X'])} and {_kind(sol['U'])} that are not") from None
     if X.ndim != 2 or X.shape[1] != 14 or U.shape != (X.shape[0] - 1, 3) or not np.all(np.isfinite(X)):
         raise SystemExit(f"case: {path} solution X must be finite (N, 14) and U (N-1, 3), got {X.shape}, {U.shape}")
+    s = sol["s"]
+    if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s) or s <= 0:
+        raise SystemExit(f"case: {path} key 'solution.s' (the final time) must be a finite number > 0, "
+                         f"got {short(s)}")
+    hist = sol.get("history")
+    if hist is not None and not (isinstance(hist, list) and all(
+            isinstance(h, dict) and all(isinstance(h.get(k), (int, float)) for k in HISTORY_KEYS) for h in hist)):
+        raise SystemExit(f"case: {path} key 'solution.history' must be a list of SCvx iterations, each with "
+                         f"the numbers {', '.join(HISTORY_KEYS)}")
     return rec
 
 
-def _problem(rec: dict, fallback: Problem) -> Problem:
-    d = rec.get("problem")
-    if not d:
+def _problem(rec: dict, fallback: Problem, path: Path, say) -> Problem:
+    """The problem the case was solved for (its limits are drawn): the record's own, checked by the
+    rocket.toml rules and against the node count of its X. Only a record that stores none (older ones) is
+    drawn with the configured problem, said in a line."""
+    nodes = len(rec["solution"]["X"])
+    if "problem" not in rec:
+        if fallback.nodes != nodes:
+            raise SystemExit(f"case: {path} records no problem, and the configured one has {fallback.nodes} "
+                             f"nodes where solution.X has {nodes}")
+        say(f"note: {path} records no problem; the limits drawn are the configured problem's")
         return fallback
+    d = rec["problem"]
+    if not isinstance(d, dict):
+        raise SystemExit(f"case: {path} key 'problem' must be an object of the problem's values "
+                         f"(Problem.to_dict()), got {_kind(d)}")
+    missing = [k for k in Problem.__dataclass_fields__ if k not in d]
+    if missing:
+        raise SystemExit(f"case: {path} key 'problem' lacks {', '.join(missing)}")
     fields = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in Problem.__dataclass_fields__}
     try:
-        return Problem(**fields)
-    except TypeError:
-        return fallback
+        p = check_problem(Problem(**fields))
+    except ValueError as exc:
+        raise SystemExit(f"case: {path} key 'problem': {str(exc).removeprefix('Problem: ')}") from None
+    if p.nodes != nodes:
+        raise SystemExit(f"case: {path} key 'problem.nodes' = {p.nodes}, but solution.X has {nodes} nodes")
+    return p
+
+
+def nonfinite_intervals(U) -> list:
+    """The intervals k whose held control U[k] is not finite."""
+    return [int(k) for k in np.flatnonzero(~np.all(np.isfinite(np.asarray(U, float)), axis=1))]
 
 
 def thrust_inertial(X, U) -> np.ndarray:
@@ -65,10 +114,13 @@ def thrust_inertial(X, U) -> np.ndarray:
 
 def _path3d(ax, X, U, p: Problem):
     T = thrust_inertial(X, U)
+    ok = np.all(np.isfinite(T), axis=1)  # an interval whose control is not finite gets no arrow
     ax.plot(X[:, 2], X[:, 3], X[:, 1], "-o", color="tab:blue", ms=3, lw=2, label="path (nodes)")
-    scale = 0.25 * max(np.ptp(X[:, 1]), 1e-3) / max(np.max(np.linalg.norm(T, axis=1)), 1e-9)
+    top = np.max(np.linalg.norm(T[ok], axis=1)) if ok.any() else 0.0
+    scale = 0.25 * max(np.ptp(X[:, 1]), 1e-3) / max(top, 1e-9)
     # the thrust force on the vehicle, drawn as the exhaust direction (opposite) so arrows point away from it
-    ax.quiver(X[:-1, 2], X[:-1, 3], X[:-1, 1], -T[:, 1] * scale, -T[:, 2] * scale, -T[:, 0] * scale,
+    Xa, Ta = X[:-1][ok], T[ok]
+    ax.quiver(Xa[:, 2], Xa[:, 3], Xa[:, 1], -Ta[:, 1] * scale, -Ta[:, 2] * scale, -Ta[:, 0] * scale,
               color="tab:red", lw=1.2, arrow_length_ratio=0.2, label="exhaust (−thrust), to scale")
     h = float(np.max(X[:, 1])) * 1.05
     lim = max(np.max(np.abs(X[:, 2:4])), 1.0) * 1.2
@@ -93,7 +145,9 @@ def _limit(ax, y, label, color="k"):
 
 def figure(rec: dict, p: Problem):
     sol = rec["solution"]
-    X, U, s = np.asarray(sol["X"]), np.asarray(sol["U"]), float(sol["s"])
+    X, U, s = np.asarray(sol["X"], float), np.asarray(sol["U"], float), float(sol["s"])
+    bad = nonfinite_intervals(U)
+    U[bad] = np.nan  # NaN, never inf, where a control is not finite: a gap in its panels, axes still scaled
     N = X.shape[0]
     t = np.linspace(0.0, s, N)
     hist = sol.get("history") or []
@@ -174,14 +228,36 @@ def figure(rec: dict, p: Problem):
              f"{rec.get('status')} · m_N = {X[-1, 0]:.6f}, t_f = {s:.3f}")
     if rec.get("project_quaternion"):
         title += " · projected P∘Ψ"
+    if bad:
+        title += f"\nU not finite on {len(bad)} of {N - 1} intervals (k = {_ranges(bad)}): not drawn"
     fig.suptitle(title, fontsize=12)
     fig.tight_layout()
     return fig
 
 
-def plot_case(path: Path, fallback: Problem, out: Path | None = None) -> Path:
+def _ranges(ks: list) -> str:
+    """[0, 1, 2, 5, 7, 8] -> '0-2, 5, 7-8'."""
+    runs = []
+    for k in ks:
+        if runs and k == runs[-1][1] + 1:
+            runs[-1][1] = k
+        else:
+            runs.append([k, k])
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs)
+
+
+def plot_case(path: Path, fallback: Problem, out: Path | None = None, say=None) -> Path:
+    """The PNG of a case. A case whose controls are not finite on some intervals (a failed solve) is still
+    drawn, since where it failed is what one looks for, with those intervals left out: named on a warning
+    line and in the figure's title, so the gaps are never read as a plotting fault or as zero thrust."""
+    say = say or (lambda line: print(line, file=sys.stderr))  # beside the figure, not in it: stderr
     rec = load_case(path)
-    fig = figure(rec, _problem(rec, fallback))
+    p = _problem(rec, fallback, path, say)
+    bad = nonfinite_intervals(rec["solution"]["U"])
+    if bad:
+        say(f"warning: {path}: solution.U is not finite on {len(bad)} of {len(rec['solution']['U'])} intervals "
+            f"(k = {_ranges(bad)}); drawn without them (gaps in the thrust and gimbal panels, no arrow there)")
+    fig = figure(rec, p)
     # next to the case its stem is unique; in another folder the solver name keeps the families apart
     name = path.stem + ".png" if out is None else f"{rec.get('solver', 'case')}_{path.stem}.png"
     dest = (out if out is not None else path.parent) / name
