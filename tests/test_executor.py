@@ -85,6 +85,12 @@ def test_duplicate_keys_and_bad_settings_are_refused(tmp_path, monkeypatch):
         executor.check_scheduler("no port here")
 
 
+def _is_worker(p) -> bool:
+    """A local worker process: forked by the fork server (whose command line it shares), or spawned."""
+    line = " ".join(p.cmdline())
+    return "spawn_main" in line or ("forkserver" in line and "forkserver" in " ".join(p.parent().cmdline()))
+
+
 def test_dask_sweep_with_a_killed_worker_has_every_case_once(tmp_path, problem, small_options, refs):
     """2-worker LocalCluster; as soon as the first case is written, the worker processes are killed (the
     nanny starts new ones, Dask reruns their cases): every case ends written, each reported once, and the
@@ -99,9 +105,9 @@ def test_dask_sweep_with_a_killed_worker_has_every_case_once(tmp_path, problem, 
         deadline = time.time() + 120
         while time.time() < deadline and not (cases.is_dir() and any(cases.glob("*.json"))):
             time.sleep(0.05)
-        for p in me.children(recursive=True):  # the worker processes the nannies spawned
+        for p in me.children(recursive=True):  # the worker processes the nannies had forked
             try:
-                if "spawn_main" in " ".join(p.cmdline()) and p.is_running():
+                if _is_worker(p) and p.is_running():
                     p.send_signal(signal.SIGKILL)
                     killed.append(p.pid)
                     break  # one worker

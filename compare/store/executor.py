@@ -24,6 +24,7 @@ driver; a case whose worker died more often than Dask allows does too.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import sys
 import time
@@ -33,7 +34,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ocp import interrupt
-from ocp.config import CONFIG_DIR, ConfigError, config_path, load_toml
+from ocp.config import CONFIG_DIR, ConfigError, clip, config_path, load_toml, short
 
 WORKERS_ENV = "TJUDGE_WORKERS"  # overrides [executor] workers; --workers overrides both
 THREAD_ENV = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
@@ -287,8 +288,11 @@ def _cluster(workers: int | None):
     from distributed import LocalCluster
 
     n = available_cores() if workers is None else workers
+    # Dask's own log lines below CRITICAL stay quiet, in the workers too: a case's exception reaches the driver
+    # as a Failure with its traceback, a worker that died as a retry or a Failure; what is left is shutdown
+    # noise (a busy worker's heartbeat to a scheduler that a Ctrl-C closed, with a traceback)
     return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                        silence_logs=logging.ERROR, env=dict(THREAD_ENV), preload=["compare.store.executor"],
+                        silence_logs=logging.CRITICAL, env=dict(THREAD_ENV), preload=["compare.store.executor"],
                         # the scheduler's HTTP endpoints (health, metrics) on a free port: no clash, no warning
                         scheduler_kwargs={"dashboard_address": ":0"})
 
@@ -296,7 +300,8 @@ def _cluster(workers: int | None):
 def dask_setup(worker) -> None:
     """Run by each local worker process as it starts (Dask preload): Ctrl-C at the terminal reaches the
     whole process group, and it is the driver's to handle (cancel, shut the cluster down, one line);
-    a worker that took it too would die with a traceback of its own."""
+    a worker that took it too would die with a traceback of its own. (The worker started from the fork
+    server already ignores it; this covers a worker that did not.)"""
     import signal
     import threading
 
@@ -304,37 +309,98 @@ def dask_setup(worker) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_dask(tasks, on_done, workers, scheduler) -> None:
-    from distributed import Client, as_completed
+# Local workers are forked from a server that ignores SIGINT from its first instruction: a worker spawned
+# afresh takes seconds to import Dask before its preload can ignore Ctrl-C, and one pressed then ended in
+# the worker's own KeyboardInterrupt traceback. An ignored signal survives fork and exec; a handler does not.
+START_METHOD = "forkserver"
 
-    cluster = None if scheduler else _cluster(workers)
+
+def _start_fork_server() -> None:
+    """Start the fork server (once a process) with SIGINT ignored and one BLAS thread: both pass to every
+    worker forked from it, restarts included. The driver's own handler is back within milliseconds."""
+    import signal
+    import threading
+
+    from distributed.utils import get_mp_context
+    from multiprocessing import forkserver
+
+    get_mp_context()  # Dask's preload list for the server (distributed, numpy, ...): workers fork ready
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    saved = {k: os.environ.get(k) for k in THREAD_ENV}
+    os.environ.update(THREAD_ENV)
     try:
-        with _client(scheduler or cluster) as client:
-            bundle = client.scatter(config_bundle(), broadcast=True) if scheduler else config_bundle()
-            by_future = {}
-            # submitted longest first: the scheduler hands the first ones to idle workers as they arrive
-            for task in sorted(tasks, key=lambda t: -t.priority):
-                fut = client.submit(_call, bundle, task.fn, task.args, task.kwargs, pure=False,
-                                    priority=task.priority, key=f"case-{len(by_future)}-{_slug(task.name)}")
-                by_future[fut] = task
-            try:
-                for fut in as_completed(list(by_future), loop=client.loop):
-                    task = by_future[fut]
-                    try:
-                        value = fut.result()
-                    except KeyboardInterrupt:
-                        raise
-                    except Exception as exc:  # the case raised, or its worker died too often
-                        value = Failure(_message(exc), "".join(traceback.format_exception(exc)))
-                    interrupt.check()
-                    on_done(task, value)
-                    fut.release()
-            except BaseException:
-                client.cancel(list(by_future), force=True)
-                raise
+        forkserver.ensure_running()
     finally:
-        if cluster is not None:
-            cluster.close(timeout=10)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        if main:
+            signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """A Ctrl-C while the local cluster starts is acted on once it stands (and can be shut down): one
+    raised inside LocalCluster() left a half-started cluster whose exit hook failed with a traceback."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if got and callable(previous):
+        previous(signal.SIGINT, None)  # the run's own handler: flags the interrupt and raises it
+    elif got:
+        raise KeyboardInterrupt
+
+
+def _run_dask(tasks, on_done, workers, scheduler) -> None:
+    import dask
+    from distributed import as_completed
+
+    local = {} if scheduler else {"distributed.worker.multiprocessing-method": START_METHOD}
+    cluster = None
+    with dask.config.set(local):  # for the cluster's whole life: a worker Dask restarts forks the same way
+        try:
+            if not scheduler:
+                _start_fork_server()
+                with _sigint_deferred():
+                    cluster = _cluster(workers)
+            with _client(scheduler or cluster) as client:
+                bundle = client.scatter(config_bundle(), broadcast=True) if scheduler else config_bundle()
+                by_future = {}
+                # submitted longest first: the scheduler hands the first ones to idle workers as they arrive
+                for task in sorted(tasks, key=lambda t: -t.priority):
+                    fut = client.submit(_call, bundle, task.fn, task.args, task.kwargs, pure=False,
+                                        priority=task.priority, key=f"case-{len(by_future)}-{_slug(task.name)}")
+                    by_future[fut] = task
+                try:
+                    for fut in as_completed(list(by_future), loop=client.loop):
+                        task = by_future[fut]
+                        try:
+                            value = fut.result()
+                        except KeyboardInterrupt:
+                            raise
+                        except Exception as exc:  # the case raised, or its worker died too often
+                            value = Failure(_message(exc), "".join(traceback.format_exception(exc)))
+                        interrupt.check()
+                        on_done(task, value)
+                        fut.release()
+                except BaseException:
+                    client.cancel(list(by_future), force=True)
+                    raise
+        finally:
+            if cluster is not None:
+                cluster.close(timeout=10)
 
 
 CONNECT_TIMEOUT_S = 10
@@ -351,48 +417,69 @@ def _client(target):
     return Client(target, set_as_default=False, timeout=CONNECT_TIMEOUT_S)
 
 
+# The transports a command, in its own process, can reach a scheduler by. Dask also registers inproc://
+# (a scheduler inside this very process: a command's never is, so it stalled 20 s and ended in a
+# traceback) and ucx:// (a stub in this Dask: the transport moved to the distributed-ucxx package).
+NETWORK = ("tcp", "tls", "ws", "wss")
+WHY_NOT = {"inproc": "in-process transport: it reaches only a scheduler inside this very process, and a "
+                     "command's scheduler runs in another",
+           "ucx": "a stub in this Dask: the ucx transport moved to the distributed-ucxx package"}
+
+
 def check_scheduler(address: str) -> None:
-    """Refuse an address that is malformed or where no TCP listener answers (tcp:// and tls:// addresses;
-    other protocols are left to Dask)."""
+    """Refuse an address that is malformed, of a transport a command cannot use, without the TLS
+    certificates its transport needs, or where no Dask scheduler answers."""
     import socket
 
     from distributed.comm.addressing import parse_address, parse_host_port
-
     from distributed.comm.registry import backends
 
+    quoted, shown = short(address), clip(address, 160)
+    allowed = ", ".join(f"{p}://host:port" for p in NETWORK)
     try:
         proto, loc = parse_address(address)
     except (ValueError, TypeError) as exc:
-        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
-                          f"({_message(exc)})") from None
-    if proto not in backends:
-        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
-                          f"(no Dask protocol '{proto}'; known: {', '.join(sorted(backends))})")
-    if proto not in ("tcp", "tls"):
-        return
+        raise ConfigError(f"--scheduler {quoted}: not a scheduler address such as tcp://host:8786 "
+                          f"({clip(_message(exc), 200)})") from None
+    if proto not in NETWORK:
+        why = WHY_NOT.get(proto) or (f"Dask's '{clip(proto, 40)}' transport is not one a command can use" if proto in backends
+                                      else f"no Dask protocol '{clip(proto, 40)}'")
+        raise ConfigError(f"--scheduler {quoted}: not a scheduler address such as tcp://host:8786 ({why}); "
+                          f"allowed: {allowed}")
     try:
         host, port = parse_host_port(loc)
     except (ValueError, TypeError) as exc:
-        raise ConfigError(f"--scheduler {address!r}: not a scheduler address such as tcp://host:8786 "
-                          f"({_message(exc)})") from None
+        raise ConfigError(f"--scheduler {quoted}: not a scheduler address such as tcp://host:8786 "
+                          f"({clip(_message(exc), 200)})") from None
+    connection_args = {}
+    if proto in ("tls", "wss"):  # the client's certificates come from Dask's config, as Client() reads them
+        from distributed.security import Security
+
+        connection_args = Security().get_connection_args("client")
+        if connection_args.get("ssl_context") is None:
+            raise ConfigError(f"--scheduler {shown}: a {proto}:// scheduler needs the client's TLS certificates "
+                              "in Dask's config (distributed.comm.tls.ca-file, .client.cert, .client.key), and "
+                              "none are set")
     try:
         socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except UnicodeError:  # a host name the IDNA codec refuses (a label over 63 characters, ...)
+        raise ConfigError(f"--scheduler {shown}: not a valid host name") from None
     except OSError as exc:
-        raise ConfigError(f"--scheduler {address}: no Dask scheduler answers there "
+        raise ConfigError(f"--scheduler {shown}: no Dask scheduler answers there "
                           f"({exc.strerror or _message(exc)})") from None
     try:  # something listens: is it a Dask scheduler?
-        info = asyncio.run(asyncio.wait_for(_identity(address), CONNECT_TIMEOUT_S))
+        info = asyncio.run(asyncio.wait_for(_identity(address, connection_args), CONNECT_TIMEOUT_S))
     except Exception:  # anything else that listens there fails in its own way (garbage frame sizes, ...)
-        raise ConfigError(f"--scheduler {address}: something answers there but does not speak the Dask "
+        raise ConfigError(f"--scheduler {shown}: something answers there but does not speak the Dask "
                           f"protocol (not a Dask scheduler)") from None
     if not isinstance(info, dict) or info.get("type") != "Scheduler":
-        raise ConfigError(f"--scheduler {address}: what answers there is not a Dask scheduler")
+        raise ConfigError(f"--scheduler {shown}: what answers there is not a Dask scheduler")
 
 
-async def _identity(address: str):
+async def _identity(address: str, connection_args: dict):
     from distributed.core import rpc
 
-    async with rpc(address) as r:
+    async with rpc(address, connection_args=connection_args) as r:
         return await r.identity()
 
 
