@@ -18,9 +18,11 @@ from pathlib import Path
 from ocp import methods as M
 from ocp.config import check_keys, load_checked, number
 
-from compare import fmt
+from compare import fmt, solvers
 from compare.judge.validate import CONVERGED_STATUSES
 from compare.store.provenance import read_json, write_text
+from compare.store.read import BadFile
+from compare.store.schema import fields
 
 COMMAND = "recommend"
 HELP = "the cheapest scheme that passes the stress test at N nodes, from the stored sweeps (no solving)"
@@ -42,8 +44,69 @@ def _config(d: dict) -> dict:
 
 
 # --- reading the stored sweeps -------------------------------------------------------------------------
-def _load(path: Path):
-    return read_json(path) if Path(path).is_file() else None
+# What the recommendation reads of each summary (compare.store.schema's field kinds; "!" = must be there).
+# A summary of another shape is refused in one line naming the file and the key: read past, it ended in a
+# traceback, and one read as absent (a null dispersion.json) silently changed the answer.
+CELL = {"status": "str", "success": "bool", "ol": "bool", "eps_ol": "num", "ref_ol": "bool",
+        "eps_ref_ol": "num", "optim": "bool"}
+ROWS = {"mesh": {"nodes": "int!", "method": "str!", "solver": "str", "min_fuel": "obj", "max_fuel": "obj",
+                 "warm_solve_s": "obj"},
+        "table1": {"id": "str!", "min_fuel": "obj", "max_fuel": "obj"},
+        "dispersion": {"method": "str!", "solver": "str!", "objective": "str!", "samples": "int!",
+                       "passed_ol": "int!", "converged": "int!", "pass_rate": "num!", "pass_ci95": "list!",
+                       "median_solve_s": "num", "min_solve_s": "num", "max_solve_s": "num",
+                       "median_iterations": "num"}}
+TIMING = {"median": "num", "min": "num", "max": "num", "repeats": "int", "iterations": "int"}
+REMAKE = {"mesh": "python -m compare mesh", "table1": "python -m compare --solver {solver}",
+          "dispersion": "python -m compare dispersion"}
+
+
+def _load(path: Path, kind: str, solver: str = "ipopt"):
+    """A stored summary, None when there is none; one whose shape recommend cannot read is a ValueError
+    naming the file, the key and the command that writes it again."""
+    if not Path(path).is_file():
+        return None
+    data = read_json(path)
+    try:
+        check_summary(data, kind)
+    except BadFile as exc:
+        raise ValueError(f"{path}: {exc}; `{REMAKE[kind].format(solver=solver)}` writes it again") from None
+    return data
+
+
+def check_summary(data, kind: str) -> None:
+    """BadFile unless `data` is a summary of `kind` with the fields recommend reads, of their types."""
+    if not isinstance(data, dict):
+        raise BadFile(f"not a summary (a JSON object with 'rows'); it holds {_kind(data)}")
+    fields(data, {"meta": "obj", "rows": "list!"})
+    problem = (data.get("meta") or {}).get("problem")
+    if problem is not None:
+        if not isinstance(problem, dict):
+            raise BadFile("'meta.problem' is not a JSON object")
+        fields(problem, {"nodes": "int"}, "meta.problem.")
+    for i, row in enumerate(data["rows"]):
+        where = f"rows[{i}]"
+        if not isinstance(row, dict):
+            raise BadFile(f"'{where}' is not a JSON object (it holds {_kind(row)})")
+        fields(row, ROWS[kind], f"{where}.")
+        for o in OBJECTIVES:
+            key = o.replace("-", "_")
+            if isinstance(row.get(key), dict):
+                fields(row[key], CELL, f"{where}.{key}.")
+            timing = (row.get("warm_solve_s") or {}).get(o)
+            if timing is not None:
+                if not isinstance(timing, dict):
+                    raise BadFile(f"'{where}.warm_solve_s.{o}' is not a JSON object")
+                fields(timing, TIMING, f"{where}.warm_solve_s.{o}.")
+        ci = row.get("pass_ci95")
+        if kind == "dispersion" and not (len(ci) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in ci)):
+            raise BadFile(f"'{where}.pass_ci95' is not a [low, high] pair of finite numbers")
+
+
+def _kind(value) -> str:
+    return "null" if value is None else {dict: "an object", list: "a list", str: "a string", bool: "true or false"}.get(
+        type(value), "a number")
 
 
 def mesh_rows(mesh: dict | None, nodes: int, solver: str) -> list:
@@ -89,7 +152,7 @@ def evidence(nodes: int, objective: str, solver: str, results: Path, cfg: dict) 
     results = Path(results)
     paths = {"mesh": results / "mesh" / "mesh.json", "table1": results / solver / "table1.json",
              "dispersion": results / "dispersion" / "dispersion.json"}
-    mesh, table1, disp = (_load(paths[k]) for k in ("mesh", "table1", "dispersion"))
+    mesh, table1, disp = (_load(paths[k], k, solver) for k in ("mesh", "table1", "dispersion"))
     notes = []
     m_rows = {r["method"]: r for r in mesh_rows(mesh, nodes, solver)}
     if m_rows:
@@ -256,7 +319,8 @@ def add_arguments(p, csv) -> None:
     p.add_argument("--objective", choices=OBJECTIVES, default="max-fuel")
     p.add_argument("--budget-ms", type=float, default=None, help="only schemes whose median warm solve takes "
                                                                  "at most this many milliseconds")
-    p.add_argument("--solver", default="ipopt", help="the solver whose sweeps are read (default ipopt)")
+    p.add_argument("--solver", default="ipopt", choices=solvers.names(),
+                   help="the solver whose sweeps are read (default ipopt)")
     p.add_argument("--results", type=Path, default=Path("results"), help="where the sweeps are stored")
     p.add_argument("--json", action="store_true", help="print the recommendation and evidence as JSON")
     p.add_argument("--md", type=Path, default=None, help="also write the report to this Markdown file")
