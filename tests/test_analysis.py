@@ -160,14 +160,20 @@ def test_analysis_parts_key_on_the_study_answers_they_read(tmp_path):
     """The stiffness part reads the stored study answers: a regenerated study must make the parts stale."""
     import json
 
+    from pathlib import Path
+
     from compare.analyses.analyze import _answer_sources
     from compare.sweeps.study import case_path
 
+    results = Path(__file__).resolve().parent.parent / "results"
+
     p = case_path(tmp_path, "scvx", "rk4", "max-fuel")
     p.parent.mkdir(parents=True)
-    p.write_text(json.dumps({"solution": {"X": [[1.0, 2.0]], "U": [[0.5]], "s": 13.7}}))
+    rec = json.loads(case_path(results, "scvx", "rk4", "max-fuel").read_text())  # a sound case
+    p.write_text(json.dumps(rec))
     before = _answer_sources(tmp_path)
     assert list(before) == ["scvx/rk4/max-fuel"]
     assert _answer_sources(tmp_path) == before  # the same answer, the same key
-    p.write_text(json.dumps({"solution": {"X": [[1.0, 2.0]], "U": [[0.5]], "s": 13.8}}))
+    rec["solution"]["X"][1][1] += 1e-3  # another answer, as plausible
+    p.write_text(json.dumps(rec))
     assert _answer_sources(tmp_path) != before
