@@ -373,13 +373,18 @@ def _named(file: str, load):
 
 
 def _divert_configs(args) -> set:
-    from compare.sweeps.divert import load_divert, parse_overrides
+    from compare.sweeps.divert import check_mode, check_option_solvers, load_divert, parse_overrides
 
     cfg = _named("divert.toml", load_divert)
+    check_mode(args, cfg)
     load_validation()
     executor.load_settings()
+    if args.find_limit:  # the bisection's one solver, with its configured options
+        return {cfg["limit"]["solver"]}
     args._overrides = parse_overrides(getattr(args, "option", []) or [])
-    return set(args.solver or cfg["solvers"]) | {cfg["limit"]["solver"]}
+    names = set(args.solver or cfg["solvers"])
+    check_option_solvers(getattr(args, "option", []) or [], names)
+    return names
 
 
 def _adversarial_configs(args) -> set:
@@ -410,6 +415,9 @@ def _scp_configs(args) -> set:
 
 
 def _bench_configs(args) -> set:
+    from compare.sweeps.bench import check_conic
+
+    check_conic(args.conic, {n: _check_solver_options([n])[n] for n in args.solver})
     return set(args.solver)
 
 

@@ -45,6 +45,15 @@ def _scvx_options(opts):
     return inner if isinstance(inner, Options) else None
 
 
+def check_conic(conics, options: dict) -> None:
+    """--conic sets the convex subproblem's back-end of SCvx-family solvers; a run with none of them would
+    accept it and never use it. `options`: solver name -> its loaded options, for the run's solvers."""
+    if conics and not any(_scvx_options(o) is not None for o in options.values()):
+        raise ValueError(f"--conic {','.join(conics)}: sets the conic back-end of SCvx-family solvers, and none of "
+                         f"this run's solvers ({', '.join(options)}) solves convex subproblems; add one to --solver "
+                         "(e.g. scvx) or leave --conic out")
+
+
 def entries(solver_names, conics=None, options=None) -> list:
     """(row label, solver, options) for every solver, an SCvx-family one once per conic back-end."""
     options = options or {}

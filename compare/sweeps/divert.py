@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp import methods as M
-from ocp.config import ConfigError, check_keys, config_path, load_toml, number, number_list
+from ocp.config import ConfigError, check_keys, config_path, load_toml, number, number_list, short
 from ocp.problem import straight_line_guess
 from ocp.solution import versions
 from ocp.transcription import Transcription
@@ -348,12 +348,41 @@ def parse_overrides(items) -> dict:
         head, sep, value = item.partition("=")
         name, colon, key = head.partition(":")
         if not (sep and colon and key) or name not in solvers.names():
-            raise ValueError(f"--option {item!r}: expected SOLVER:KEY=VALUE with SOLVER one of {', '.join(solvers.names())}")
+            raise ValueError(f"--option {short(item)}: expected SOLVER:KEY=VALUE with SOLVER one of {', '.join(solvers.names())}")
         try:
             out.setdefault(name, {})[key] = tomllib.loads(f"v = {value}")["v"]
         except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"--option {item!r}: the value is not a TOML value ({exc})") from exc
+            raise ValueError(f"--option {short(item)}: the value is not a TOML value ({exc})") from exc
     return out
+
+
+# The sweep's own flags. --find-limit reads none of them: it bisects one scheme under one solver ([limit]
+# method and solver of divert.toml, with that solver's configured options), serially, into one limit.json
+# whose fingerprint stands for exactly that; a sweep flag given with it would be ignored, so it is refused.
+SWEEP_FLAGS = {"solver": "--solver", "methods": "--methods", "sites": "--sites", "repeats": "--repeats",
+               "option": "--option", "no_report": "--no-report", "workers": "--workers", "scheduler": "--scheduler"}
+
+
+def check_mode(args, cfg: dict) -> None:
+    """Refuse the sweep's flags with --find-limit, naming them and what the bisection runs instead."""
+    if not getattr(args, "find_limit", False):
+        return
+    given = [flag for attr, flag in SWEEP_FLAGS.items() if getattr(args, attr, None) not in (None, [], False)]
+    if given:
+        lim = cfg["limit"]
+        raise ValueError(f"divert --find-limit does not take {', '.join(given)}: it bisects one scheme under one "
+                         f"solver, [limit] of divert.toml (limit.method = {lim['method']}, limit.solver = "
+                         f"{lim['solver']} with its configured options), serially; leave "
+                         f"{'it' if len(given) == 1 else 'them'} out, or run the sweep without --find-limit")
+
+
+def check_option_solvers(items, names) -> None:
+    """Refuse an --option for a solver this run does not solve with: it would be accepted and never used."""
+    for item in items:
+        name = item.partition("=")[0].partition(":")[0]
+        if name not in names:
+            raise ValueError(f"--option {short(item)}: solver {name} is not used by this run (its solvers: "
+                             f"{', '.join(sorted(names))}); add it to --solver or leave the option out")
 
 
 def run(args, problem) -> int:
