@@ -331,12 +331,12 @@ def add_arguments(p, csv) -> None:
     p.add_argument("--find-limit", action="store_true",
                    help="bisect the feasibility limit on the distance ([limit] of configs/divert.toml) "
                         "into <out>/limit.json (reused while its fingerprint matches, unless --force), then "
-                        "stop; serial: each probe depends on the one before")
+                        "stop; serial: each probe depends on the one before (the sweep's flags are refused)")
     p.add_argument("--no-report", action="store_true", help="run the cases only (no divert.md, figures)")
     p.add_argument("--option", action="append", default=[], metavar="SOLVER:KEY=VALUE",
                    help="override one solver option (TOML value), e.g. ipopt:phase1.enabled=false; repeatable; "
                         "use a separate --out, cases record their overrides")
-    executor.add_arguments(p)  # the cases; --find-limit bisects serially whatever --workers says
+    executor.add_arguments(p)  # the cases; --find-limit bisects serially and refuses --workers, --scheduler
 
 
 def parse_overrides(items) -> dict:
