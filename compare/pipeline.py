@@ -12,7 +12,7 @@ import copy
 
 import numpy as np
 
-from ocp.config import ConfigError, config_path, load_toml
+from ocp.config import ConfigError, config_path, load_toml, short
 from ocp.solution import Solution, best_of
 from ocp.problem import starting_set
 from ocp.solver import STAT_KEYS, check_call
@@ -40,7 +40,7 @@ class PipelineSolver:
         ipopt_over = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("ipopt.")}
         bad = [k for k in overrides if not k.startswith(("scvx.", "ipopt."))]
         if bad:
-            raise ConfigError(f"unknown pipeline option '{bad[0]}' (use 'scvx.<name>' or 'ipopt.<dotted key>')")
+            raise ConfigError(f"unknown pipeline option {short(bad[0])} (use 'scvx.<name>' or 'ipopt.<dotted key>')")
         try:
             scvx_options = solvers.get("scvx-fo").load_options(**scvx_over)
         except ConfigError as exc:  # SCvx names its own key (convergence.max_iter for [scvx] max_iter)

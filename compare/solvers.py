@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 
+from ocp.config import short
 from ocp.solver import Solver
 
 # name -> "module:attribute" of a Solver instance ("module:TABLE.key": an entry of a dict of them)
@@ -28,7 +29,7 @@ def names() -> tuple[str, ...]:
 
 def get(name: str) -> Solver:
     if name not in REGISTRY:
-        raise ValueError(f"unknown solver {name!r}; known: {', '.join(REGISTRY)}")
+        raise ValueError(f"unknown solver {short(name)}; known: {', '.join(REGISTRY)}")
     module, attr = REGISTRY[name].split(":")
     table, _, key = attr.partition(".")
     solver = getattr(importlib.import_module(module), table)

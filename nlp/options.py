@@ -11,7 +11,7 @@ from __future__ import annotations
 import copy
 import difflib
 
-from ocp.config import ConfigError, choice, config_path, load_toml, number
+from ocp.config import ConfigError, choice, config_path, load_toml, number, short
 from ocp.solver import check_multistart, multistart_set
 
 _YES_NO = ("yes", "no")
@@ -96,7 +96,7 @@ def load_options(path: str = "ipopt.toml", **overrides) -> dict:
     d["multistart"] = {"s": s_values, "lateral_thrust": lateral}
     for dotted, value in overrides.items():
         if "." not in dotted:
-            raise ConfigError(f"Ipopt option overrides are dotted 'section.key', got {dotted!r}")
+            raise ConfigError(f"Ipopt option overrides are dotted 'section.key', got {short(dotted)}")
         node = d
         *head, last = dotted.split(".")
         for part in head:

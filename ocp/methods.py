@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import sympy
 
+from .config import short
+
 # A decimal tableau (dop853, from scipy's 30-digit constants) meets A 1 = c and sum(b) = 1 to this.
 FLOAT_CONDITION_TOL = 1e-13
 
@@ -241,4 +243,4 @@ def get(method_id: str):
     try:
         return SCHEMES[method_id]
     except KeyError:
-        raise KeyError(f"unknown scheme '{method_id}'; known: {', '.join(ALL_IDS)}") from None
+        raise KeyError(f"unknown scheme {short(method_id)}; known: {', '.join(ALL_IDS)}") from None

@@ -25,6 +25,7 @@ import numpy as np
 
 from . import adversary
 from . import methods as M
+from .config import short
 from .constraints import INF, PATH_CONSTRAINTS, Placement
 from .model import vector_field_sx
 from .problem import IQ, NU, NX, Problem
@@ -118,23 +119,23 @@ class Transcription:
     def __init__(self, problem: Problem, method, lifting: str = "paper", project_quaternion: bool = False,
                  objective="min-fuel"):
         if lifting not in LIFTINGS:
-            raise ValueError(f"lifting must be one of {LIFTINGS}, got {lifting!r}")
+            raise ValueError(f"lifting must be one of {LIFTINGS}, got {short(lifting)}")
         # A callable objective(transcription) -> SX scalar (to minimize) is a custom objective: tests of the
         # solvers' models use quadratic ones.
         if not callable(objective) and objective not in OBJECTIVES and not adversary.is_objective(objective):
-            raise ValueError(f"objective must be one of {OBJECTIVES}, 'j_r-p<p>' or a callable, got {objective!r}")
+            raise ValueError(f"objective must be one of {OBJECTIVES}, 'j_r-p<p>' or a callable, got {short(objective)}")
         if not isinstance(project_quaternion, bool):  # "no" would read as true
-            raise ValueError(f"project_quaternion must be True or False, got {project_quaternion!r}")
+            raise ValueError(f"project_quaternion must be True or False, got {short(project_quaternion)}")
         from .problem import NODES_RANGE, check_problem
 
         if not isinstance(method, (str, M.RungeKutta, M.BDF)):
             raise ValueError(f"method must be a scheme name ({', '.join(M.ALL_IDS)}) or an ocp.methods scheme, "
-                             f"got {method!r}")
+                             f"got {short(method)}")
         if not isinstance(problem, Problem):
             check_problem(problem)  # names what it got
         lo, hi = NODES_RANGE
         if isinstance(problem.nodes, bool) or not isinstance(problem.nodes, int) or not lo <= problem.nodes <= hi:
-            raise ValueError(f"grid.nodes = {problem.nodes!r} must be an integer in [{lo}, {hi}]")
+            raise ValueError(f"grid.nodes = {short(problem.nodes)} must be an integer in [{lo}, {hi}]")
         check_problem(problem)  # a Problem changed in Python (NaN, inf, a string) gets the file's rules
         self.problem = problem
         try:  # an unknown id is a bad argument value: ValueError, naming it and the known ids

@@ -13,7 +13,7 @@ import difflib
 import math
 from dataclasses import dataclass
 
-from ocp.config import ConfigError, choice, config_path, flag, load_toml, number
+from ocp.config import ConfigError, choice, config_path, flag, load_toml, number, short
 from ocp.solver import multistart_set
 
 from .backends import settings
@@ -371,7 +371,7 @@ def _with_overrides(data: dict, overrides: dict) -> Options:
         elif key in TOML_TO_FLAT or key.split(".")[0] in SETTINGS_TABLES:
             _set(data, key, val)
         else:
-            raise ConfigError(f"unknown SCvx option '{key}' (flat names: {', '.join(KEYS)}, clarabel, qoco, qoco_custom)")
+            raise ConfigError(f"unknown SCvx option {short(key)} (flat names: {', '.join(KEYS)}, clarabel, qoco, qoco_custom)")
     return validate(data)
 
 
