@@ -203,6 +203,8 @@ def figure(rec: dict, p: Problem):
     for a in fig.axes[1:]:
         a.set_xlabel("time t = s τ (" + ND + ")")
         a.grid(True, alpha=0.3)
+        if bad:  # the whole time span, so a gap at either end shows as one, not as a shorter axis
+            a.set_xlim(-0.02 * s, 1.02 * s)
     if hist:
         it = np.array([h["iteration"] for h in hist])
         ax = fig.add_subplot(gs[3, 0])
