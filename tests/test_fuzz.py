@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 import compare.cli as cli
@@ -949,3 +950,184 @@ def test_a_stored_reference_holding_a_failed_solve_is_never_used(tmp_path):
     fp = provenance.fingerprint(**provenance.reference_parts(p, opts, reference.reference_config(), "min-fuel"))
     assert reference.stored_reference(p, tmp_path, "min-fuel", fp, opts, said.append) is None
     assert len(said) == 1 and "failed solve" in said[0] and path.with_name("min-fuel.json.bad-1").exists()
+
+
+# --- the smaller findings: stored shapes plot and recommend read, scheduler transports, Ctrl-C while Dask
+# workers start, flags of another mode or solver, and long values quoted, never echoed whole ------------------
+def _plot_case(tmp_path, edit) -> Path:
+    rec = json.loads((ROOT / "results" / "ipopt" / "cases" / "rk4_min-fuel.json").read_text())
+    rec = edit(rec)
+    path = tmp_path / "rk4_min-fuel.json"
+    path.write_text(json.dumps(rec, allow_nan=True))
+    return path
+
+
+def _with(rec, key, value):
+    head, _, leaf = key.partition(".")
+    (rec[head] if leaf else rec)[leaf or head] = value
+    return rec
+
+
+@pytest.mark.parametrize("edit,must", [
+    (lambda r: "a case", "it holds a JSON string"),
+    (lambda r: 3.5, "it holds a JSON float"),
+    (lambda r: _with(r, "problem", 42), "key 'problem' must be an object"),
+    (lambda r: _with(r, "problem", True), "key 'problem' must be an object"),
+    (lambda r: _with(r, "problem", {"nodes": 15}), "key 'problem' lacks"),
+    (lambda r: _with(r, "problem.glide_slope_deg", [75.0]), "constraints.glide_slope_deg"),
+    (lambda r: _with(r, "problem.nodes", 8), "key 'problem.nodes' = 8"),
+    (lambda r: _with(r, "solution.X", {"0": [1.0] * 14}), "solution X must be"),
+    (lambda r: _with(r, "solution.s", None), "key 'solution.s'"),
+    (lambda r: _with(r, "solution.history", [{"iteration": 1}]), "key 'solution.history'"),
+])
+def test_plot_refuses_a_case_of_another_shape_naming_the_key(tmp_path, capsys, edit, must):
+    path = _plot_case(tmp_path, edit)
+    rc, _, err = _run(["plot", path, "--out", tmp_path], capsys)
+    _assert_refused(rc, err, must)
+    assert str(path) in err and not list(tmp_path.glob("*.png"))
+
+
+def test_plot_of_controls_not_finite_warns_naming_the_intervals(tmp_path, capsys):
+    def edit(rec):
+        U = rec["solution"]["U"]
+        U[0][2] = math.inf
+        U[5], U[6] = [math.nan] * 3, [-math.inf, 0.0, 0.0]
+        return rec
+    path = _plot_case(tmp_path, edit)
+    rc, out, err = _run(["plot", path, "--out", tmp_path], capsys)
+    assert rc == 0 and "Traceback" not in err, err
+    assert "solution.U is not finite on 3 of 14 intervals (k = 0, 5-6)" in err
+    png = tmp_path / "ipopt_rk4_min-fuel.png"
+    assert png.stat().st_size > 10_000 and f"wrote {png}" in out
+
+
+def _summaries(root: Path, kind: str, edit) -> Path:
+    """A results folder with the committed mesh, Table I and dispersion summaries, one of them edited."""
+    files = {"mesh": "mesh/mesh.json", "table1": "ipopt/table1.json", "dispersion": "dispersion/dispersion.json"}
+    for k, rel in files.items():
+        data = json.loads((ROOT / "results" / rel).read_text())
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(json.dumps(edit(data) if k == kind else data))
+    return root / files[kind]
+
+
+@pytest.mark.parametrize("kind,edit,must", [
+    ("mesh", lambda d: _with(d, "rows", "rk4 gl2"), "'rows' is not a list"),
+    ("mesh", lambda d: _with(d, "rows", [7]), "'rows[0]' is not a JSON object"),
+    ("mesh", lambda d: _with(d, "rows", [_with(r, "max_fuel", [True]) for r in d["rows"]]), ".max_fuel' is not"),
+    ("mesh", lambda d: _with(d, "rows", [_with(r, "nodes", "15") for r in d["rows"]]), ".nodes' = '15'"),
+    ("dispersion", lambda d: 0, "it holds a number"),
+    ("dispersion", lambda d: _with(d, "meta", {"problem": "N15"}), "'meta.problem'"),
+    ("dispersion", lambda d: _with(d, "rows", [_with(r, "pass_ci95", [0.1, 0.2, 0.3]) for r in d["rows"]]),
+     "pass_ci95' is not a [low, high] pair"),
+])
+def test_recommend_refuses_a_summary_of_another_shape(tmp_path, capsys, kind, edit, must):
+    path = _summaries(tmp_path, kind, edit)
+    rc, _, err = _run(["recommend", "--results", tmp_path], capsys)
+    _assert_refused(rc, err, must)
+    assert str(path) in err and "writes it again" in err
+
+
+@pytest.mark.parametrize("address,must", [
+    ("ucx://127.0.0.1:8786", "ucx transport moved"),
+    ("tls://127.0.0.1:8786", "needs the client's TLS certificates"),
+    ("wss://127.0.0.1:8786", "needs the client's TLS certificates"),
+    ("ws://127.0.0.1:1", "ws://127.0.0.1:1: no Dask scheduler answers"),
+    ("inproc://10.0.0.1/1234/1", "in-process transport"),
+])
+def test_a_scheduler_of_a_transport_a_command_cannot_use_is_refused(capsys, no_solve, address, must):
+    rc, _, err = _run(["--scheduler", address], capsys)
+    _assert_refused(rc, err, must)
+    assert err.startswith("error: --scheduler")
+
+
+def test_an_inproc_scheduler_in_the_config_names_the_key(tmp_path, capsys, no_solve):
+    d = _configs(tmp_path / "cfg", [("study.toml", "executor", "scheduler", '"inproc://127.0.0.1/99/1"')])
+    rc, _, err = _run(["--configs", d, "--out", tmp_path / "out"], capsys)
+    _assert_refused(rc, err, "config key 'executor.scheduler'")
+    assert "in-process transport" in err and "study.toml" in err
+
+
+def _dask_worker(p) -> bool:
+    """A local worker process: spawned, or forked by the fork server (whose command line it shares)."""
+    try:
+        line, parent = " ".join(p.cmdline()), " ".join(p.parent().cmdline())
+    except psutil.Error:
+        return False
+    return "spawn_main" in line or ("forkserver" in line and "forkserver" in parent)
+
+
+def test_ctrl_c_while_dask_workers_start_is_the_one_interrupted_line():
+    """A terminal's Ctrl-C reaches the whole process group: a burst across a one-worker cluster's start
+    (where a worker still importing Dask used to die with its own traceback) ends the driver with one line
+    and no worker traceback or log line."""
+    code = ("import sys, time\n"
+            "from ocp import interrupt\n"
+            "from compare.store import executor\n"
+            "print('ready', flush=True)\n"
+            "with interrupt.watching(ignore_after=True):\n"
+            "    try:\n"
+            "        executor.run([executor.Task(0, time.sleep, (30,))], lambda t, v: None, workers=1)\n"
+            "    except KeyboardInterrupt:\n"
+            "        print('interrupted', file=sys.stderr)\n"
+            "        sys.exit(130)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        proc.stdout.readline()
+        driver, deadline = psutil.Process(proc.pid), time.time() + 20
+        while time.time() < deadline and not any(_dask_worker(c) for c in driver.children(recursive=True)):
+            time.sleep(0.01)
+        for _ in range(4):  # the first while the worker starts, the rest while the cluster shuts down
+            os.killpg(proc.pid, signal.SIGINT)
+            time.sleep(0.3)
+        _, err = proc.communicate(timeout=30)  # a hang guard, not a timing claim
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and err.splitlines() == ["interrupted"], err
+
+
+@pytest.mark.parametrize("argv,must", [
+    (["divert", "--solver", "scvx", "--option", "ipopt:phase2.max_iter=10"], "solver ipopt is not used by this run"),
+    (["divert", "--solver", "ipopt,fatrop", "--option", "pipeline:scvx.max_iter=5"], "(its solvers: fatrop, ipopt)"),
+    (["bench", "--solver", "fatrop", "--conic", "clarabel"], "none of this run's solvers (fatrop)"),
+    (["divert", "--find-limit", "--repeats", "3"], "does not take --repeats"),
+    (["divert", "--find-limit", "--no-report", "--scheduler", "tcp://127.0.0.1:1"], "--no-report, --scheduler"),
+    (["divert", "--find-limit", "--option", "ipopt:phase1.enabled=false"], "limit.solver = ipopt"),
+])
+def test_a_flag_that_does_not_apply_to_the_run_is_refused(tmp_path, capsys, no_plugin_run, argv, must):
+    out = [] if argv[0] == "bench" else ["--out", tmp_path / "out"]
+    rc, _, err = _run([*argv, *out], capsys)
+    _assert_refused(rc, err, must)
+
+
+LONG = "g" * 50_000
+
+
+@pytest.mark.parametrize("argv", [
+    ["--methods", f"rk4,{LONG}"],
+    ["reference", "--objectives", LONG],
+    ["divert", "--sites", LONG],
+    ["divert", "--option", f"ipopt:{LONG}=1"],
+    ["mesh", "--nodes", LONG],
+    ["--scheduler", f"tcp://{LONG}:8786"],
+    ["--out", f"/tmp/{LONG}"],
+])
+def test_a_long_value_is_quoted_not_echoed_whole(capsys, no_solve, argv):
+    rc, _, err = _run(argv, capsys)
+    assert rc == 2 and "Traceback" not in err and len(err) < 2_000, len(err)
+    assert "characters ...]" in err
+
+
+def test_a_long_config_value_and_api_argument_are_quoted(tmp_path, capsys, no_solve):
+    from ocp import load_problem
+    from ocp.transcription import Transcription
+
+    d = _configs(tmp_path / "cfg", [("rocket.toml", "boundary", "terminal_attitude", f'"{LONG}"')])
+    rc, _, err = _run(["--configs", d, "--out", tmp_path / "out"], capsys)
+    _assert_refused(rc, err, "boundary.terminal_attitude")
+    assert len(err) < 1_000
+    with pytest.raises(ValueError) as exc:
+        Transcription(load_problem(), "rk4", objective=LONG)
+    assert len(str(exc.value)) < 1_000 and "characters ...]" in str(exc.value)
