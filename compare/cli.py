@@ -11,11 +11,13 @@ Solver names are those of `compare.solvers.REGISTRY`; the defaults and what 'bot
 configs/study.toml.
 
 Subcommands that live in their own modules are listed in `PLUGINS`: each module has COMMAND, HELP,
-add_arguments(parser, csv) and run(args, problem) -> int.
+add_arguments(parser, csv), run(args, problem) -> int and, when it reads configs, check_configs(args) -> the
+names of the solvers it will use.
 """
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import platform
 import re
@@ -37,9 +39,7 @@ from compare.judge.reference import current_references, ensure_references, refer
 from compare.judge.validate import load_study, load_validation
 from compare.store import executor, provenance, view
 from compare.store.summary import write_summary
-from compare.sweeps.study import run_study, solver_function
-
-import importlib
+from compare.sweeps.study import run_study
 
 
 # Subcommands defined in their own modules (see the module docstring).
@@ -316,17 +316,14 @@ def _check_outputs(args) -> None:
                 raise ConfigError(f"{config_path('study.toml')}: config key 'executor.scheduler' = {why}") from None
 
 
-# the options file of each solver module (for naming it in an error; the modules' own messages name the key)
-OPTIONS_FILE = {"nlp.solver": "ipopt.toml", "scvx.recipes": "scvx.toml", "nlp.fatrop": "fatrop.toml",
-                "compare.pipeline": "pipeline.toml"}
-
-
 def _check_configs(args, problem) -> None:
     """Every config the command will read, validated before any solve (each error names file and key)."""
-    if args.command in COMMAND_CONFIGS:
-        names = COMMAND_CONFIGS[args.command](args)
-        # validated once here; a command that takes them (scp) solves with these very values
-        args.solver_options = _check_solver_options(names, getattr(args, "_overrides", {}))
+    plugin = _plugins().get(args.command)
+    if plugin is not None:
+        # each plugin checks its own configs and names the solvers it will use; their options are validated
+        # once here, and a command that takes them (scp) solves with these very values
+        names = plugin.check_configs(args) if hasattr(plugin, "check_configs") else set()
+        args.solver_options = solvers.checked_options(names, getattr(args, "_overrides", {}))
         return
     if args.command not in ("study", "reference"):
         return
@@ -344,110 +341,7 @@ def _check_configs(args, problem) -> None:
     executor.load_settings()
     names = set(getattr(args, "solver", None) or [])
     names = names if isinstance(getattr(args, "solver", None), list) else {args.solver}
-    _check_solver_options(names | {reference_config()["solver"]})
-
-
-def _check_solver_options(names, overrides=None) -> dict:
-    """The options of each named solver (with its command-line overrides), loaded and validated; an error
-    names file and key."""
-    out = {}
-    for name in sorted(set(names)):
-        try:
-            out[name] = solvers.get(name).load_options(**(overrides or {}).get(name, {}))
-        except ConfigError as exc:
-            module = solvers.REGISTRY[name].split(":")[0]
-            file = config_path(OPTIONS_FILE[module]) if module in OPTIONS_FILE else f"options of solver '{name}'"
-            raise ConfigError(exc if str(file) in str(exc) else f"{file}: {exc}") from None
-    return out
-
-
-# The plugin commands: each reads its own config (validated here, before any solve) and returns the
-# solvers whose options it will load.
-def _named(file: str, load):
-    """load(); a ConfigError that does not name its file gets the file in front."""
-    try:
-        return load()
-    except ConfigError as exc:
-        path = str(config_path(file))
-        raise ConfigError(exc if path in str(exc) else f"{path}: {exc}") from None
-
-
-def _divert_configs(args) -> set:
-    from compare.sweeps.divert import check_mode, check_option_solvers, load_divert, parse_overrides
-
-    cfg = _named("divert.toml", load_divert)
-    check_mode(args, cfg)
-    load_validation()
-    executor.load_settings()
-    if args.find_limit:  # the bisection's one solver, with its configured options
-        return {cfg["limit"]["solver"]}
-    args._overrides = parse_overrides(getattr(args, "option", []) or [])
-    names = set(args.solver or cfg["solvers"])
-    check_option_solvers(getattr(args, "option", []) or [], names)
-    return names
-
-
-def _adversarial_configs(args) -> set:
-    from ocp import adversary
-
-    _named("adversarial.toml", adversary.load_config)
-    load_validation()
-    executor.load_settings()
-    return {"ipopt"}
-
-
-def _analyze_configs(args) -> set:
-    from compare.analyses.analyze import load_config
-
-    _named("analysis.toml", load_config)
-    load_validation()
-    executor.load_settings()
-    return {"ipopt", "scvx"} if args.solver == "both" else {args.solver}
-
-
-def _scp_configs(args) -> set:
-    from compare.sweeps.scp import check_max_iter
-
-    load_validation()
-    check_max_iter(args.max_iter)
-    args._overrides = {v: {"max_iter": args.max_iter} for v in args.variants}
-    return set(args.variants)
-
-
-def _bench_configs(args) -> set:
-    from compare.sweeps.bench import check_conic
-
-    check_conic(args.conic, {n: _check_solver_options([n])[n] for n in args.solver})
-    return set(args.solver)
-
-
-def _dispersion_configs(args) -> set:
-    from compare.sweeps.dispersion import settings
-
-    problem = load_problem(args.problem)
-    cfg = _named("dispersion.toml", lambda: settings(args, problem))
-    load_validation()
-    executor.load_settings()
-    return set(cfg["solvers"])
-
-
-def _recommend_configs(args) -> set:
-    from compare.recommend import check_arguments, load_config
-
-    _named("recommend.toml", load_config)
-    check_arguments(args)
-    return set()
-
-
-def _mesh_configs(args) -> set:
-    from compare.sweeps.mesh import check
-
-    return _named("mesh.toml", lambda: check(args, load_problem(args.problem)))
-
-
-COMMAND_CONFIGS = {"divert": _divert_configs, "adversarial": _adversarial_configs, "analyze": _analyze_configs,
-                   "scp": _scp_configs, "bench": _bench_configs,
-                   "dispersion": _dispersion_configs, "recommend": _recommend_configs, "mesh": _mesh_configs}
+    solvers.checked_options(names | {reference_config()["solver"]})
 
 
 def main(argv=None) -> int:

@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 
 from ocp import methods as M
-from ocp.config import check_keys, load_checked, number
+from ocp.config import check_keys, in_file, load_checked, number
 
 from compare import fmt, solvers
 from compare.judge.validate import CONVERGED_STATUSES
@@ -359,3 +359,10 @@ def run(args, problem) -> int:
 
 def _name(r):
     return None if r is None else r["method"]
+
+
+# the CLI's pre-check (compare/cli.py): this command's own configs, validated before any solve; the solvers it uses
+def check_configs(args) -> set:
+    in_file("recommend.toml", load_config)
+    check_arguments(args)
+    return set()

@@ -64,6 +64,16 @@ def load_toml(path: str | Path) -> dict:
     return data
 
 
+def in_file(name: str, load):
+    """load(), for a command's own config file `name`: a ConfigError that does not name the file gets it in
+    front, so every error a plugin's config check raises names file and key."""
+    try:
+        return load()
+    except ConfigError as exc:
+        path = str(config_path(name))
+        raise ConfigError(exc if path in str(exc) else f"{path}: {exc}") from None
+
+
 def load_checked(name: str | Path, parse):
     """parse(the TOML of config file `name`): read and checked in one place, so that every ConfigError the
     parse raises names the file in front of the dotted key (once, even when the parse named it already)."""

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp import methods as M
-from ocp.config import check_keys, config_path, load_toml, number
+from ocp.config import check_keys, config_path, in_file, load_toml, number
 from ocp.solution import versions
 from ocp.transcription import Transcription
 
@@ -329,3 +329,11 @@ def run(args, problem) -> int:
     print("wrote " + ", ".join(str(p) for p in [out / "analysis.json", out / "analysis.md", *written]))
     print(f"analyze wall time {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+# the CLI's pre-check (compare/cli.py): this command's own configs, validated before any solve; the solvers it uses
+def check_configs(args) -> set:
+    in_file("analysis.toml", load_config)
+    load_validation()
+    executor.load_settings()
+    return {"ipopt", "scvx"} if args.solver == "both" else {args.solver}

@@ -22,7 +22,7 @@ import numpy as np
 
 from ocp import adversary as A
 from ocp import methods as M
-from ocp.config import config_path, load_toml
+from ocp.config import config_path, in_file, load_toml
 from ocp.solution import Solution, versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
@@ -442,3 +442,11 @@ def run(args, problem) -> int:
         figure(d / "trajectories.png", trajs)
     print((d / "adversarial.md").read_text())
     return 0
+
+
+# the CLI's pre-check (compare/cli.py): this command's own configs, validated before any solve; the solvers it uses
+def check_configs(args) -> set:
+    in_file("adversarial.toml", A.load_config)
+    validate.load_validation()
+    executor.load_settings()
+    return {"ipopt"}

@@ -268,3 +268,9 @@ def run(args, problem) -> int:
         print(head)
         print(markdown(rows))
     return 0
+
+
+# the CLI's pre-check (compare/cli.py): this command's own configs, validated before any solve; the solvers it uses
+def check_configs(args) -> set:
+    check_conic(args.conic, solvers.checked_options(args.solver))
+    return set(args.solver)

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ocp import load_problem
 from ocp import methods as M
-from ocp.config import ConfigError, check_keys, choice, choice_list, flag, load_checked, number
+from ocp.config import ConfigError, check_keys, choice, choice_list, flag, in_file, load_checked, number
 from ocp.problem import IM, IR, IV
 from ocp.solution import versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
@@ -460,3 +461,12 @@ def run(args, problem) -> int:
           f"sound cases stored; wall time {time.perf_counter() - t0:.1f} s ({res['solved']} solved, "
           f"{res['run_reused']} reused)")
     return 0
+
+
+# the CLI's pre-check (compare/cli.py): this command's own configs, validated before any solve; the solvers it uses
+def check_configs(args) -> set:
+    problem = load_problem(args.problem)
+    cfg = in_file("dispersion.toml", lambda: settings(args, problem))
+    validate.load_validation()
+    executor.load_settings()
+    return set(cfg["solvers"])

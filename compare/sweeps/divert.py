@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp import methods as M
-from ocp.config import ConfigError, check_keys, config_path, load_toml, number, number_list, short
+from ocp.config import ConfigError, check_keys, config_path, in_file, load_toml, number, number_list, short
 from ocp.problem import straight_line_guess
 from ocp.solution import versions
 from ocp.transcription import Transcription
@@ -467,3 +467,17 @@ def summary_command(cfg: dict, recs: dict, options: list, out: Path) -> str:
         cmd.append(f"--sites {','.join(sites)}")
     cmd += [f"--option {o}" for o in options]
     return " ".join(cmd + ([f"--out {out}"] if Path(out) != OUT else []))
+
+
+# the CLI's pre-check (compare/cli.py): this command's own configs, validated before any solve; the solvers it uses
+def check_configs(args) -> set:
+    cfg = in_file("divert.toml", load_divert)
+    check_mode(args, cfg)
+    load_validation()
+    executor.load_settings()
+    if args.find_limit:  # the bisection's one solver, with its configured options
+        return {cfg["limit"]["solver"]}
+    args._overrides = parse_overrides(getattr(args, "option", []) or [])
+    names = set(args.solver or cfg["solvers"])
+    check_option_solvers(getattr(args, "option", []) or [], names)
+    return names

@@ -16,8 +16,10 @@ import statistics
 import time
 from pathlib import Path
 
+from ocp import load_problem
 from ocp import methods as M
-from ocp.config import ConfigError, check_keys, choice, choice_list, config_path, load_checked, number, number_list
+from ocp.config import (ConfigError, check_keys, choice, choice_list, config_path, in_file, load_checked, number,
+                        number_list)
 from ocp.problem import NODES_RANGE
 from ocp.solution import versions
 from ocp.transcription import Transcription, check_grid
@@ -151,7 +153,7 @@ def options_for(solver: str, cfg: dict) -> dict:
 
 
 def check(args, problem) -> set:
-    """Everything the command reads, before any solve (cli.COMMAND_CONFIGS)."""
+    """Everything the command reads, before any solve (through check_configs, the CLI's pre-check)."""
     cfg = settings(args)
     load_validation()
     ref = reference_config()
@@ -461,3 +463,8 @@ def table1_marks(out: Path, solver: str) -> dict | None:
             except (OSError, ValueError):
                 cell["start"] = None
     return marks
+
+
+# the CLI's pre-check (compare/cli.py): this command's own configs, validated before any solve; the solvers it uses
+def check_configs(args) -> set:
+    return in_file("mesh.toml", lambda: check(args, load_problem(args.problem)))

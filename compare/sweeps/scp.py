@@ -11,7 +11,6 @@ every case present.
 from __future__ import annotations
 
 import hashlib
-import json
 import statistics
 import time
 from pathlib import Path
@@ -369,3 +368,11 @@ def run(args, problem) -> int:
     print(md)
     print(f"wrote {base.parent / 'variants.md'} and variants.json ({time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+# the CLI's pre-check (compare/cli.py): this command's own configs, validated before any solve; the solvers it uses
+def check_configs(args) -> set:
+    load_validation()
+    check_max_iter(args.max_iter)
+    args._overrides = {v: {"max_iter": args.max_iter} for v in args.variants}
+    return set(args.variants)
