@@ -544,20 +544,28 @@ REDUCED = [("rocket.toml", "grid", "nodes", "8"), ("study.toml", "multistart", "
 ARGS = ["--solver", "ipopt", "--methods", "rk4", "--objectives", "min-fuel"]
 
 
-def test_committed_legacy_results_are_reused():
+def test_committed_study_cases_and_references_are_reused_by_their_fingerprint():
     from compare import solvers
+    from compare.judge.reference import load_reference, reference_config, sound_reference
     from compare.judge.validate import load_validation
+    from compare.store import reuse
+    from compare.sweeps.study import case_path
     from ocp import load_problem
 
     p, vcfg = load_problem(), load_validation()
     opts = solvers.get("ipopt").load_options()
-    for path in sorted((ROOT / "results" / "ipopt" / "cases").glob("*.json")):  # a plain rerun solves nothing
-        rec = json.loads(path.read_text())
-        assert "fingerprint" not in rec and provenance.legacy_case_changes(rec, p, opts, vcfg) == [], path.name
-    ref = json.loads((ROOT / "results" / "reference" / "min-fuel.json").read_text())
-    assert provenance.legacy_reference_changes(ref, p, opts) == []
-    import dataclasses
-    assert provenance.legacy_reference_changes(ref, dataclasses.replace(p, T_max=4.0), opts) == ["problem"]
+    refs = {}
+    for o in ("min-fuel", "max-fuel"):
+        rfp = provenance.fingerprint(**provenance.reference_parts(p, opts, reference_config(), o))
+        refs[o], why = sound_reference(p, RESULTS, o, rfp, opts)
+        assert why is None and refs[o] == load_reference(RESULTS, o)
+    files = sorted((RESULTS / "ipopt" / "cases").glob("*.json"))  # a plain rerun solves nothing
+    assert len(files) == 28
+    for path in files:
+        m, o = path.stem.rsplit("_", 1)
+        fp = provenance.fingerprint(**provenance.case_parts(p, opts, vcfg, m, o, "ipopt", refs[o]))
+        assert path == case_path(RESULTS, "ipopt", m, o)
+        assert reuse.stored(path, fp, print) is not None, path.name
 
 
 def test_sigint_stops_the_study_without_storing_the_case(tmp_path):
@@ -837,7 +845,7 @@ def test_divert_sets_a_wrong_typed_case_aside(tmp_path, monkeypatch):
 
 
 def _record_rows():
-    """(committed record, the command's setup of its reuse (fp, legacy, parse), an edit, what the line says):
+    """(committed record, the command's fingerprint for its reuse, its check, an edit, what the line says):
     one per record kind the sweeps reuse without a full command here."""
     from compare.judge.reference import load_reference
     from compare.judge.validate import load_validation
@@ -848,7 +856,6 @@ def _record_rows():
     p, vcfg = load_problem(), load_validation()
     refs = {n: load_reference(RESULTS, n) for n in ("max-fuel", "min-fuel")}
     jr = A.load_config()
-    limit_fp, limit_legacy = divert.limit_setup(p, divert.load_divert())
     return [
         ("scvx/variants/cases/ptr_rk4_min-fuel.json", scp.case_setup(p, "ptr", "rk4", "min-fuel", 300),
          lambda f: records.check_variants(f, "ptr", "rk4", "min-fuel"), lambda r: r.update(starts="15"),
@@ -856,15 +863,15 @@ def _record_rows():
         ("adversarial/cases/gl3_j_r-p4.json", adversarial.case_setup(p, 4, jr, refs, vcfg),
          lambda f: records.check_maximizer(f, 4, "gl3", p), lambda r: r["restarts"][0].update(success="yes"),
          "'restarts[0].success' = 'yes' is not true, false or null"),
-        ("divert/limit.json", (limit_fp, limit_legacy), records.check_limit,
+        ("divert/limit.json", divert.limit_setup(p, divert.load_divert()), records.check_limit,
          lambda r: r["steps"][2].update(distance=[17.5]), "'steps[2].distance' = [17.5] is not a finite number"),
-        ("dispersion/cases/seed0/ipopt/gl2_max-fuel_0007.json", (None, None),
+        ("dispersion/cases/seed0/ipopt/gl2_max-fuel_0007.json", None,
          lambda f: records.check_dispersion(f, "gl2", "max-fuel", "ipopt", 7, p),
          lambda r: r["solution"].update(s=0.5), "'solution.s' = 0.5 is outside [s_min, s_max]"),
-        ("mesh/N10/ipopt/warm/rk4_min-fuel.json", (None, None),
+        ("mesh/N10/ipopt/warm/rk4_min-fuel.json", None,
          lambda f: records.check_warm(f, "rk4", "min-fuel", "ipopt", 10), lambda r: r.update(nodes=15),
          "'nodes' = 15, but its folder is N10"),
-        ("analysis/projection/ipopt/lobatto3a_max-fuel_projected.json", (None, None),
+        ("analysis/projection/ipopt/lobatto3a_max-fuel_projected.json", None,
          lambda f: records.check_projected(f, "lobatto3a", "ipopt", "multistart", p), lambda r: r.update(vars=253),
          "'vars' = 253 is not lobatto3a's 841 variables"),
     ]
@@ -874,11 +881,10 @@ def _record_rows():
 def test_every_record_kind_is_checked_on_reuse(tmp_path, i):
     from compare.store import reuse
 
-    src, (fp, legacy), parse, edit, must = _record_rows()[i]
+    src, fp, parse, edit, must = _record_rows()[i]
     path = _copy_edited(RESULTS / src, tmp_path / Path(src).name, edit)
     said = []
-    assert reuse.stored(path, fp or {"parts": {}}, legacy, said.append, parse=parse,
-                        legacy_diff=None if legacy else (lambda r: [])) is None
+    assert reuse.stored(path, fp or {"parts": {}}, said.append, parse=parse) is None
     assert len(said) == 1 and "\n" not in said[0] and str(path) in said[0] and must in said[0], said
     assert path.with_name(path.name + ".bad-1").exists() and not path.exists()
 

@@ -166,7 +166,7 @@ def test_corrupt_case_and_reference_are_set_aside_and_recomputed(reduced, tmp_pa
 
 
 def test_case_and_reference_for_another_problem_are_not_reused(reduced):
-    """In process, no solve: the fingerprint and the legacy rule both see a changed problem."""
+    """In process, no solve: the fingerprint sees a changed problem."""
     import dataclasses
 
     from compare.judge.reference import reference_config, stored_reference
@@ -185,14 +185,10 @@ def test_case_and_reference_for_another_problem_are_not_reused(reduced):
         ref = json.loads((out / "reference" / "min-fuel.json").read_text())
         fp = provenance.fingerprint(**provenance.case_parts(p, opts, vcfg, "rk4", "min-fuel", "ipopt", ref))
         path = case_path(out, "ipopt", "rk4", "min-fuel")
-        assert _reusable(path, fp, p, opts, vcfg, "rk4", "min-fuel", "ipopt", ref, said.append) is None
+        assert _reusable(path, fp, "rk4", "min-fuel", "ipopt", said.append) is None
         assert "problem changed" in said[0]
         rfp = provenance.fingerprint(**provenance.reference_parts(p, opts, reference_config(), "min-fuel"))
         assert stored_reference(p, out, "min-fuel", rfp, opts, said.append) is None
         assert "problem changed" in said[1]
-        # legacy files (no fingerprint) are judged by what they record
-        legacy = {k: v for k, v in json.loads(path.read_text()).items() if k != "fingerprint"}
-        assert provenance.legacy_case_changes(legacy, p, opts, vcfg) == ["problem"]
-        assert provenance.legacy_case_changes(legacy, load_problem(), opts, vcfg) == []
     finally:
         set_config_dir(None)

@@ -58,26 +58,23 @@ def test_jr_study_case_reuse_is_fingerprint_keyed(small, start, tmp_path, monkey
 
     # another start point (same objective value, other nodes): stale, naming the part that changed
     moved = dict(start, X=(np.array(start["X"]) * (1 + 1e-9)).tolist())
-    fp, legacy = jr_study.jr_study_setup(small, "gl3", moved, vcfg, opts)
+    fp = jr_study.jr_study_setup(small, "gl3", moved, vcfg, opts)
     said = []
-    assert reuse.stored(path, fp, legacy, said.append) is None and "reference changed" in said[0]
+    assert reuse.stored(path, fp, said.append) is None and "reference changed" in said[0]
     # other Ipopt options: stale
-    fp, legacy = jr_study.jr_study_setup(small, "gl3", start, vcfg, {**opts, "ipopt": {**opts["ipopt"], "tol": 1e-7}})
+    fp = jr_study.jr_study_setup(small, "gl3", start, vcfg, {**opts, "ipopt": {**opts["ipopt"], "tol": 1e-7}})
     said = []
-    assert reuse.stored(path, fp, legacy, said.append) is None and "options changed" in said[0]
+    assert reuse.stored(path, fp, said.append) is None and "options changed" in said[0]
 
-    # a legacy record (no fingerprint) is compared on what it records, the start by its objective
-    fp, legacy = jr_study.jr_study_setup(small, "gl3", start, vcfg, opts)
+    # a record without a fingerprint is stale, whatever it records
+    fp = jr_study.jr_study_setup(small, "gl3", start, vcfg, opts)
     provenance.write_json(path, {k: v for k, v in stored.items() if k != "fingerprint"})
-    assert reuse.stored(path, fp, legacy, print) is not None
-    provenance.write_json(path, {**{k: v for k, v in stored.items() if k != "fingerprint"},
-                                 "start_objective": start["objective"] * 1.01})
     said = []
-    assert reuse.stored(path, fp, legacy, said.append) is None and "reference changed" in said[0]
+    assert reuse.stored(path, fp, said.append) is None and "has no fingerprint" in said[0]
 
     # failed: never reused (and kept); corrupt: set aside; another scheme's record under this name: set aside
     provenance.write_json(path, {**stored, "status": "exception: boom", "success": False})
-    assert reuse.stored(path, fp, legacy, print) is None and path.exists()
+    assert reuse.stored(path, fp, print) is None and path.exists()
     path.write_text("{")
     with monkeypatch.context() as mp:  # the sweep itself recomputes it (here: a record of the attempt)
         mp.setattr(jr_study, "jr_study_case", lambda *a: {**stored, "status": "recomputed"})
@@ -86,7 +83,7 @@ def test_jr_study_case_reuse_is_fingerprint_keyed(small, start, tmp_path, monkey
     assert out[0]["status"] == "recomputed" and (path.parent / f"{path.name}.bad-1").exists()
     assert any("set aside" in m for m in msgs)
     provenance.write_json(path, {**stored, "method": "rk4"})
-    assert reuse.stored(path, fp, legacy, print, parse=lambda f: provenance.check_case(f, "gl3", "j_r-p2", "ipopt")) \
+    assert reuse.stored(path, fp, print, parse=lambda f: provenance.check_case(f, "gl3", "j_r-p2", "ipopt")) \
         is None and (path.parent / f"{path.name}.bad-2").exists()
 
 
@@ -137,8 +134,8 @@ def test_committed_limit_is_current_and_jr_study_cases_are_reused():
     assert len(files) == 14
     for f in files:
         m = f.stem.split("_")[0]
-        fp, legacy = jr_study.jr_study_setup(p, m, ref, vcfg, opts)
-        assert reuse.stored(f, fp, legacy, print, parse=lambda f, m=m: provenance.check_case(f, m, "j_r-p3", "ipopt")) \
+        fp = jr_study.jr_study_setup(p, m, ref, vcfg, opts)
+        assert reuse.stored(f, fp, print, parse=lambda f, m=m: provenance.check_case(f, m, "j_r-p3", "ipopt")) \
             is not None, f
 
 

@@ -71,20 +71,14 @@ def solve_projected(problem, solver_name: str, method: str, ref: dict, vcfg: dic
 
 
 def case_setup(problem, solver_name: str, method: str, ref: dict, vcfg: dict, start: str):
-    """(fingerprint, legacy comparison) a stored projected case must match to be reused."""
+    """The fingerprint a stored projected case must match to be reused."""
     opts = solvers.get(solver_name).load_options()
     scheme = {"method": method, "objective": "max-fuel", "solver": solver_name, "start": start,
               "project_quaternion": True}
     fp = provenance.fingerprint(problem=problem.to_dict(), options=opts, validation=reuse.validation_part(vcfg),
                                 scheme=scheme, code={"transcription": TRANSCRIPTION_VERSION},
                                 reference=(ref or {}).get("fingerprint", {}).get("sha256"))
-
-    def legacy(rec: dict) -> dict:
-        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("solver_options"), opts),
-                "validation": (reuse.validation_part(rec.get("validation_config")) if "validation_config" in rec
-                               else None, reuse.validation_part(vcfg)),
-                "scheme": ({k: rec.get(k) for k in scheme}, scheme)}
-    return fp, legacy
+    return fp
 
 
 def projection_cases(problem, solver_names, methods, ref: dict, vcfg: dict, out: Path, start: str = "multistart",
@@ -97,9 +91,9 @@ def projection_cases(problem, solver_names, methods, ref: dict, vcfg: dict, out:
     bar = executor.Progress(len(cases), "projection", quiet=quiet, log=progress)
     for n, m in cases:
         path = projected_path(out, n, m, start)
-        fp, legacy = case_setup(problem, n, m, ref, vcfg, start)
+        fp = case_setup(problem, n, m, ref, vcfg, start)
         parse = (lambda f, n=n, m=m: check_projected(f, m, n, start, problem))
-        if not force and (rec := reuse.stored(path, fp, legacy, bar.note, parse=parse)) is not None:
+        if not force and (rec := reuse.stored(path, fp, bar.note, parse=parse)) is not None:
             recs[n][m] = validate.rejudge(rec, vcfg)
             bar.step(f"projection {n} {m} ({start}): reused {path}")
             continue
@@ -136,8 +130,8 @@ def stored_cases(problem, solver_name: str, ref: dict, vcfg: dict, out: Path, pr
         start = {"": "multistart", "_warm": "best-known"}.get(tail)
         if start is None or method not in M.ALL_IDS:
             continue
-        fp, legacy = case_setup(problem, solver_name, method, ref, vcfg, start)
-        rec, why = view.sound(path, fp, legacy,
+        fp = case_setup(problem, solver_name, method, ref, vcfg, start)
+        rec, why = view.sound(path, fp,
                               parse=lambda f, m=method, st=start: check_projected(f, m, solver_name, st, problem))
         view.note_left_out(progress, "the analysis", path, why or "")
         if rec is not None:

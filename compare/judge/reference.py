@@ -120,9 +120,9 @@ def sound_reference(problem, out, obj, fp, opts) -> tuple[dict | None, str | Non
     failed = failed_methods(rec)
     if failed:
         return None, f"bad: a failed solve is no reference ({', '.join(f'{m}: {s}' for m, s in failed.items())})"
-    stored = rec.get("fingerprint")
-    diff = (provenance.legacy_reference_changes(rec, problem, opts) if stored is None
-            else provenance.changed(stored, fp))
+    if rec.get("fingerprint") is None:
+        return None, "stale (no fingerprint: written before fingerprints existed)"
+    diff = provenance.changed(rec["fingerprint"], fp)
     return (None, f"stale ({', '.join(diff)} changed)") if diff else (rec, None)
 
 

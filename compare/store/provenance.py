@@ -3,8 +3,7 @@
 Every case and reference file records a fingerprint: the sha256 of the canonical JSON of each part it
 depends on (the problem, the solver options, the validation settings, the scheme, the transcription's code
 version) and of all of them together. A rerun reuses a file only when the fingerprint matches and says
-which parts changed otherwise. Files written before fingerprints existed ("legacy") are reused only when
-the problem, options and validation settings they record equal the current ones.
+which parts changed otherwise; a file without a fingerprint (written before fingerprints existed) is stale.
 
 Reading a stored file checks it (compare.store.read: a regular file of bounded JSON; compare.store.records: the
 schema of its kind and the plausibility of its answer); a bad file is set aside as `<name>.bad-<n>` (never
@@ -188,59 +187,6 @@ def changed(stored: dict | None, current: dict) -> list:
         return sorted(current["parts"])
     return sorted(k for k in set(stored["parts"]) | set(current["parts"])
                   if stored["parts"].get(k) != current["parts"].get(k))
-
-
-def same(a, b) -> bool:
-    return json.loads(canonical(a)) == json.loads(canonical(b))
-
-
-def same_recorded(stored, current) -> bool:
-    """Legacy files: equal on every key the stored record has. A key it lacks was added to the config after
-    it was written, with the value the code used before (acceptance.max_violation = 1e-7 in ipopt.toml)."""
-    stored, current = json.loads(canonical(stored)), json.loads(canonical(current))
-    if isinstance(stored, dict) and isinstance(current, dict):
-        return all(k in current and same_recorded(v, current[k]) for k, v in stored.items())
-    return stored == current
-
-
-def legacy_case_changes(rec: dict, problem, options, vcfg: dict) -> list:
-    """For a case without a fingerprint: which of the things it records differ from the current ones."""
-    out = []
-    if not same(rec.get("problem"), problem.to_dict()):
-        out.append("problem")
-    recorded = (rec.get("solution") or {}).get("options")
-    if recorded is None or not same_recorded(recorded, options):
-        out.append("options")
-    old = {k: v for k, v in (rec.get("validation_config") or {}).items() if k not in JUDGE_ONLY}
-    if not same_recorded(old, {k: v for k, v in vcfg.items() if k not in JUDGE_ONLY}):
-        out.append("validation")
-    return out
-
-
-def legacy_reference_changes(rec: dict, problem, options) -> list:
-    """A reference without a fingerprint records no problem: it is reused only if its solutions record
-    the current solver options and its answer is consistent with the current problem (nodes, initial
-    state, terminal position and velocity, thrust and final-time bounds)."""
-
-    out = []
-    sols = rec.get("solutions") or {}
-    if not sols or not all((s or {}).get("options") is not None and same_recorded(s["options"], options)
-                           for s in sols.values()):
-        out.append("options")
-    X, U, s = np.asarray(rec["X"], float), np.asarray(rec["U"], float), float(rec["s"])
-    p = problem
-    tol = 1e-6
-    T = np.linalg.norm(U, axis=1)
-    consistent = (X.shape == (p.nodes, 14) and U.shape[0] in (p.nodes - 1, p.nodes)
-                  and np.allclose(X[0], p.x_init, atol=tol)
-                  and np.allclose(X[-1, 1:4], p.r_final, atol=1e-4) and np.allclose(X[-1, 4:7], p.v_final, atol=1e-4)
-                  and T.min() >= p.T_min - tol and T.max() <= p.T_max + tol
-                  and p.s_min - tol <= s <= p.s_max + tol
-                  and np.linalg.norm(X[:, 4:7], axis=1).max() <= p.V_max + tol
-                  and np.linalg.norm(X[:, 11:14], axis=1).max() <= p.omega_max + tol)
-    if not consistent:
-        out.append("problem")
-    return out
 
 
 # ---- reading stored files ------------------------------------------------------------------------------

@@ -77,7 +77,7 @@ def load_json(path: str | Path):
 
     The depth is bounded before parsing rather than by catching RecursionError: json's recursion limit is
     the interpreter's, so a record nested just under it parses and then every function that walks it
-    (canonical, same_recorded, plain) would raise RecursionError wherever it is walked."""
+    (canonical, plain) would raise RecursionError wherever it is walked."""
     data = _read_bytes(Path(path))
     try:
         text = data.decode("utf-8")

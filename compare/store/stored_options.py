@@ -1,6 +1,6 @@
-"""How the store compares SCvx options: which recorded options a fingerprint hashes, and which differences
-are no difference for a stored solve. The solver package only validates options; judging a stored record
-against today's options is the store's business, so the compatibility tables live here.
+"""How the store hashes SCvx options: which recorded options a fingerprint hashes. The solver package only
+validates options; judging a stored record against today's options is the store's business, so the
+compatibility tables live here.
 """
 from __future__ import annotations
 
@@ -30,17 +30,6 @@ ADDED_OPTIONS = {
 # every other record stays valid. Revision 1 (no entry, no key) is everything up to the first bump.
 CODE_REVISIONS: dict = {}
 
-# Options only some variants read (every other option is read by all). A stored solve of a variant not
-# listed did the same arithmetic whatever their value, so a change to one is no difference for it.
-_CURVATURE = ("second-order",)
-_STEP_TEST = ("scvx", "second-order")  # the variants that accept or reject a step by rho
-VARIANT_ONLY = {
-    "ptr_weight": ("ptr",), "ptr_step_tol": ("ptr",), "ptr_radius": ("ptr",),
-    "sigma": _CURVATURE, "hessian_repair": _CURVATURE, "sigma_increase": _CURVATURE, "delta0": _CURVATURE,
-    "kkt_tol": _CURVATURE, "acceleration": _STEP_TEST, "aa_memory": _STEP_TEST,
-    "curvature_scaling": _CURVATURE, "curv_over": _CURVATURE, "curv_down": _CURVATURE, "curv_min": _CURVATURE,
-}
-
 
 def is_scvx(options) -> bool:
     """A recorded options dict of the SCvx family (it names one of its variants)."""
@@ -57,7 +46,3 @@ def fingerprint_view(o: dict) -> dict:
             view[f"code_{key}"] = revision
     return view
 
-
-def unread_by(algorithm: str) -> set:
-    """The option names `algorithm` never reads."""
-    return {k for k, users in VARIANT_ONLY.items() if algorithm not in users}

@@ -8,8 +8,8 @@ case changed. So each sweep lists the case files of its folder, keeps those that
 current setup, and writes its summary from them and the run's own records. The study's table does the same
 (`cli._all_cases`).
 
-A record belongs to the current setup by the reuse rule (`compare.store.reuse`): its fingerprint, or for a
-legacy record what it records, matches what the case would be solved with now. Unlike the reuse rule, a view
+A record belongs to the current setup by the reuse rule (`compare.store.reuse`): its fingerprint matches what
+the case would be solved with now (a record without one belongs to none). Unlike the reuse rule, a view
 never sets a file aside and keeps a record that ended in an error: a case the run does not reach is left as
 the store holds it (a run that reaches it judges it, sets it aside or solves it again).
 """
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from compare.store import provenance, reuse
+from compare.store import provenance
 
 
 def files(folder: Path, pattern: str = "*.json") -> list:
@@ -27,18 +27,17 @@ def files(folder: Path, pattern: str = "*.json") -> list:
     return sorted(p for p in folder.glob(pattern) if p.is_file()) if folder.is_dir() else []
 
 
-def sound(path: Path, fp: dict, legacy=None, parse=None, legacy_diff=None) -> tuple[dict | None, str | None]:
-    """(record, None) when the file at `path` is a sound record of the setup that `fp` / `legacy` describe
+def sound(path: Path, fp: dict, parse=None) -> tuple[dict | None, str | None]:
+    """(record, None) when the file at `path` is a sound record of the setup that `fp` describes
     (the arguments of `reuse.stored`), else (None, why). `why` starts with "bad" for a file that cannot be
     read as a record (the caller names it), with "stale" for a record of another setup (left out quietly)."""
     try:
         rec = (parse or provenance.read_record)(Path(path))
     except (OSError, provenance.BadFile) as exc:
         return None, f"bad: {exc}"
-    if rec.get("fingerprint") is not None:
-        diff = provenance.changed(rec["fingerprint"], fp)
-    else:
-        diff = legacy_diff(rec) if legacy_diff is not None else reuse.legacy_changes(legacy(rec))
+    if rec.get("fingerprint") is None:
+        return None, "stale: no fingerprint"
+    diff = provenance.changed(rec["fingerprint"], fp)
     return (None, f"stale: {', '.join(diff)} changed") if diff else (rec, None)
 
 

@@ -26,7 +26,6 @@ from ocp.config import config_path, in_file, load_toml
 from ocp.solution import Solution, versions
 from ocp.transcription import TRANSCRIPTION_VERSION, Transcription
 
-from nlp.solver import warm_options
 
 from compare import fmt, solvers
 from compare.judge import validate
@@ -111,28 +110,15 @@ def evaluate(problem, p: int, r: float, X, U, s, vcfg) -> dict:
 
 
 def case_setup(problem, p: int, cfg: dict, refs: dict, vcfg: dict):
-    """(fingerprint, legacy comparison) a stored J_r maximizer must match to be reused. Its starts include the
-    best-known minimizers, so their fingerprints are part of it (legacy cases do not record them)."""
+    """The fingerprint a stored J_r maximizer must match to be reused. Its starts include the
+    best-known minimizers, so their fingerprints are part of it."""
     opts = solvers.get("ipopt").load_options()
     scheme = {"p": p, "method": cfg["maximize"]["method"], "objective": f"{A.PREFIX}{p}"}
     fp = provenance.fingerprint(problem=problem.to_dict(), options=opts, config=cfg,
                                 validation=reuse.validation_part(vcfg), scheme=scheme,
                                 code={"transcription": TRANSCRIPTION_VERSION},
                                 references={k: (r or {}).get("fingerprint", {}).get("sha256") for k, r in refs.items()})
-
-    def legacy(rec: dict) -> dict:
-        # the stored solution is the cold maximizer's or, when a polishing restart raised J_r, a warm
-        # solve's: either form of today's options matches
-        recorded = (rec.get("solution") or {}).get("options")
-        current = opts if recorded is None or reuse.legacy_changes({"options": (recorded, opts)}) == [] \
-            else warm_options(opts)
-        return {"problem": (rec.get("problem"), problem.to_dict()),
-                "options": (recorded, current),
-                "config": (rec.get("adversarial_config"), cfg),
-                "validation": (reuse.validation_part(rec.get("validation_config")) if "validation_config" in rec
-                               else None, reuse.validation_part(vcfg)),
-                "scheme": ({k: rec.get(k) for k in scheme}, scheme)}
-    return fp, legacy
+    return fp
 
 
 def run_case(problem, p: int, cfg: dict, refs: dict, vcfg: dict, progress=print) -> dict:
@@ -349,8 +335,8 @@ def maximizers(problem, cfg: dict, refs: dict, vcfg: dict, out: Path, force: boo
     bar = executor.Progress(len(cfg["p"]), "J_r maximizers", quiet=quiet, log=progress)
     for p in cfg["p"]:
         path = maximizer_path(out, cfg, p)
-        fp, legacy = case_setup(problem, p, cfg, refs, vcfg)
-        rec = None if force else reuse.stored(path, fp, legacy, lambda msg, p=p: bar.note(f"J_r p={p}: {msg}"),
+        fp = case_setup(problem, p, cfg, refs, vcfg)
+        rec = None if force else reuse.stored(path, fp, lambda msg, p=p: bar.note(f"J_r p={p}: {msg}"),
                                               parse=lambda f, p=p: check_maximizer(f, p, cfg["maximize"]["method"],
                                                                                    problem))
         if rec is not None and ("restarts" in rec or not rec["success"]):

@@ -301,9 +301,8 @@ def sweep(problem, cfg: dict, out: Path, results: Path, vcfg: dict, force: bool 
             path = case_path(out, cfg["seed"], s, m, o, smp["index"])
             fp = case_fingerprint(problem, smp, m, o, s, opts[s], start, nominals[(s, m, o)], vcfg)
             rec = None if force else reuse.stored(
-                path, fp, None, lambda msg: bar.note(msg),
-                parse=lambda p, m=m, o=o, s=s, i=smp["index"]: _parse(p, m, o, s, i, problem),
-                legacy_diff=lambda r: ["fingerprint"])
+                path, fp, lambda msg: bar.note(msg),
+                parse=lambda p, m=m, o=o, s=s, i=smp["index"]: _parse(p, m, o, s, i, problem))
             if rec is not None:
                 judged = validate.rejudge(rec, vcfg)  # the current ol_tol, no new solve
                 judged.pop("validation_config", None)
@@ -378,8 +377,7 @@ def stored_cases(problem, cfg: dict, out: Path, results: Path, vcfg: dict, skip:
             nominals.setdefault((s, m, o), None)
             continue
         fp = case_fingerprint(problem, draw[i], m, o, s, opts[s], cfg["start"], nominals[(s, m, o)], vcfg)
-        rec, why = view.sound(path, fp, parse=lambda p, m=m, o=o, s=s, i=i: _parse(p, m, o, s, i, problem),
-                              legacy_diff=lambda r: ["fingerprint"])
+        rec, why = view.sound(path, fp, parse=lambda p, m=m, o=o, s=s, i=i: _parse(p, m, o, s, i, problem))
         if rec is None:
             view.note_left_out(say, "the dispersion summary", path, why)
             continue

@@ -157,9 +157,8 @@ def case_path(out: Path, site: str, method: str, solver: str) -> Path:
 
 
 def case_setup(problem, site: dict, method: str, solver_name: str, cfg: dict, vcfg: dict, overrides: dict):
-    """(fingerprint, legacy comparison) of one case: what its stored record must match to be reused.
-    The repeat count is left out on purpose: it changes only the timing spread, not the answer (as before).
-    Legacy records do not record the replay tolerances, so they are compared on the rest."""
+    """The fingerprint of one case: what its stored record must match to be reused.
+    The repeat count is left out on purpose: it changes only the timing spread, not the answer (as before)."""
     p = site_problem(problem, site["distance"])
     opts = solvers.get(solver_name).load_options(**overrides)
     guess = {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}
@@ -167,12 +166,7 @@ def case_setup(problem, site: dict, method: str, solver_name: str, cfg: dict, vc
     fp = provenance.fingerprint(problem=p.to_dict(), options=opts, overrides=overrides, guess=guess, scheme=scheme,
                                 validation={k: vcfg[k] for k in ("replay_rtol", "replay_atol")},
                                 code={"transcription": TRANSCRIPTION_VERSION})
-
-    def legacy(rec: dict) -> dict:
-        return {"problem": (rec.get("problem"), p.to_dict()), "options": (rec.get("options"), opts),
-                "overrides": (rec.get("option_overrides", {}), overrides), "guess": (rec.get("guess"), guess),
-                "scheme": ({k: rec.get(k) for k in ("site", "distance", "method", "solver")}, scheme)}
-    return fp, legacy
+    return fp
 
 
 def concurrency(workers, scheduler, n_tasks: int) -> dict:
@@ -199,8 +193,8 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
     for key in cases:
         site, method, name = by_site[key[0]], key[1], key[2]
         path = case_path(out, *key)
-        fp, legacy = case_setup(problem, site, method, name, cfg, vcfg, overrides.get(name, {}))
-        if not force and (rec := reuse.stored(path, fp, legacy, bar.note,
+        fp = case_setup(problem, site, method, name, cfg, vcfg, overrides.get(name, {}))
+        if not force and (rec := reuse.stored(path, fp, bar.note,
                                               parse=lambda f, s=site, m=method, n=name: check_divert(f, s, m, n))) \
                 is not None:
             records[key] = rec
@@ -240,26 +234,19 @@ def sweep(problem, cfg: dict, out: Path, solver_names, methods, sites, repeats: 
 # where the single-start verdict is not monotone near the limit (configs/divert.toml), depend on the worker
 # count, and the fingerprint could no longer stand for the result.
 def limit_setup(problem, cfg: dict):
-    """(fingerprint, legacy comparison) a stored limit.json must match to be reused."""
+    """The fingerprint a stored limit.json must match to be reused."""
     lim = cfg["limit"]
     opts = solvers.get(lim["solver"]).load_options()
     guess = {"s": cfg["guess_s"], "lateral_thrust": cfg["guess_lateral_thrust"]}
     fp = provenance.fingerprint(problem=problem.to_dict(), options=opts, limit=lim, guess=guess,
                                 code={"transcription": TRANSCRIPTION_VERSION})
-
-    def legacy(rec: dict) -> dict:  # a limit.json written before fingerprints records neither problem nor options
-        steps = rec.get("steps") or [{}, {}]
-        recorded = {"method": rec.get("method"), "solver": rec.get("solver"),
-                    "lo": steps[0].get("distance"), "hi": steps[1].get("distance") if len(steps) > 1 else None}
-        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("options"), opts),
-                "limit": (recorded, {k: lim[k] for k in recorded}), "guess": (rec.get("guess"), guess)}
-    return fp, legacy
+    return fp
 
 
 def stored_limit(problem, cfg: dict, out: Path, progress=print) -> tuple[dict | None, dict]:
     """(the stored limit.json if it may be reused, else None; the current fingerprint)."""
-    fp, legacy = limit_setup(problem, cfg)
-    return reuse.stored(Path(out) / "limit.json", fp, legacy, progress, parse=check_limit), fp
+    fp = limit_setup(problem, cfg)
+    return reuse.stored(Path(out) / "limit.json", fp, progress, parse=check_limit), fp
 
 
 def feasibility_limit(problem, cfg: dict, progress=print) -> dict:
@@ -440,13 +427,13 @@ def stored_cases(problem, cfg: dict, out: Path, overrides: dict, skip: set, say=
                 or key[2] not in solvers.names():
             continue
         try:
-            fp, legacy = case_setup(problem, by_site[key[0]], key[1], key[2], cfg, vcfg, overrides.get(key[2], {}))
+            fp = case_setup(problem, by_site[key[0]], key[1], key[2], cfg, vcfg, overrides.get(key[2], {}))
         except ConfigError as exc:  # a solver this run does not use, with a bad config: no setup to judge by
             if key[2] not in skip_solvers:
                 say(f"left out of the divert report: the {key[2]} cases ({exc})")
             skip_solvers.add(key[2])
             continue
-        rec, why = view.sound(path, fp, legacy, parse=lambda f, k=key: check_divert(f, by_site[k[0]], k[1], k[2]))
+        rec, why = view.sound(path, fp, parse=lambda f, k=key: check_divert(f, by_site[k[0]], k[1], k[2]))
         view.note_left_out(say, "the divert report", path, why or "")
         if rec is not None:
             found[key] = rec

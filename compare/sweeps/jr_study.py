@@ -12,7 +12,6 @@ from ocp import adversary as A
 from ocp import methods as M
 from ocp.transcription import TRANSCRIPTION_VERSION
 
-from nlp.solver import warm_options
 
 from compare import fmt, solvers
 from compare.judge import validate
@@ -58,7 +57,7 @@ def start_point(ref: dict) -> dict:
 
 
 def jr_study_setup(problem, method: str, ref: dict, vcfg: dict, options: dict):
-    """(fingerprint, legacy comparison) a stored J_r study case must match to be reused: the problem, the
+    """The fingerprint a stored J_r study case must match to be reused: the problem, the
     Ipopt options, the validation settings that change stored numbers, the scheme and objective, the GL3
     maximizer it starts from, the transcription's code version."""
     name = ref["objective_name"]
@@ -66,19 +65,7 @@ def jr_study_setup(problem, method: str, ref: dict, vcfg: dict, options: dict):
     fp = provenance.fingerprint(problem=problem.to_dict(), options=options, validation=reuse.validation_part(vcfg),
                                 scheme={**scheme, "start": JR_STUDY_START}, reference=start_point(ref),
                                 code={"transcription": TRANSCRIPTION_VERSION})
-
-    def legacy(rec: dict) -> dict:
-        # every solve of a study case is warm (exact-Hessian phase only), so its solution records the
-        # warm form of today's options; a legacy case records its start by the maximizer's objective only
-        recorded = (rec.get("solution") or {}).get("options")
-        current = warm_options(options) if recorded is None or reuse.legacy_changes(
-            {"options": (recorded, warm_options(options))}) == [] else options
-        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (recorded, current),
-                "validation": (reuse.validation_part(rec.get("validation_config")) if "validation_config" in rec
-                               else None, reuse.validation_part(vcfg)),
-                "scheme": ({k: rec.get(k) for k in scheme}, scheme),
-                "reference": (rec.get("start_objective"), ref["objective"])}
-    return fp, legacy
+    return fp
 
 
 def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, force: bool, progress=print,
@@ -95,8 +82,8 @@ def run_jr_study(problem, p: int, out: Path, ref: dict, vcfg: dict, methods, for
     bar = executor.Progress(len(methods), f"J_r p={p} study", quiet=quiet, log=progress)
     for m in methods:
         path = case_path(out, "ipopt", m, name)
-        fp, legacy = jr_study_setup(problem, m, ref, vcfg, opts)
-        rec = None if force else reuse.stored(path, fp, legacy, lambda msg, m=m: bar.note(f"{m} {name}: {msg}"),
+        fp = jr_study_setup(problem, m, ref, vcfg, opts)
+        rec = None if force else reuse.stored(path, fp, lambda msg, m=m: bar.note(f"{m} {name}: {msg}"),
                                               parse=lambda f, m=m: provenance.check_case(f, m, name, "ipopt"))
         if rec is not None:
             records[m] = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve (not written)
@@ -134,8 +121,8 @@ def stored_jr_cases(problem, p: int, out: Path, ref: dict, vcfg: dict, skip, pro
         m = path.name[:-len(f"_{name}.json")]
         if m in skip or m not in M.ALL_IDS:
             continue
-        fp, legacy = jr_study_setup(problem, m, ref, vcfg, opts)
-        rec, why = view.sound(path, fp, legacy, parse=lambda f, m=m: provenance.check_case(f, m, name, "ipopt"))
+        fp = jr_study_setup(problem, m, ref, vcfg, opts)
+        rec, why = view.sound(path, fp, parse=lambda f, m=m: provenance.check_case(f, m, name, "ipopt"))
         view.note_left_out(progress, "the J_r study table", path, why or "")
         if rec is not None:
             found[m] = validate.rejudge(rec, vcfg)

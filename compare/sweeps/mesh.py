@@ -306,8 +306,7 @@ def stored_view(problem, cfg, solver, opts, ref_opts, vcfg, root, records, timin
             if (n, m, o) in records or m not in M.ALL_IDS or o not in OBJECTIVES:
                 continue
             fp = provenance.fingerprint(**provenance.case_parts(p, opts, vcfg, m, o, solver, refs.get(o)))
-            rec, why = view.sound(path, fp, parse=lambda f, m=m, o=o: provenance.check_case(f, m, o, solver),
-                                  legacy_diff=lambda r: ["fingerprint"])  # every mesh case records one
+            rec, why = view.sound(path, fp, parse=lambda f, m=m, o=o: provenance.check_case(f, m, o, solver))
             view.note_left_out(say, "the mesh summary", path, why or "")
             if rec is not None:
                 records[(n, m, o)] = validate.rejudge(rec, vcfg)  # current marks, in memory
@@ -353,9 +352,8 @@ def _time_cases(problem, cfg, solver, opts, records, root, force, say, ex) -> di
         rec = records[key]
         path = warm_path(root / f"N{n}", solver, m, o)
         fp = warm_fingerprint(problem, cfg, solver, opts, key, rec)
-        old = None if force else reuse.stored(path, fp, None, lambda msg: bar.note(f"warm {n} {m} {o}: {msg}"),
-                                              parse=lambda f, n=n, m=m, o=o: check_warm(f, m, o, solver, n),
-                                              legacy_diff=lambda r: ["fingerprint"])
+        old = None if force else reuse.stored(path, fp, lambda msg: bar.note(f"warm {n} {m} {o}: {msg}"),
+                                              parse=lambda f, n=n, m=m, o=o: check_warm(f, m, o, solver, n))
         if old is not None:
             out[key] = old
             bar.step(f"warm N={n} {m} {o}: reused {path}")

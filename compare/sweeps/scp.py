@@ -46,7 +46,7 @@ def case_file(out: Path, variant: str, method: str, objective: str) -> Path:
 
 
 def case_setup(problem, variant, method, objective, max_iter, options=None):
-    """(fingerprint, legacy comparison) a stored variants case must match to be reused. The Ipopt comparison
+    """The fingerprint a stored variants case must match to be reused. The Ipopt comparison
     columns are not part of it: the SCP starts do not depend on Ipopt's answer, so a reused case keeps its
     starts and only its comparison columns are judged again, against the Ipopt case stored now
     (`rejudge_against_ipopt`). options: the variant's, validated by the caller (None: loaded here)."""
@@ -54,11 +54,7 @@ def case_setup(problem, variant, method, objective, max_iter, options=None):
     scheme = {"variant": variant, "method": method, "objective": objective, "max_iter": max_iter}
     fp = provenance.fingerprint(problem=problem.to_dict(), options=o, scheme=scheme,
                                 code={"transcription": TRANSCRIPTION_VERSION})
-
-    def legacy(rec: dict) -> dict:
-        return {"problem": (rec.get("problem"), problem.to_dict()), "options": (rec.get("options"), o.to_dict()),
-                "scheme": ({k: rec.get(k) for k in scheme}, scheme)}
-    return fp, legacy
+    return fp
 
 
 def run_case(problem, variant, method, objective, max_iter, out, vcfg) -> dict:
@@ -278,10 +274,10 @@ def _table_records(out, problem, max_iter: int, vcfg: dict, options=None) -> lis
             continue
         if rec["variant"] not in options:  # the variant's options now: a case solved under others is stale
             options[rec["variant"]] = variant_options(rec["variant"], max_iter)
-        fp, legacy = case_setup(problem, rec["variant"], rec["method"], rec["objective"], max_iter,
+        fp = case_setup(problem, rec["variant"], rec["method"], rec["objective"], max_iter,
                                 options[rec["variant"]])
         named = path.stem.split("_")  # <variant>_<method>_<objective>: what the file claims to hold
-        rec, why = view.sound(path, fp, legacy, parse=lambda f, r=rec, n=named: check_variants(
+        rec, why = view.sound(path, fp, parse=lambda f, r=rec, n=named: check_variants(
             f, *(n if len(n) == 3 else (r["variant"], r["method"], r["objective"]))))
         view.note_left_out(print, "the table", path, why or "")
         if rec is None:
@@ -324,8 +320,8 @@ def run(args, problem) -> int:
     tasks, fps = [], {}
     for v, m, o in cases:
         path = case_file(args.out, v, m, o)
-        fp, legacy = case_setup(problem, v, m, o, args.max_iter, opts[v])
-        stored = None if args.force else reuse.stored(path, fp, legacy, bar.note,
+        fp = case_setup(problem, v, m, o, args.max_iter, opts[v])
+        stored = None if args.force else reuse.stored(path, fp, bar.note,
                                                       parse=lambda f, v=v, m=m, o=o: check_variants(f, v, m, o))
         if stored is not None:
             rec, changed = rejudge_against_ipopt(args.out, stored, vcfg)

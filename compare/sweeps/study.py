@@ -111,7 +111,7 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
     for m, o in cases:
         path = case_path(out, solver, m, o)
         fp = provenance.fingerprint(**provenance.case_parts(problem, opts, vcfg, m, o, solver, refs.get(o)))
-        rec = None if force else _reusable(path, fp, problem, opts, vcfg, m, o, solver, refs.get(o),
+        rec = None if force else _reusable(path, fp, m, o, solver,
                                            lambda msg, m=m, o=o: bar.note(f"{solver} {m} {o}: {msg}"))
         if rec is not None:
             judged = validate.rejudge(rec, vcfg)  # current tolerances and rules, no new solve
@@ -149,14 +149,7 @@ def run_study(problem, solver: str, methods, objectives, out: Path, refs: dict, 
     return [records[c] for c in cases]
 
 
-def _reusable(path: Path, fp: dict, problem, opts, vcfg, method, objective, solver, ref, say):
+def _reusable(path: Path, fp: dict, method, objective, solver, say):
     """The stored record at `path` if it may be reused as this case's answer, else None (saying why):
-    the shared rule of `compare.reuse.stored`, with the study's checks of the file and of legacy records."""
-    def legacy_diff(rec):  # written before fingerprints: compare what it records
-        diff = provenance.legacy_case_changes(rec, problem, opts, vcfg)
-        if ref is not None and ref.get("fingerprint") is not None:
-            diff.append("reference")  # the reference was recomputed since this case was judged
-        return diff
-
-    return reuse.stored(path, fp, None, say, parse=lambda p: provenance.check_case(p, method, objective, solver),
-                        legacy_diff=legacy_diff)
+    the shared rule of `compare.reuse.stored`, with the study's check of the file."""
+    return reuse.stored(path, fp, say, parse=lambda p: provenance.check_case(p, method, objective, solver))

@@ -16,7 +16,8 @@ fingerprint written is the one the command passes for that case, never one recom
 The notes live in one JSON file (--state). The order matters: every check run first, then the write runs of
 the commands that read the references (so the references get theirs), then every write run again (the cases,
 whose `reference` part is the sha256 of their reference's fingerprint). A record the legacy comparison does
-not accept is left as it is and listed by `report`.
+not accept is left as it is and listed by `report`. It wraps the store's functions as they were then, with
+their `legacy` arguments: the commit after it deleted those paths, so it runs only against its own commit.
 
 What was run (from the repository root, the project importable), `check` with each of these, then `write`
 with each in this order (the Ipopt study first: its references are the ones every other case keys on):
