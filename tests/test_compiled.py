@@ -82,6 +82,7 @@ def test_a_missing_compiler_is_a_build_error(tmp_path, monkeypatch, tr5):
         subproblem_for(_tr(nodes=4), scvx.load_options(compiled=True))
 
 
+@pytest.mark.slow  # compiles the linearization, Hessian blocks and polish of a real transcription (~13 s)
 def test_scvx_with_compiled_functions_gives_the_same_answer(tr5, root, monkeypatch):
     monkeypatch.setenv(BUILD_DIR_ENV, str(root))
     g = straight_line_guess(tr5.problem, 5.0, lateral_thrust=0.1)

@@ -209,6 +209,7 @@ def test_cone_list_from_clarabel_cones():
     assert cone_list(cones) == [("zero", 2), ("nonneg", 3), ("soc", 4)]
 
 
+@pytest.mark.slow  # generates and compiles a solver for a real subproblem's pattern (~8 s)
 def test_real_rk4_subproblem_on_three_nodes(root):
     """The SCP's own subproblem (rk4, min-fuel, 3 nodes) at its set-up values: same objective and duals
     as Clarabel with the SCP's settings (x is not unique: the linear model leaves flat directions)."""
