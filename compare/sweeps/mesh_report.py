@@ -325,14 +325,19 @@ def _styles(order):
     return {m: dict(color=cmap(i % 20), marker=marks[i % len(marks)]) for i, m in enumerate(order)}
 
 
-def eps_slope(by, m, nodes, key):
+def _eps_points(by, m, nodes, key):
+    """(N, eps_OL) of scheme m's stored answers at the node counts that have a positive eps_OL."""
     ns, vs = [], []
     for n in nodes:
         v = ((by[m].get(n) or {}).get(key) or {}).get("eps_ol")
         if v is not None and v > 0:
             ns.append(n)
             vs.append(v)
-    return _slope(ns, vs)
+    return ns, vs
+
+
+def eps_slope(by, m, nodes, key):
+    return _slope(*_eps_points(by, m, nodes, key))
 
 
 def _slope(ns, vs):
@@ -356,12 +361,7 @@ def fig_eps(data, path: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.6), sharey=True)
     for ax, (obj, key, _) in zip(axes, OBJ_KEYS):
         for m in order:
-            ns, vs = [], []
-            for n in nodes:
-                v = ((by[m].get(n) or {}).get(key) or {}).get("eps_ol")
-                if v is not None and v > 0:
-                    ns.append(n)
-                    vs.append(v)
+            ns, vs = _eps_points(by, m, nodes, key)
             if ns:
                 k = _slope(ns, vs)
                 ax.plot(ns, vs, lw=1.3, ms=5, label=f"{_name(by, m)}" + (f" (slope {k:.1f})" if k is not None else ""),
