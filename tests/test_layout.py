@@ -5,6 +5,7 @@ Every import is counted, at the top of a module or inside a function: an import 
 dodge a circle is still the circle.
 """
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("compare", "ocp", "nlp", "scvx")
 
 
+@functools.lru_cache(maxsize=None)  # parsed once per run: each parametrized test reads the same trees
 def _modules(package: str = "compare") -> dict:
     """{dotted name inside the package (sweeps.study; a sub-package's __init__ as its name): its AST}."""
     out = {}
