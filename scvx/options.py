@@ -101,6 +101,7 @@ CURVATURE_SCALINGS = ("none", "adaptive")
 
 
 SETTINGS_TABLES = ("clarabel", "qoco", "qoco_custom")
+CONIC_TABLE = {"clarabel": "clarabel", "qoco": "qoco", "qoco-custom": "qoco_custom"}  # [subproblem] solver -> table
 
 
 @dataclass(frozen=True)
@@ -199,8 +200,9 @@ class Options:
         return dict(self.qoco_custom_items)
 
     def conic_settings(self) -> dict:
-        """The settings table of the conic solver these options name."""
-        return {"clarabel": self.clarabel, "qoco": self.qoco, "qoco-custom": self.qoco_custom}[self.conic_solver]
+        """The settings table of the conic solver these options name (read once per conic solve: only
+        that table is built)."""
+        return dict(getattr(self, CONIC_TABLE[self.conic_solver] + "_items"))
 
     def to_dict(self) -> dict:
         """The flat dict a Solution and a stored record hold (lists for the multi-start set, the settings
@@ -240,7 +242,7 @@ def _set(data: dict, dotted: str, value) -> None:
 
 def _check_unknown(data: dict) -> None:
     for section, body in data.items():
-        if section in ("clarabel", "qoco", "qoco_custom"):
+        if section in SETTINGS_TABLES:
             continue
         if not isinstance(body, dict):
             raise ConfigError(f"unknown config key '{section}' (SCvx keys: {', '.join(sorted(TOML_TO_FLAT))})")
@@ -250,11 +252,6 @@ def _check_unknown(data: dict) -> None:
                 near = difflib.get_close_matches(dotted, sorted(TOML_TO_FLAT), n=1)
                 hint = f"did you mean '{near[0]}'?" if near else f"SCvx keys: {', '.join(sorted(TOML_TO_FLAT))}"
                 raise ConfigError(f"unknown config key '{dotted}' in scvx.toml ({hint})")
-
-
-def conic_settings(o: Options) -> dict:
-    """The settings table of the conic solver the options name."""
-    return o.conic_settings()
 
 
 def validate(data: dict) -> Options:

@@ -21,15 +21,14 @@ def model_values(L, st, model, o, rec) -> dict:
     vals = reference_values(L, st.z, st.g, st.eta, st.lam, st.blocks)
     vals["q_free"] = L.gradient(st.z)[L.free]
     if L.curvature and all_finite(vals):  # a NaN Jacobian never reaches eigh (it raises) nor Clarabel
-        vals.update(quadratic_values(L, st, *model.quadratic(L, st, vals, o, rec), rec))
+        vals.update(quadratic_values(L, st, vals["q_free"], *model.quadratic(L, st, vals, o, rec), rec))
     return vals
 
 
-def quadratic_values(L, st, blocks, H_obj, diag, extra_q, rec) -> dict:
+def quadratic_values(L, st, grad, blocks, H_obj, diag, extra_q, rec) -> dict:
     """q, P blocks and diagonal of the model's quadratic part at the reference: q = grad - P zbar
-    (+ sigma J^T g) on the free variables, P applied block by block."""
+    (+ sigma J^T g) on the free variables, P applied block by block (grad: `model_values`' q_free)."""
     zf = st.z[L.free]
-    grad = L.gradient(st.z)[L.free]
     Pz = diag * zf
     for cols, B in zip(L.curvature_sets, blocks):
         if B is not None:

@@ -15,7 +15,7 @@ from ocp.transcription import Transcription
 from scvx import backends
 from scvx.backends.base import RowSplit, check_cones
 from scvx.build import setup_values, subproblem_for
-from scvx.options import conic_settings, load_options
+from scvx.options import load_options
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +171,7 @@ def test_options_name_the_bad_key():
     with pytest.raises(ConfigError, match="subproblem.solver"):
         load_options(**scvx.FIRST_ORDER, backend="cvxpy", conic_solver="qoco")
     o = load_options(conic_solver="qoco", qoco={"max_iters": 50})
-    assert conic_settings(o)["max_iters"] == 50
+    assert o.conic_settings()["max_iters"] == 50
 
 
 def test_an_unknown_backend_name_is_refused():
