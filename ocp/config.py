@@ -19,8 +19,9 @@ CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 # then in CONFIG_DIR, and nowhere else: never in the working folder.
 CONFIGS_ENV = "TJUDGE_CONFIGS"
 _override: Path | None = None
-# every config file read by load_toml in this process, in order (what a run records and prints)
-_read: list = []
+# every config file read by load_toml in this process, once each, in the order first read (what a run
+# prints; a dict, so that a worker reading its configs for every case keeps one entry per file)
+_read: dict = {}
 
 
 def set_config_dir(folder: str | Path | None) -> None:
@@ -35,7 +36,7 @@ def set_config_dir(folder: str | Path | None) -> None:
 
 def files_read() -> list:
     """The config files read since the last `clear_files_read`, each once, in the order first read."""
-    return list(dict.fromkeys(_read))
+    return list(_read)
 
 
 def clear_files_read() -> None:
@@ -60,7 +61,7 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"{path}: not valid TOML (not UTF-8 text: {exc.reason})") from None
     except ValueError as exc:  # an integer past Python's digit limit (tomllib's int() refuses it)
         raise ConfigError(f"{path}: not readable as TOML: {clip(str(exc).split(';')[0], 200)}") from None
-    _read.append(str(path))
+    _read[str(path)] = None
     return data
 
 
