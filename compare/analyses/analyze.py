@@ -1,7 +1,8 @@
 """`python -m compare analyze`: the paper's Section V mechanisms as numbers, figures and a claim table.
 
 Writes into `--out` (default results/analysis): `analysis.json` (every number behind every figure; top-level
-keys qnorm_drift, projection, lte, stiffness, gte, claims, and meta), one PNG per figure and `analysis.md`.
+keys qnorm_drift, projection, lte, stiffness, gte, footprint, claims, and meta), one PNG per figure and
+`analysis.md`. The footprint (Table I's NNZ as the paper counted them) is structural and recounted every run.
 Each measured part is stored in `parts/<part>.json` and each projected solve in `projection/<solver>/`;
 a rerun reuses them unless `--force`. The projected solves run only for the families named by `--solver`;
 stored projected cases of the other family are still read and shown.
@@ -19,7 +20,7 @@ from ocp.config import check_keys, config_path, in_file, load_toml, number
 from ocp.solution import versions
 from ocp.transcription import Transcription
 
-from compare.analyses import analysis_figures as figs, mechanisms as mech
+from compare.analyses import analysis_figures as figs, footprint, mechanisms as mech
 from compare.analyses.analysis_report import claims, markdown
 from compare.analyses.projection import compare_case, projected_path, projection_cases, stored_cases, STARTS
 from compare.judge.reference import load_reference, reference_arrays
@@ -304,7 +305,7 @@ def run(args, problem) -> int:
     solve_for = ("ipopt", "scvx") if args.solver == "both" else (args.solver,)
     proj = projection(problem, args.results, out, solve_for, args.projection_methods, args.start, args.force,
                       progress=say, **run_on)
-    a = {**parts, "projection": proj}
+    a = {**parts, "projection": proj, "footprint": footprint.paper_form_counts(problem)}
     a["claims"] = claims(a)
     a["meta"] = {"config": cfg, "problem": problem.to_dict(), "versions": versions(),
                  "command": "python -m compare analyze", "reference": "results/reference/max-fuel.json, min-fuel.json"}
@@ -320,8 +321,13 @@ def run(args, problem) -> int:
         cases3d = {k: {"projected_X": c["projected_X"], "unprojected_X": c["unprojected_X"],
                        "projected_m": (c["projected"] or {}).get("m_final"),
                        "unprojected_m": (c["unprojected"] or {}).get("m_final")} for k, c in cases.items()}
-        p = figs.projection_3d(cases3d, proj["best_known"]["X"], out / f"projection_3d_{solver}.png",
-                               {"ipopt": "Ipopt", "scvx": "SCvx"}[solver])
+        label = {"ipopt": "Ipopt", "scvx": "SCvx"}[solver]
+        p = figs.projection_3d(cases3d, proj["best_known"]["X"], out / f"projection_3d_{solver}.png", label)
+        if p:
+            written.append(p)
+        # the quantities the projection claim is about (m_N, the Optim distances, eps_OL), per scheme
+        p = figs.projection_measures(cases, proj["best_known"]["m_final"], load_validation(),
+                                     out / f"projection_{solver}.png", label)
         if p:
             written.append(p)
     write_text(out / "analysis.md", markdown(a))
