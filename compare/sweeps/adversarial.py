@@ -264,17 +264,44 @@ def _quiet(*_):
     return None
 
 
-def figure(path: Path, trajectories: dict) -> None:
+def shares_panel(ax, shares: dict) -> None:
+    """Fig. 1's claim as bars: the % of each J_r maximum that max-fuel and min-fuel attain, ours beside the
+    paper's, per p (log scale: the shares span 0.02 to 91 %)."""
+    ps = sorted(shares)
+    x = np.arange(len(ps))
+    w = 0.2
+    bars = (("max_fuel_pct", "max-fuel, ours", "black", ""), ("paper_max_fuel_pct", "max-fuel, paper", "white", "//"),
+            ("min_fuel_pct", "min-fuel, ours", "0.55", ""), ("paper_min_fuel_pct", "min-fuel, paper", "white", ".."))
+    for i, (key, label, color, hatch) in enumerate(bars):
+        v = [shares[p][key] for p in ps]
+        rects = ax.bar(x + (i - 1.5) * w, v, w, color=color, hatch=hatch, edgecolor="k", label=label)
+        for r, y in zip(rects, v):
+            ax.annotate(f"{y:.2g}", (r.get_x() + r.get_width() / 2, y), xytext=(0, 2), textcoords="offset points",
+                        ha="center", va="bottom", fontsize=7)
+    ax.set_yscale("log")
+    ax.set_ylim(0.01, 400)
+    ax.set_xticks(x, [f"p = {p}" for p in ps])
+    ax.set_ylabel("J_r of the landing / J_r maximum (%)")
+    ax.set_title("Fig. 1's claim: share of the J_r maximum (r = 20)")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper right", ncol=2)
+
+
+def figure(path: Path, trajectories: dict, shares: dict | None = None) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(15, 5.2))
-    ax3 = fig.add_subplot(1, 3, 1, projection="3d")
-    ax_alt = fig.add_subplot(1, 3, 2)
-    ax_cr = fig.add_subplot(1, 3, 3)
-    styles = {"J_r p=2": ("tab:blue", "-"), "J_r p=3": ("tab:orange", "-"), "J_r p=4": ("tab:red", "-"),
-              "max-fuel": ("black", "--"), "min-fuel": ("tab:green", ":")}
+    n = 4 if shares else 3
+    fig = plt.figure(figsize=(5 * n, 5.2))
+    ax3 = fig.add_subplot(1, n, 1, projection="3d")
+    ax_alt = fig.add_subplot(1, n, 2)
+    ax_cr = fig.add_subplot(1, n, 3)
+    if shares:
+        shares_panel(fig.add_subplot(1, n, 4), shares)
+    # objectives, not schemes (all GL3): colours kept apart from compare.style's scheme colours
+    styles = {"J_r p=2": ("#fdae61", "-"), "J_r p=3": ("#d7301f", "-"), "J_r p=4": ("#7f0000", "-"),
+              "max-fuel": ("black", "--"), "min-fuel": ("#35978f", ":")}
     for label, (dense, nodes) in trajectories.items():
         color, ls = styles.get(label, (None, "-"))
         ax3.plot(dense[:, 2], dense[:, 3], dense[:, 1], color=color, ls=ls, label=label)
@@ -425,7 +452,10 @@ def run(args, problem) -> int:
                 trajs[f"J_r p={p}"] = _trajectory(problem, sol["X"], sol["U"], sol["s"], vcfg)
         for name in ("max-fuel", "min-fuel"):
             trajs[name] = _trajectory(problem, *guess_of(refs[name]), vcfg)
-        figure(d / "trajectories.png", trajs)
+        shares = {p: {k: summary[f"p{p}"][k] for k in ("max_fuel_pct", "paper_max_fuel_pct", "min_fuel_pct",
+                                                          "paper_min_fuel_pct")}
+                  for p in cases if summary.get(f"p{p}", {}).get("max_fuel_pct") is not None}
+        figure(d / "trajectories.png", trajs, shares)
     print((d / "adversarial.md").read_text())
     return 0
 
