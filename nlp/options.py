@@ -53,6 +53,7 @@ SCHEMA = {
     },
     "warm": {"mu_init": _num(0.0, 1e3, lo_open=True), "warm_start_init_point": _choice(*_YES_NO)},
     "acceptance": {"max_violation": _num(0.0, 1e-2, lo_open=True)},
+    "build": {"compiled_functions": _bool},
 }
 
 
@@ -76,7 +77,7 @@ def _check(d: dict) -> None:
         for key, check in SCHEMA[section].items():
             if key in body:
                 check(d, f"{section}.{key}")
-    for section in ("ipopt", "phase1", "phase2", "warm", "acceptance"):
+    for section in SCHEMA:
         if section not in d:
             raise ConfigError(f"missing config section '{section}' in ipopt.toml")
         # a missing key is refused like an unknown one: it would silently fall back to Ipopt's own default

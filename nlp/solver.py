@@ -11,7 +11,6 @@ import math
 import time
 import weakref
 
-import casadi as ca
 import numpy as np
 
 from ocp import interrupt
@@ -19,6 +18,7 @@ from ocp.problem import starting_set
 from ocp.solution import Solution, best_of
 from ocp.solver import as_z, check_call
 
+from .compiled_nlp import nlpsol
 from .options import load_options
 
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -40,14 +40,17 @@ def _ipopt_opts(common: dict, phase: dict) -> dict:
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
-def _solver(tr, name: str, opts: dict) -> ca.Function:
+def _solver(tr, name: str, opts: dict, build=None):
+    """(nlpsol, build seconds, 0 when cached). build: the [build] table (compiled functions or not)."""
+    compiled = bool((build or {}).get("compiled_functions", False))
     cache = _CACHE.setdefault(tr, {})
-    key = (name, tuple(sorted((k, str(v)) for k, v in opts.items())))
+    key = (name, tuple(sorted((k, str(v)) for k, v in opts.items())), compiled)
     if key not in cache:
         t0 = time.perf_counter()
-        S = ca.nlpsol(name, "ipopt", {"x": tr.z, "f": tr.f, "g": tr.g}, opts)
+        S, _facts = nlpsol(name, "ipopt", {"x": tr.z, "f": tr.f, "g": tr.g}, opts, compiled)
         cache[key] = (S, time.perf_counter() - t0)
-    return cache[key]
+        return cache[key]
+    return cache[key][0], 0.0
 
 
 def _eval_time(stats: dict) -> float:
@@ -60,45 +63,50 @@ def guesses(tr, options: dict) -> list:
     return [(label, tr.pack(*g)) for label, g in starting_set(tr.problem, ms["s"], ms["lateral_thrust"])]
 
 
+def run_phase(tr, name: str, z, lam, common: dict, phase: dict, build=None):
+    """One Ipopt phase from z (and multipliers lam = (lam_x, lam_g), or None): (phase record, z, lam).
+    The record holds status, iterations and times; z and lam are the phase's answer, or the inputs when
+    the phase failed or ended non-finite. build: the `[build]` table (compiled functions or not)."""
+    S, build_s = _solver(tr, f"{tr.method.id}_{name}", _ipopt_opts(common, phase), build)
+    args = dict(x0=z, lbx=tr.lbz, ubx=tr.ubz, lbg=tr.lbg, ubg=tr.ubg)
+    if lam is not None:
+        args.update(lam_x0=lam[0], lam_g0=lam[1])
+    try:
+        t_call = time.perf_counter()
+        r = S(**args)
+        call_s = time.perf_counter() - t_call
+        st = S.stats()
+        interrupt.check()  # CasADi swallows a Ctrl-C inside Ipopt (status NonIpopt_Exception_Thrown)
+    except RuntimeError as exc:  # evaluation error inside Ipopt (should not happen: no NaN forms)
+        interrupt.check()
+        return {"phase": name, "status": f"error: {exc}", "build_s": build_s}, z, lam
+    rec = {"phase": name, "status": st["return_status"], "iterations": int(st["iter_count"]),
+           "wall_s": call_s, "eval_s": _eval_time(st), "objective": float(r["f"]), "build_s": build_s}
+    zr = r["x"].full().ravel()
+    if np.all(np.isfinite(zr)):
+        z, lam = zr, (r["lam_x"].full().ravel(), r["lam_g"].full().ravel())
+    return rec, z, lam
+
+
 def solve_from(tr, z0, options: dict, label: str = "") -> Solution:
     """One start, both phases. Never raises on solver failure."""
     z0 = np.asarray(z0, float)
     if not np.all(np.isfinite(z0)):
         return _failed(tr, "nonfinite_guess", options, label)
-    common = options["ipopt"]
     t_start = time.perf_counter()
-    phases, build_s, iters, eval_s, solver_s = [], 0.0, 0, 0.0, 0.0
-    z, lam_x, lam_g = z0, None, None
-    bounds = dict(lbx=tr.lbz, ubx=tr.ubz, lbg=tr.lbg, ubg=tr.ubg)
+    phases, z, lam = [], z0, None
     for name in ("phase1", "phase2"):
         ph = options[name]
         if name == "phase1" and not ph.get("enabled", True):
             continue
-        S, b = _solver(tr, f"{tr.method.id}_{name}", _ipopt_opts(common, ph))
-        build_s += b
-        args = dict(x0=z, **bounds)
-        if lam_x is not None and name == "phase2":
-            args.update(lam_x0=lam_x, lam_g0=lam_g)
-        try:
-            t_call = time.perf_counter()
-            r = S(**args)
-            call_s = time.perf_counter() - t_call
-            st = S.stats()
-            interrupt.check()  # CasADi swallows a Ctrl-C inside Ipopt (status NonIpopt_Exception_Thrown)
-        except RuntimeError as exc:  # evaluation error inside Ipopt (should not happen: no NaN forms)
-            interrupt.check()
-            phases.append({"phase": name, "status": f"error: {exc}"})
+        rec, z, lam = run_phase(tr, name, z, lam, options["ipopt"], ph, options.get("build"))
+        phases.append(rec)
+        if rec["status"].startswith("error"):
             break
-        status = st["return_status"]
-        phases.append({"phase": name, "status": status, "iterations": int(st["iter_count"]),
-                       "wall_s": call_s, "eval_s": _eval_time(st),
-                       "objective": float(r["f"])})
-        iters += int(st["iter_count"])
-        eval_s += _eval_time(st)
-        solver_s += call_s
-        zr = r["x"].full().ravel()
-        if np.all(np.isfinite(zr)):
-            z, lam_x, lam_g = zr, r["lam_x"].full().ravel(), r["lam_g"].full().ravel()
+    build_s = sum(p["build_s"] for p in phases)
+    iters = sum(p.get("iterations", 0) for p in phases)
+    eval_s = sum(p.get("eval_s", 0.0) for p in phases)
+    solver_s = sum(p.get("wall_s", 0.0) for p in phases)
     wall = time.perf_counter() - t_start
     final = phases[-1]["status"] if phases else "not_run"
     viol = max_violation(tr, z)

@@ -158,8 +158,9 @@ def _options_view(options):
         return options
     if stored_options.is_scvx(options):
         return stored_options.fingerprint_view(options)
-    inner = {k: _plain(v) for k, v in options.items()}
-    return {k: (stored_options.fingerprint_view(v) if stored_options.is_scvx(v) else v) for k, v in inner.items()}
+    inner = {k: _plain(v) for k, v in stored_options.nlp_view(options).items()}
+    return {k: (stored_options.fingerprint_view(v) if stored_options.is_scvx(v)
+                else stored_options.nlp_view(v) if isinstance(v, dict) else v) for k, v in inner.items()}
 
 
 def _plain(value):

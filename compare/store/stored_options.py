@@ -31,6 +31,16 @@ ADDED_OPTIONS = {
 CODE_REVISIONS: dict = {}
 
 
+# The NLP families' (Ipopt's, Fatrop's) tables added after records were fingerprinted, each with the body
+# that leaves the arithmetic as it was before the table existed: `nlp_view` leaves it out then.
+ADDED_NLP_TABLES = {"build": {"compiled_functions": False}}
+
+
+def nlp_view(o: dict) -> dict:
+    """An NLP family's options as a fingerprint hashes them: without the added tables at their neutral body."""
+    return {k: v for k, v in o.items() if not (k in ADDED_NLP_TABLES and v == ADDED_NLP_TABLES[k])}
+
+
 def is_scvx(options) -> bool:
     """A recorded options dict of the SCvx family (it names one of its variants)."""
     return isinstance(options, dict) and options.get("algorithm") in ALGORITHMS

@@ -54,20 +54,39 @@ def check_conic(conics, options: dict) -> None:
                          "(e.g. scvx) or leave --conic out")
 
 
-def entries(solver_names, conics=None, options=None) -> list:
-    """(row label, solver, options) for every solver, an SCvx-family one once per conic back-end."""
+# --compiled: each family's override that runs its functions as generated C (ocp/compiled.py)
+COMPILED_KEYS = {"ipopt": ("build.compiled_functions",), "fatrop": ("build.compiled_functions",),
+                 "pipeline": ("scvx.compiled", "ipopt.build.compiled_functions")}
+COMPILED_CHOICES = ("off", "on")
+
+
+def _compiled_overrides(name: str, opts, on: bool) -> dict:
+    keys = COMPILED_KEYS.get(name) or (("compiled",) if isinstance(opts, Options) else ())
+    return {k: bool(on) for k in keys}
+
+
+def entries(solver_names, conics=None, options=None, compiled=None) -> list:
+    """(row label, solver, options) for every solver, an SCvx-family one once per conic back-end, every one
+    once per --compiled setting (rows `ipopt[compiled]`)."""
     options = options or {}
     out = []
     for name in solver_names:
         solver = solvers.get(name)
         opts = options.get(name) or solver.load_options()
         inner = _scvx_options(opts)
-        if inner is None or not conics:
-            out.append((name, solver, opts))
-            continue
-        key = "conic_solver" if isinstance(opts, Options) else "scvx.conic_solver"  # the pipeline nests SCvx's
-        for c in conics:
-            out.append((f"{name}[{c}]", solver, solver.load_options(**{key: c})))
+        variants = [(name, {})]
+        if inner is not None and conics:
+            key = "conic_solver" if isinstance(opts, Options) else "scvx.conic_solver"  # the pipeline nests SCvx's
+            variants = [(f"{name}[{c}]", {key: c}) for c in conics]
+        for label, over in variants:
+            for setting in (compiled or [None]):
+                if setting is None:
+                    out.append((label, solver, solver.load_options(**over) if over else opts))
+                    continue
+                on = setting == "on"
+                more = _compiled_overrides(name, opts, on)
+                tag = label + ("[compiled]" if on else "")
+                out.append((tag, solver, solver.load_options(**over, **more)))
     return out
 
 
@@ -82,13 +101,13 @@ def _phases(sol) -> dict | None:
 
 
 def bench(problem, solver_names, methods, repeats: int = 5, objective: str = "min-fuel", s_guess: float = 5.0,
-          lateral_thrust: float = 0.1, options: dict | None = None, conics=None) -> list:
+          lateral_thrust: float = 0.1, options: dict | None = None, conics=None, compiled=None) -> list:
     """One row per (method, solver[, conic back-end]): median/min/max wall seconds over `repeats`,
     iterations, shares, and for the SCP its phases and conic solves."""
     if int(repeats) < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
     rows = []
-    runs = entries(solver_names, conics, options)
+    runs = entries(solver_names, conics, options, compiled)
     for mid in methods:
         t0 = time.perf_counter()
         tr = Transcription(problem, mid, objective=objective)
@@ -118,7 +137,7 @@ def bench(problem, solver_names, methods, repeats: int = 5, objective: str = "mi
                 "other_share": statistics.median(s.stats["other_s"] / s.stats["wall_s"] for s in sols),
                 "status": last.status, "success": last.success, "m_final": last.m_final, "t_final": last.t_final,
                 "max_violation": last.stats.get("max_violation"),
-                **_scp_columns(sols),
+                **_scp_columns(sols), **_nlp_columns(sols),
             })
     return rows
 
@@ -128,6 +147,22 @@ def _build(info):
     if not info:
         return None
     return {**info, "folder": Path(str(info.get("folder", ""))).name}
+
+
+def _nlp_columns(sols) -> dict:
+    """The NLP families' phases (Ipopt's phase1/phase2, Fatrop's phase1/fatrop), medians over the repeats:
+    iterations, wall seconds, evaluation seconds and the rest (linear algebra and the solver's own work)."""
+    runs = [s.stats.get("phases") for s in sols]
+    if not runs or not all(isinstance(r, list) and r for r in runs) or "solves" in sols[-1].stats:
+        return {}
+    out = []
+    for i, ph in enumerate(runs[-1]):
+        same = [r[i] for r in runs if len(r) > i and r[i].get("phase") == ph.get("phase")]
+        wall = statistics.median(p.get("wall_s", 0.0) for p in same)
+        ev = statistics.median(p.get("eval_s", 0.0) for p in same)
+        out.append({"phase": ph.get("phase"), "iterations": ph.get("iterations"), "wall_s": wall, "eval_s": ev,
+                    "rest_s": max(wall - ev, 0.0)})
+    return {"nlp_phases": out}
 
 
 def _scp_columns(sols) -> dict:
@@ -157,6 +192,15 @@ def markdown(rows: list) -> str:
         out.append(f"| {r['method']} | {r['solver']} | {r['cold_s']:.2f} | {r['median_s']:.3f} | {r['min_s']:.3f} "
                    f"| {r['max_s']:.3f} | {r['iterations']} | {r['eval_share']:.0%} | {r['other_share']:.0%} "
                    f"| {r['status']} ({r['m_final']:.6f}) | {ratio:.2f}x |")
+    nlp = [r for r in rows if r.get("nlp_phases")]
+    if nlp:
+        out += ["", "NLP rows: each phase's iterations, wall, function and derivative evaluation, and the rest (linear "
+                "algebra and the solver's own work); medians over the repeats, ms", "",
+                "| method | solver | phases: iterations, wall ms (evaluation ms + rest ms) |", "|---|---|---|"]
+        for r in nlp:
+            cells = "; ".join(f"{p['phase']} {p['iterations']} it, {1e3 * p['wall_s']:.1f} ({1e3 * p['eval_s']:.1f} + "
+                              f"{1e3 * p['rest_s']:.1f})" for p in r["nlp_phases"])
+            out.append(f"| {r['method']} | {r['solver']} | {cells} |")
     scp = [r for r in rows if "solves" in r]
     if scp:
         out += ["", "SCP rows: phases (medians over the repeats, ms), conic solves by why, interior-point iterations, "
@@ -246,6 +290,9 @@ def add_arguments(p, csv) -> None:
                    help="body-z thrust of the guess; 0 keeps both families in the plane (a saddle)")
     p.add_argument("--conic", type=csv("conic back-end", CONIC_SOLVERS), default=None,
                    help="run each SCvx-family solver once per conic back-end (e.g. clarabel,qoco,qoco-custom)")
+    p.add_argument("--compiled", type=csv("compiled setting", COMPILED_CHOICES), default=None,
+                   help="run each solver with its functions interpreted (off) and/or as generated C (on), e.g. "
+                        "off,on; the first build of a scheme's functions compiles them (minutes), later runs reuse it")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of a table")
     p.add_argument("--save", type=Path, default=None, metavar="PATH",
                    help="also write PATH.md and PATH.json (e.g. results/bench/backends), with the machine, "
@@ -257,7 +304,7 @@ def run(args, problem) -> int:
         raise ValueError("--repeats must be at least 1")
     args.start_load = _load()
     rows = bench(problem, args.solver, args.methods, args.repeats, args.objective, args.s_guess, args.lateral_thrust,
-                 conics=args.conic)
+                 conics=args.conic, compiled=args.compiled)
     head = (f"bench: {', '.join(args.solver)}, {args.objective}, {args.repeats} warm repeats (interleaved) from the "
             f"straight-line guess (s = {args.s_guess:g}, lateral thrust {args.lateral_thrust:g}); {machine()}")
     if args.save is not None:
