@@ -10,7 +10,7 @@ import numpy as np
 from ocp import methods as M
 from ocp.transcription import Transcription
 
-from compare import fmt, solvers
+from compare import fmt, solvers, style
 from compare.judge.replay import open_loop
 from compare.judge.validate import load_validation
 from compare.store import provenance
@@ -19,7 +19,7 @@ from compare.store.records import check_limit
 from compare.sweeps.divert_sites import site_problem
 
 # How the paper names the three schemes of its claims (RK5 is Dormand-Prince 5(4), our dopri5).
-PAPER_NAME = {"dopri5": "RK5", "rk6": "RK6", "gl2": "GL2"}
+PAPER_NAME = {m: style.name(m) for m in ("dopri5", "rk6", "gl2")}
 # The keys of a case record that the tables and divert.json show (every record has them, None where a case
 # that ended in an exception has no number).
 ROW_KEYS = ("site", "distance", "method", "solver", "status", "feasible", "iterations", "wall_s", "eval_s",
@@ -347,7 +347,7 @@ def fig_trajectories(recs, problem, method, solver_name, path: Path) -> bool:
     ax3.set_xlabel("cross-range z (nondimensional)")
     ax3.set_ylabel("down-range y (nondimensional)")
     ax3.set_zlabel("altitude x (nondimensional)")
-    ax3.set_title(f"{len(rr)} divert landings, {method} + {_title(recs, solver_name)}\n(lines: open-loop replay; dots: nodes)")
+    ax3.set_title(f"{len(rr)} divert landings, {style.name(method)} + {_title(recs, solver_name)}\n(lines: open-loop replay; dots: nodes)")
     ax2.set_xlabel("cross-range z (nondimensional)")
     ax2.set_ylabel("altitude x (nondimensional)")
     ax2.set_ylim(-0.3, 6.5)
@@ -364,42 +364,61 @@ def fig_trajectories(recs, problem, method, solver_name, path: Path) -> bool:
 
 
 def fig_cost(recs, path: Path) -> None:
+    """Per solver, per scheme: the mean over the sites of one solve's wall time (evaluation + rest, stacked)
+    and of its iterations, each with every site's own value on top (dots, joined by a min-max whisker), so
+    the spread across the manoeuvres the paper's claims are about is visible, not only the average."""
     plt = _plt()
     names = _solver_order(recs)
     methods = [m for m in M.TABLE_ORDER if any(r["method"] == m for r in recs)]
-    fig, axes = plt.subplots(len(names), 1, figsize=(15, 3.6 * len(names)), squeeze=False)
+    fig, axes = plt.subplots(len(names), 1, figsize=(15, 3.9 * len(names)), squeeze=False)
     x = np.arange(len(methods))
+    w = 0.38
     for ax, n in zip(axes[:, 0], names):
-        ev, rest, it, nf, taken = [], [], [], [], []
-        for m in methods:
-            rr = _get(recs, method=m, solver=n)
-            ok = rr and not all(r["status"].startswith("structure:") for r in rr)
-            taken.append(bool(ok))
-            ev.append(_mean([r.get("eval_s") for r in rr]) or 0.0 if ok else 0.0)
-            rest.append(_mean([r.get("other_s") for r in rr]) or 0.0 if ok else 0.0)
-            mean_it = _mean([r.get("iterations") for r in rr]) if ok else None
-            it.append(np.nan if mean_it is None else mean_it)  # no finished case: no bar
-            nf.append(sum(1 for r in rr if r.get("feasible")) if ok else None)
-        w = 0.38
-        ax.bar(x - w / 2, ev, w, color="tab:blue", label="function/derivative evaluation")
-        ax.bar(x - w / 2, rest, w, bottom=ev, color="tab:orange", label="rest of the solver")
-        ax.set_ylabel("mean wall time per solve (s)")
         ax2 = ax.twinx()
-        ax2.bar(x + w / 2, it, w, color="tab:gray", alpha=0.6, label="iterations")
-        ax2.set_ylabel("mean iterations")
-        top = max([a + b for a, b in zip(ev, rest)] + [1e-3])
-        for i, (t, k) in enumerate(zip(taken, nf)):
+        top, taken, ticks, seen = 1e-3, [], [], set()
+
+        def once(label):  # each legend entry from the first scheme that draws it
+            if label in seen:
+                return None
+            seen.add(label)
+            return label
+
+        for i, m in enumerate(methods):
+            rr = [r for r in _get(recs, method=m, solver=n) if not r["status"].startswith("structure:")]
+            taken.append(bool(rr))
+            nf = sum(1 for r in rr if r.get("feasible"))
+            ticks.append(f"{style.name(m)}\n{nf}/{len(rr)}" if rr else style.name(m))
+            if not rr:
+                continue
+            ev, rest = _mean([r.get("eval_s") for r in rr]) or 0.0, _mean([r.get("other_s") for r in rr]) or 0.0
+            ax.bar(x[i] - w / 2, ev, w, color=style.color(m), edgecolor="k", lw=0.5,
+                   label=once("function/derivative evaluation (mean)"))
+            ax.bar(x[i] - w / 2, rest, w, bottom=ev, color=style.color(m), alpha=0.4, edgecolor="k", lw=0.5,
+                   hatch="//", label=once("rest of the solver (mean)"))
+            walls = [r["wall_s"] for r in rr if r.get("wall_s")]
+            if walls:
+                ax.plot([x[i] - w / 2] * 2, [min(walls), max(walls)], "k-", lw=0.8)
+                ax.plot([x[i] - w / 2] * len(walls), walls, "k.", ms=5,
+                        label=once("each site's wall time"))
+                top = max(top, ev + rest, max(walls))
+            its = [r["iterations"] for r in rr if r.get("iterations")]
+            if its:
+                ax2.bar(x[i] + w / 2, np.mean(its), w, color="0.8", edgecolor="0.4", lw=0.5,
+                        label=once("iterations (mean)"))
+                ax2.plot([x[i] + w / 2] * 2, [min(its), max(its)], "-", color="0.3", lw=0.8)
+                ax2.plot([x[i] + w / 2] * len(its), its, "d", color="0.3", ms=3.5,
+                         label=once("each site's iterations"))
+        for i, t in enumerate(taken):
             if not t:
-                ax.text(x[i], top * 0.02, "not taken\n(multistep)", ha="center", va="bottom", fontsize=7, rotation=90)
-            else:
-                n_sites = len(_get(recs, method=methods[i], solver=n))
-                ax.text(x[i] - w / 2, ev[i] + rest[i] + top * 0.01, f"{k}/{n_sites}", ha="center", va="bottom",
-                        fontsize=7)
+                ax.text(x[i], top * 0.05, "not taken\n(multistep)", ha="center", va="bottom", fontsize=7, rotation=90)
+        ax.set_ylabel("wall time per solve (s)")
+        ax2.set_ylabel("iterations")
+        ax.set_ylim(0, top * 1.12)
+        ax2.set_ylim(0, None)
         ax.set_xticks(x)
-        ax.set_xticklabels(methods, rotation=0, fontsize=8)
-        ax.set_ylim(0, top * 1.15)
-        ax.set_title(f"{_title(recs, n)}: average over the sites of one solve from the default guess "
-                     "(label above a bar: sites feasible)")
+        ax.set_xticklabels(ticks, fontsize=8)
+        ax.set_title(f"{_title(recs, n)}: one solve from the default guess, over the sites (bars: mean; dots: each "
+                     "site; under a name: sites feasible)", fontsize=10)
         h1, l1 = ax.get_legend_handles_labels()
         h2, l2 = ax2.get_legend_handles_labels()
         ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left", bbox_to_anchor=(1.06, 1.0))
@@ -412,7 +431,6 @@ def fig_scaling(recs, methods, path: Path) -> None:
     plt = _plt()
     names = _solver_order(recs)
     fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 4.3), squeeze=False, sharey=True)
-    colors = {"dopri5": "tab:red", "rk6": "tab:blue", "gl2": "tab:green"}
     for ax, n in zip(axes[0], names):
         for m in methods:
             rr = sorted(_get(recs, method=m, solver=n), key=lambda r: r["distance"])
@@ -423,9 +441,7 @@ def fig_scaling(recs, methods, path: Path) -> None:
             wv = [r["wall_s"] for r in rr]
             lo = [r["wall_s"] - r["wall_min_s"] for r in rr]
             hi = [r["wall_max_s"] - r["wall_s"] for r in rr]
-            c = colors.get(m)
-            ax.errorbar(d, wv, yerr=[lo, hi], color=c, marker="o", ms=4, capsize=2,
-                        label=f"{PAPER_NAME.get(m, m)} ({m})")
+            ax.errorbar(d, wv, yerr=[lo, hi], color=style.color(m), marker="o", ms=4, capsize=2, label=style.name(m))
             bad = [r for r in rr if not r.get("feasible")]
             if bad:
                 ax.plot([r["distance"] for r in bad], [r["wall_s"] for r in bad], "x", color="k", ms=9)
