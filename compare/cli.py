@@ -30,7 +30,7 @@ from ocp import load_problem
 from ocp import interrupt
 from ocp.config import (CONFIG_DIR, CONFIGS_ENV, ConfigError, clear_files_read, clip, config_path, files_read,
                         set_config_dir)
-from ocp.solver import multistart_set
+from ocp.solver import multistart_set, refuses
 from ocp import methods as M
 from ocp.solution import versions
 
@@ -197,9 +197,16 @@ def cmd_study(args, problem) -> int:
     # only the objectives this run solves need their best-known minimizer
     refs = ensure_references(problem, reference_config()["solver"], args.out, objectives,
                               progress=say, workers=ex["workers"], scheduler=ex["scheduler"])
-    all_records, all_rows = {}, {}
+    all_records, all_rows, left_out = {}, {}, {}
     for solver in names:
-        fresh = run_study(problem, solver, methods, objectives, args.out, refs, vcfg, force=args.force,
+        # a scheme the solver cannot take at all is left out of its table, with the reason said once
+        refused = {m: why for m in methods if (why := refuses(solvers.get(solver), m))}
+        for m, why in refused.items():
+            say(f"{solver} leaves out {m}: {why}")
+        taken = [m for m in methods if m not in refused]
+        if refused:
+            left_out[solver] = refused
+        fresh = run_study(problem, solver, taken, objectives, args.out, refs, vcfg, force=args.force,
                           progress=say, workers=ex["workers"], scheduler=ex["scheduler"], quiet=ex["quiet"])
         records = _in_study_order(_all_cases(args.out, solver, fresh, problem, say), study)
         rows = report.table1(records, problem)
@@ -214,7 +221,7 @@ def cmd_study(args, problem) -> int:
         print(f"\n{md}\n\nwrote {args.out / solver / 'table1.md'} and table1.json")
         all_records[solver], all_rows[solver] = records, rows
     if len(names) >= 2:
-        md = report.side_by_side(all_rows, all_records, vcfg, {n: solvers.get(n).label for n in names})
+        md = report.side_by_side(all_rows, all_records, vcfg, {n: solvers.get(n).label for n in names}, left_out)
         both = load_study()["both"]
         name = "table1.md" if list(names) == list(both) else f"table1_{'_'.join(names)}.md"
         _write(args.out / name, md)

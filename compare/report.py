@@ -163,14 +163,15 @@ def starts_at_best(recs: list, rtol: float) -> list:
             for r, st, d in zip(recs, starts, done)]
 
 
-def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
+def side_by_side(rows: dict, records: dict, tol: dict, labels: dict, left_out: dict | None = None) -> str:
     """Several solvers per scheme and objective (dicts keyed by solver name, first one the baseline), and
-    whether each reached the same minimizer as the first."""
+    whether each reached the same minimizer as the first. left_out: solver -> {scheme: why it cannot take it}."""
     names = list(records)
     base = names[0]
     by = {n: {(r["method"], r["objective"]): r for r in records[n]} for n in names}
     lab = [labels.get(n, n) for n in names]
-    out = [f"# Table I — {' and '.join(lab)} side by side", "",
+    title = lab[0] if len(lab) == 1 else f"{', '.join(lab[:-1])} and {lab[-1]}"
+    out = [f"# Table I — {title} side by side", "",
            f"Marks are Optim / OL (/ Ref OL for max-fuel), {lab[0]} first. 'Same minimizer': both converged, "
            f"objectives within {tol['optim_same_objective_rtol']:g} relative and nodes within "
            f"{tol['optim_same_state_tol']:g} (mirror-aligned)" + (f", each against {lab[0]}" if len(names) > 2 else "")
@@ -204,4 +205,7 @@ def side_by_side(rows: dict, records: dict, tol: dict, labels: dict) -> str:
                        + " | ".join(fmt.fixed(r.get("m_final"), 6) if r else "-" for r in recs) + f" | {' / '.join(sames)} | "
                        f"{' / '.join(dists)} | {at_best} | "
                        + " | ".join(fmt.fixed(r.get("wall_s"), 2) if r else "-" for r in recs) + " |")
+    for n, schemes in (left_out or {}).items():
+        for mid, why in schemes.items():
+            out += ["", f"{labels.get(n, n)} does not take {M.get(mid).name} ('-' above): {why}."]
     return "\n".join(out)

@@ -34,7 +34,13 @@ def nlpsol(name: str, plugin: str, problem: dict, opts: dict, compiled: bool = F
     fresh = {f.name(): build_info(f)["folder"] is None for f in funs}
     built = compiled_all(funs)
     S = ca.nlpsol(name, plugin, problem, {**opts, "cache": {f.name(): b for f, b in zip(funs, built)}})
-    facts = {"compiled": {f.name(): {"instructions": int(f.n_instructions()), "built_now": fresh[f.name()]}
-                          for f in funs},
+    facts = {"compiled": {f.name(): {"instructions": int(f.n_instructions()), "built_now": fresh[f.name()],
+                                     **_build_facts(f)} for f in funs},
              "compile_s": time.perf_counter() - t0}
     return S, facts
+
+
+def _build_facts(fun) -> dict:
+    """What building fun's library took, as the cache recorded it when it was built (once per expression)."""
+    info = build_info(fun)
+    return {k: info[k] for k in ("generate_s", "compile_s", "source_bytes") if k in info}

@@ -22,13 +22,14 @@ import weakref
 import numpy as np
 
 from ocp.config import ConfigError, config_path, load_toml, number
+from ocp.methods import get as get_method
 from ocp.problem import starting_set
 from ocp.solution import Solution, best_of
 from ocp.solver import as_z, check_call, multistart_set
 
 from . import options as ipopt_options
 from .compiled_nlp import nlpsol
-from .fatrop_nlp import FatropNLP, FatropStructureError
+from .fatrop_nlp import FatropNLP, FatropStructureError, refusal
 from .solver import run_phase
 
 _FATROP_RANGES = {  # key -> (lo, hi, integer); Fatrop's own settings, passed as they are
@@ -104,7 +105,8 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def _built(tr, settings: dict, compiled: bool = False):
-    """(FatropNLP, nlpsol Function, build seconds) for Fatrop's settings, or raises FatropStructureError."""
+    """(FatropNLP, nlpsol Function, build seconds (0 when cached), compiled functions' build facts) for
+    Fatrop's settings, or raises FatropStructureError."""
     cache = _CACHE.setdefault(tr, {})
     key = (tuple(sorted((k, str(v)) for k, v in settings.items())), bool(compiled))
     if key not in cache:
@@ -113,16 +115,16 @@ def _built(tr, settings: dict, compiled: bool = False):
         cache["nlp"] = nlp
         opts = {**nlp.structure(), "print_time": False, "fatrop": dict(settings)}
         try:
-            S, _facts = nlpsol(f"{tr.method.id}_fatrop", "fatrop", {"x": nlp.w, "f": nlp.f, "g": nlp.g}, opts,
-                               compiled)
+            S, facts = nlpsol(f"{tr.method.id}_fatrop", "fatrop", {"x": nlp.w, "f": nlp.f, "g": nlp.g}, opts,
+                              compiled)
         except RuntimeError as exc:  # CasADi's structure check (a BuildError says itself, one line)
             if type(exc) is not RuntimeError:
                 raise
             raise FatropStructureError(str(exc).strip().splitlines()[-1]) from exc
-        cache[key] = (nlp, S, time.perf_counter() - t0)
+        cache[key] = (nlp, S, time.perf_counter() - t0, facts)
         return cache[key]
-    nlp, S, _ = cache[key]
-    return nlp, S, 0.0
+    nlp, S, _, facts = cache[key]
+    return nlp, S, 0.0, facts
 
 
 def _eval_time(stats: dict) -> float:
@@ -155,7 +157,7 @@ def solve_from(tr, z0, options: dict, label: str = "", warm: bool = False) -> So
                                  options["build"])
         phases.append(rec)
     try:
-        nlp, S, build_s = _built(tr, fatrop_settings(options, first, warm), compiled)
+        nlp, S, build_s, facts = _built(tr, fatrop_settings(options, first, warm), compiled)
     except FatropStructureError as exc:
         return _failed(tr, f"structure: {exc}", options, label)
     t0 = time.perf_counter()
@@ -170,7 +172,8 @@ def solve_from(tr, z0, options: dict, label: str = "", warm: bool = False) -> So
     flag = st.get("fatrop", {}).get("return_flag", st.get("return_status"))
     status = "Solve_Succeeded" if flag == 0 else f"{st.get('unified_return_status', 'failed')} (flag {flag})"
     phases.append({"phase": "fatrop", "status": status, "iterations": int(st.get("iter_count", 0)),
-                   "wall_s": call_s, "eval_s": _eval_time(st), "objective": float(r["f"]), "build_s": build_s})
+                   "wall_s": call_s, "eval_s": _eval_time(st), "objective": float(r["f"]), "build_s": build_s,
+                   **facts})
     w = r["x"].full().ravel()
     z = nlp.unembed(w) if np.all(np.isfinite(w)) else z
     viol = tr.max_violation(z)
@@ -224,6 +227,10 @@ class FatropSolver:
 
     def solve(self, transcription, guess=None, options=None, warm: bool = False) -> Solution:
         return solve(transcription, guess=guess, options=options, warm=warm)
+
+    def refuses(self, method_id: str) -> str | None:
+        """BDF-k: no stage-wise form (`nlp.fatrop_nlp.refusal`)."""
+        return refusal(get_method(method_id))
 
 
 FATROP = FatropSolver()

@@ -53,14 +53,21 @@ def _gap_rows(blk, x_next):
     return rows
 
 
+def refusal(method) -> str | None:
+    """Why a scheme has no stage-wise form of this size (a multistep one), or None."""
+    if isinstance(method, M.BDF):
+        return (f"{method.id} is a {method.k}-step method: each BDF row couples {method.k + 1} nodes, "
+                f"but a Fatrop stage couples only x_k, u_k and x_(k+1)")
+    return None
+
+
 class FatropNLP:
     """The stage-wise NLP of a Transcription (see the module docstring)."""
 
     def __init__(self, tr):
-        if isinstance(tr.method, M.BDF):
-            raise FatropStructureError(
-                f"{tr.method.id} is a {tr.method.k}-step method: each BDF row couples {tr.method.k + 1} nodes, "
-                f"but a Fatrop stage couples only x_k, u_k and x_(k+1)")
+        reason = refusal(tr.method)
+        if reason:
+            raise FatropStructureError(reason)
         self.tr = tr
         p, K = tr.problem, tr.K
         self.K = K

@@ -41,16 +41,17 @@ _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def _solver(tr, name: str, opts: dict, build=None):
-    """(nlpsol, build seconds, 0 when cached). build: the [build] table (compiled functions or not)."""
+    """(nlpsol, build seconds (0 when cached), compiled functions' build facts ({} when not compiled)).
+    build: the [build] table (compiled functions or not)."""
     compiled = bool((build or {}).get("compiled_functions", False))
     cache = _CACHE.setdefault(tr, {})
     key = (name, tuple(sorted((k, str(v)) for k, v in opts.items())), compiled)
     if key not in cache:
         t0 = time.perf_counter()
-        S, _facts = nlpsol(name, "ipopt", {"x": tr.z, "f": tr.f, "g": tr.g}, opts, compiled)
-        cache[key] = (S, time.perf_counter() - t0)
+        S, facts = nlpsol(name, "ipopt", {"x": tr.z, "f": tr.f, "g": tr.g}, opts, compiled)
+        cache[key] = (S, time.perf_counter() - t0, facts)
         return cache[key]
-    return cache[key][0], 0.0
+    return cache[key][0], 0.0, cache[key][2]
 
 
 def _eval_time(stats: dict) -> float:
@@ -67,7 +68,7 @@ def run_phase(tr, name: str, z, lam, common: dict, phase: dict, build=None):
     """One Ipopt phase from z (and multipliers lam = (lam_x, lam_g), or None): (phase record, z, lam).
     The record holds status, iterations and times; z and lam are the phase's answer, or the inputs when
     the phase failed or ended non-finite. build: the `[build]` table (compiled functions or not)."""
-    S, build_s = _solver(tr, f"{tr.method.id}_{name}", _ipopt_opts(common, phase), build)
+    S, build_s, facts = _solver(tr, f"{tr.method.id}_{name}", _ipopt_opts(common, phase), build)
     args = dict(x0=z, lbx=tr.lbz, ubx=tr.ubz, lbg=tr.lbg, ubg=tr.ubg)
     if lam is not None:
         args.update(lam_x0=lam[0], lam_g0=lam[1])
@@ -81,7 +82,8 @@ def run_phase(tr, name: str, z, lam, common: dict, phase: dict, build=None):
         interrupt.check()
         return {"phase": name, "status": f"error: {exc}", "build_s": build_s}, z, lam
     rec = {"phase": name, "status": st["return_status"], "iterations": int(st["iter_count"]),
-           "wall_s": call_s, "eval_s": _eval_time(st), "objective": float(r["f"]), "build_s": build_s}
+           "wall_s": call_s, "eval_s": _eval_time(st), "objective": float(r["f"]), "build_s": build_s,
+           **facts}
     zr = r["x"].full().ravel()
     if np.all(np.isfinite(zr)):
         z, lam = zr, (r["lam_x"].full().ravel(), r["lam_g"].full().ravel())

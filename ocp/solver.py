@@ -36,6 +36,15 @@ class Solver(Protocol):
 
     def solve(self, transcription, guess=None, options=None, warm: bool = False) -> Solution: ...
 
+    # Optional: `refuses(method_id) -> str | None`, the reason a solver cannot take a scheme at all (Fatrop and
+    # BDF's multistep rows); the study leaves those schemes out of that solver's table and says why.
+
+
+def refuses(solver, method_id: str) -> str | None:
+    """Why `solver` cannot take scheme `method_id`, or None when it takes it (or says nothing)."""
+    check = getattr(solver, "refuses", None)
+    return check(method_id) if check is not None else None
+
 
 def check_call(options, warm) -> None:
     """The arguments every Solver.solve takes, checked the same way: options a dict (or None for the

@@ -137,7 +137,7 @@ def bench(problem, solver_names, methods, repeats: int = 5, objective: str = "mi
                 "other_share": statistics.median(s.stats["other_s"] / s.stats["wall_s"] for s in sols),
                 "status": last.status, "success": last.success, "m_final": last.m_final, "t_final": last.t_final,
                 "max_violation": last.stats.get("max_violation"),
-                **_scp_columns(sols), **_nlp_columns(sols),
+                **_scp_columns(sols), **_nlp_columns(sols), **_compiled_build(p["first"]),
             })
     return rows
 
@@ -147,6 +147,20 @@ def _build(info):
     if not info:
         return None
     return {**info, "folder": Path(str(info.get("folder", ""))).name}
+
+
+def _compiled_build(sol) -> dict:
+    """An NLP solve's compiled functions (each phase's, once each) and what building them took when they were
+    built: generate and compile seconds, instructions. Empty when it ran no compiled functions."""
+    funs = {}
+    for ph in sol.stats.get("phases") or []:
+        for name, facts in (ph.get("compiled") or {}).items():
+            funs[f"{ph.get('phase')}:{name}"] = facts
+    if not funs:
+        return {}
+    total = sum(f.get("generate_s", 0.0) + f.get("compile_s", 0.0) for f in funs.values())
+    return {"compiled_build": {"functions": funs, "build_once_s": total,
+                               "instructions": sum(f.get("instructions", 0) for f in funs.values())}}
 
 
 def _nlp_columns(sols) -> dict:
@@ -196,11 +210,14 @@ def markdown(rows: list) -> str:
     if nlp:
         out += ["", "NLP rows: each phase's iterations, wall, function and derivative evaluation, and the rest (linear "
                 "algebra and the solver's own work); medians over the repeats, ms", "",
-                "| method | solver | phases: iterations, wall ms (evaluation ms + rest ms) |", "|---|---|---|"]
+                "| method | solver | phases: iterations, wall ms (evaluation ms + rest ms) | compiled functions: "
+                "instructions, build once s |", "|---|---|---|---|"]
         for r in nlp:
             cells = "; ".join(f"{p['phase']} {p['iterations']} it, {1e3 * p['wall_s']:.1f} ({1e3 * p['eval_s']:.1f} + "
                               f"{1e3 * p['rest_s']:.1f})" for p in r["nlp_phases"])
-            out.append(f"| {r['method']} | {r['solver']} | {cells} |")
+            cb = r.get("compiled_build")
+            built = f"{cb['instructions']:,}, {cb['build_once_s']:.0f}" if cb else "-"
+            out.append(f"| {r['method']} | {r['solver']} | {cells} | {built} |")
     scp = [r for r in rows if "solves" in r]
     if scp:
         out += ["", "SCP rows: phases (medians over the repeats, ms), conic solves by why, interior-point iterations, "
