@@ -40,12 +40,18 @@ class Replay:
     wall_s: float = 0.0
 
 
-def _one_interval(problem, x, u, s, tau0, tau1, rtol, atol, t_eval=None):
-    sol = solve_ivp(lambda _tau, y: s * vector_field_np(y, u, problem), (tau0, tau1), x, method="DOP853",
-                    rtol=rtol, atol=atol, t_eval=t_eval)
+def integrate(field, x, t0: float, t1: float, rtol: float, atol: float, t_eval=None, variable: str = "tau"):
+    """The one adaptive integrator of every replay: DOP853 of y' = field(t, y) on [t0, t1] from x, over
+    one stretch where the held control does not jump. A failed or non-finite integration is a ReplayError
+    naming the stretch (`variable` says in which time it is given)."""
+    sol = solve_ivp(field, (t0, t1), x, method="DOP853", rtol=rtol, atol=atol, t_eval=t_eval)
     if not sol.success or not np.all(np.isfinite(sol.y)):
-        raise ReplayError(f"DOP853 failed on tau in [{tau0:.6g}, {tau1:.6g}]: {sol.message}")
+        raise ReplayError(f"DOP853 failed on {variable} in [{t0:.6g}, {t1:.6g}]: {sol.message}")
     return sol
+
+
+def _one_interval(problem, x, u, s, tau0, tau1, rtol, atol, t_eval=None):
+    return integrate(lambda _tau, y: s * vector_field_np(y, u, problem), x, tau0, tau1, rtol, atol, t_eval)
 
 
 def open_loop(problem: Problem, U, s, x0=None, rtol: float = 1e-10, atol: float = 1e-10,

@@ -210,11 +210,18 @@ def sample_transcription(problem, p, method: str, objective: str, solver: str):
     tr = _BUILT.get(key)
     if tr is None:
         tr = _BUILT[key] = Transcription(problem, method, objective=objective)
+    return with_initial_state(tr, p), True
+
+
+def with_initial_state(tr, p):
+    """`tr`, a transcription of a problem that differs from `p` only in its initial state, made `p`'s: the
+    initial state is the fixed bounds of node 0 and nothing else (see `sample_transcription`). Call it
+    before the transcription's first solve for a solver that builds the bounds into its objects."""
     nx = len(p.x_init)
     lbz, ubz = tr.lbz.copy(), tr.ubz.copy()
     lbz[:nx] = ubz[:nx] = p.x_init
     tr.problem, tr.lbz, tr.ubz = p, lbz, ubz
-    return tr, True
+    return tr
 
 def run_case(problem, sample: dict, method: str, objective: str, solver_name: str, options: dict, start: dict,
              nominal: dict | None, vcfg: dict) -> dict:
