@@ -1,0 +1,221 @@
+"""Closed-loop guidance (issue 29) on a reduced real case: 6 nodes, Ipopt, a few re-plans, no mocks.
+
+The disturbances are reproducible from the seed and exactly nominal at zero; with no disturbances and
+Delta >= t_f the closed loop is the open-loop replay of its plan; a re-plan that fails (an iteration cap
+it cannot meet) or is late (a budget no solve meets) keeps the plan in use and is counted; a disturbance
+changes the flight, the same way for the same seed; the nominal closed loop lands. The command: bad
+config values end in one line before any solve, a reduced campaign writes its episodes, report and
+figures and a rerun reuses them.
+"""
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import compare.cli as cli
+import nlp
+from compare.judge.replay import open_loop
+from compare.judge.validate import load_validation
+from compare.sweeps import closedloop_config as C
+from compare.sweeps import dispersion, guidance
+from compare.sweeps import disturbances as D
+from ocp import load_problem
+from ocp.config import CONFIG_DIR
+from ocp.model import vector_field_np
+from ocp.problem import IR, IV
+
+NODES = 6
+
+
+@pytest.fixture(scope="module")
+def small():
+    return dataclasses.replace(load_problem(), nodes=NODES)
+
+
+@pytest.fixture(scope="module")
+def cfg(small):
+    c = C.load_config(problem=small)
+    c["first_plan"] = "multistart"
+    c["timing"] = {**c["timing"], "check_late": False}  # deterministic: no wall-clock judgement
+    return c
+
+
+def _options(**extra):
+    return nlp.load_options(**{"multistart.s": [5.0], "multistart.lateral_thrust": [0.1], **extra})
+
+
+def _fly(small, cfg, dist, period, options=None, **changes):
+    return guidance.run_episode(small, "rk4", "ipopt", options or _options(), {**cfg, **changes}, dist, period,
+                                load_validation())
+
+
+def _box():
+    return dispersion.load_config()["ranges"]
+
+
+# --- disturbances ---------------------------------------------------------------------------------------
+def test_disturbances_are_reproducible_per_episode_and_zero_is_nominal(cfg):
+    d = cfg["disturbances"]
+    a, b = D.draw(d, _box(), 0, 3), D.draw(d, _box(), 0, 3)
+    assert a == b and a != D.draw(d, _box(), 0, 4) and a != D.draw(d, _box(), 1, 3)
+    assert D.Disturbance.from_dict(json.loads(json.dumps(a.to_dict()))) == a
+    assert D.draw(C.zero(d), None, 0, 3).is_zero and C.is_zero(C.zero(d)) and not C.is_zero(d)
+    wider = {**d, "thrust": {**d["thrust"], "magnitude_error": [-0.1, 0.1]}}
+    w = D.draw(wider, _box(), 0, 3)  # one range changed: every other draw as it was
+    assert w.thrust_error != a.thrust_error and dataclasses.replace(w, thrust_error=a.thrust_error) == a
+
+
+def test_true_vehicle_is_the_model_when_calm_and_the_wind_enters_the_air_load_only(small):
+    rng = np.random.default_rng(1)
+    x = np.array(small.x_init) + 0.1 * rng.standard_normal(14)
+    u = np.array([3.0, 0.2, -0.1])
+    assert np.array_equal(D.TrueVehicle(small, D.nominal()).field(0.3, x, u), vector_field_np(x, u, small))
+    windy = D.TrueVehicle(small, dataclasses.replace(D.nominal(), wind_speed=0.2, wind_direction_deg=90.0))
+    f, f0 = windy.field(0.3, x, u), vector_field_np(x, u, small)
+    assert np.array_equal(f[IR], x[IV]) and not np.allclose(f[IV], f0[IV])
+    still = x.copy()
+    still[IV] = windy.wind(0.3, x)  # moving with the air: no air load at all
+    calm = dataclasses.replace(small, rho=0.0)
+    assert np.allclose(windy.field(0.3, still, u)[IV], vector_field_np(still, u, calm)[IV], atol=1e-14)
+
+
+# --- the closed loop ----------------------------------------------------------------------------------
+def test_nominal_closed_loop_with_period_beyond_tf_is_the_open_loop_replay(small, cfg):
+    rec = _fly(small, cfg, D.nominal(), period=small.s_max)
+    plan = rec["first_plan"]
+    assert rec["status"] == "flown" and rec["replan_count"] == 0 and rec["t_touchdown"] == plan["s"]
+    rep = open_loop(small, np.array(plan["U"]), plan["s"])
+    assert np.allclose(rec["r_touchdown"], rep.X_nodes[-1, IR], rtol=0, atol=1e-8)
+    assert np.allclose(rec["v_touchdown"], rep.X_nodes[-1, IV], rtol=0, atol=1e-8)
+    assert rec["fuel"] == pytest.approx(small.x_init[0] - rep.X_nodes[-1, 0], abs=1e-9)
+
+
+def test_nominal_closed_loop_lands_within_the_ol_tolerance(small, cfg):
+    rec = _fly(small, cfg, D.nominal(), period=1.0)
+    assert rec["status"] == "flown" and rec["replan_count"] == 4 and rec["used"] >= 3
+    assert rec["position_error"] <= load_validation()["ol_tol"]
+
+
+@pytest.mark.parametrize("why, options, timing", [
+    ("failed", {"phase2.max_iter": 3}, {}),                       # a warm re-plan needs more than 3 iterations
+    ("late", {}, {"check_late": True, "time_unit_s": 1e-9}),     # no solve meets a nanosecond budget
+])
+def test_a_failed_or_late_replan_keeps_the_plan_in_use_and_is_counted(small, cfg, why, options, timing):
+    rec = _fly(small, cfg, D.nominal(), 1.0, options=_options(**options), timing={**cfg["timing"], **timing})
+    n = rec["replan_count"]
+    assert rec["status"] == "flown" and n == 4 and rec["used"] == 0 and rec[why] == n
+    assert rec["failed" if why == "late" else "late"] == 0
+    plan = rec["first_plan"]  # every re-plan dropped: the first plan flew all the way
+    rep = open_loop(small, np.array(plan["U"]), plan["s"])
+    assert rec["t_touchdown"] == pytest.approx(plan["s"], abs=1e-12)
+    assert np.allclose(rec["r_touchdown"], rep.X_nodes[-1, IR], rtol=0, atol=1e-8)
+
+
+def test_a_disturbance_changes_the_flight_the_same_way_for_a_seed(small, cfg):
+    dist = D.draw(cfg["disturbances"], _box(), 0, 0)
+    a, b = _fly(small, cfg, dist, 1.0), _fly(small, cfg, dist, 1.0)
+    nominal = _fly(small, cfg, D.nominal(), 1.0)
+    assert a["status"] == b["status"] == "flown"
+    for key in ("r_touchdown", "v_touchdown", "t_touchdown", "fuel", "replan_count", "failed", "x_init_true"):
+        assert a[key] == b[key], key
+    assert [r["status"] for r in a["replans"]] == [r["status"] for r in b["replans"]]
+    assert not np.allclose(a["r_touchdown"], nominal["r_touchdown"], atol=1e-6)
+    assert a["x_init_true"][0] == pytest.approx(small.x_init[0] + dist.offsets["m"] + dist.mass_error)
+
+
+# --- the command ---------------------------------------------------------------------------------------
+def _run(argv, capsys):
+    try:
+        rc = cli.main([str(a) for a in argv])
+    except SystemExit as exc:
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def _configs(folder: Path, edits: dict) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in CONFIG_DIR.glob("*.toml"):
+        shutil.copy(f, folder / f.name)
+    for (name, old), new in edits.items():
+        text = (folder / name).read_text()
+        assert old in text, old
+        (folder / name).write_text(text.replace(old, new))
+    return folder
+
+
+@pytest.mark.parametrize("old, new, must", [
+    ("periods = [0.5]", "periods = [0.01]", "guidance.periods"),
+    ("periods = [0.5]", "periods = [0.5, 0.5]", "guidance.periods"),
+    ("min_time_to_go = 1.0", "min_time_to_go = 0.5", "guidance.min_time_to_go"),
+    ("speed = [0.0, 0.2]", "speed = [0.3, 0.2]", "wind.speed"),
+    ("gust_count = [0, 2]", "gust_count = [0, 2.5]", "wind.gust_count[1]"),
+    ("misalignment_deg = [0.0, 0.5]", "misalignment_deg = [0.0, 9.0]", "thrust.misalignment_deg[1]"),
+    ('distribution = "uniform"', 'distribution = "gaussian"', "distribution"),
+    ("cp_offset = [-0.02, 0.02]", "cp_offset = [-0.02, 0.02]\ncp_ofset = 1", "vehicle.cp_ofset"),
+    ("check_late = true", 'check_late = "yes"', "timing.check_late"),
+])
+def test_bad_closedloop_config_is_one_line(tmp_path, capsys, old, new, must):
+    d = _configs(tmp_path / "cfg", {("closedloop.toml", old): new})
+    rc, _, err = _run(["--configs", d, "closedloop", "--workers", "0", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err and "closedloop.toml" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv, must", [(["--periods", "0.5,x"], "--periods"), (["--episodes", "0"], "--episodes")])
+def test_bad_closedloop_argument_is_one_line(tmp_path, capsys, argv, must):
+    rc, _, err = _run(["closedloop", *argv, "--workers", "0", "--out", tmp_path / "out"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err, err
+
+
+def _reduced(tmp_path) -> list:
+    d = _configs(tmp_path / "cfg", {("rocket.toml", "nodes = 15"): f"nodes = {NODES}",
+                                    ("closedloop.toml", 'first_plan = "nominal"'): 'first_plan = "multistart"',
+                                    ("closedloop.toml", "check_late = true"): "check_late = false",
+                                    ("study.toml", "s = [4.0, 5.0, 7.0, 10.0, 14.0]"): "s = [5.0]",
+                                    ("study.toml", "lateral_thrust = [0.1, 0.3, 1.0]"): "lateral_thrust = [0.1]"})
+    return ["--configs", d, "--problem", d / "rocket.toml", "closedloop", "--methods", "rk4", "--solver", "ipopt",
+            "--periods", "1.5", "--out", tmp_path / "out"]
+
+
+def test_reduced_campaign_writes_episodes_and_report_and_a_rerun_reuses_them(tmp_path, capsys):
+    base = _reduced(tmp_path)
+    out = tmp_path / "out"
+    rc, text, err = _run(base + ["--nominal", "--workers", "0"], capsys)
+    assert rc == 0, err
+    rc, text, err = _run(base + ["--episodes", "2", "--workers", "0"], capsys)
+    assert rc == 0 and "(2 flown, 0 reused)" in text, err
+    files = sorted((out / "cases" / "seed0" / "ipopt").glob("*.json"))
+    assert [f.name for f in files] == ["rk4_d1.5_0000.json", "rk4_d1.5_0001.json"]
+    rec = json.loads(files[0].read_text())
+    for key in ("fingerprint", "seed", "versions", "disturbance", "guidance", "position_error", "replans",
+                "solve_s_max", "solve_s_p95", "path_violation", "fuel", "planned_fuel"):
+        assert key in rec, key
+    summary = json.loads((out / "closedloop.json").read_text())
+    (nominal,), (row,) = summary["nominal"], summary["campaign"]
+    assert nominal["episodes"] == 1 and row["episodes"] == 2 and row["method"] == "rk4" and row["period"] == 1.5
+    for key in ("landed_ci95", "pass_ci95", "median_position_error", "p90_position_error", "solve_s_p95"):
+        assert key in row
+    md = (out / "closedloop.md").read_text()
+    assert "Reduced campaign" in md and "--episodes 2 --seed 0 --solver ipopt --methods rk4 --periods 1.5" in md
+    for png in ("touchdown.png", "solve_time.png", "fuel.png", "trajectory.png"):
+        assert (out / png).stat().st_size > 0
+    rc, text, err = _run(base + ["--episodes", "3", "--workers", "0"], capsys)  # the first 2 are the same draws
+    assert rc == 0 and "(1 flown, 2 reused)" in text, err
+
+
+@pytest.mark.slow
+def test_reduced_campaign_on_a_local_cluster_is_the_serial_one(tmp_path, capsys):
+    base = _reduced(tmp_path)
+    rc, _, err = _run(base + ["--episodes", "2", "--workers", "0"], capsys)
+    assert rc == 0, err
+    serial = {f.name: json.loads(f.read_text()) for f in (tmp_path / "out" / "cases" / "seed0" / "ipopt").glob("*.json")}
+    rc, text, err = _run(base + ["--episodes", "2", "--workers", "2", "--force"], capsys)
+    assert rc == 0 and "Dask LocalCluster, 2 worker processes" in text and "(2 flown, 0 reused)" in text, err
+    for name, rec in serial.items():
+        again = json.loads((tmp_path / "out" / "cases" / "seed0" / "ipopt" / name).read_text())
+        for key in ("r_touchdown", "v_touchdown", "fuel", "replan_count", "failed"):
+            assert again[key] == rec[key], (name, key)
