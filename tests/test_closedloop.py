@@ -165,7 +165,8 @@ def test_bad_closedloop_config_is_one_line(tmp_path, capsys, old, new, must):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("argv, must", [(["--periods", "0.5,x"], "--periods"), (["--episodes", "0"], "--episodes")])
+@pytest.mark.parametrize("argv, must", [(["--periods", "0.5,x"], "--periods"), (["--episodes", "0"], "--episodes"),
+                                        (["--nominal", "--seed", "3"], "--nominal")])
 def test_bad_closedloop_argument_is_one_line(tmp_path, capsys, argv, must):
     rc, _, err = _run(["closedloop", *argv, "--workers", "0", "--out", tmp_path / "out"], capsys)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err, err

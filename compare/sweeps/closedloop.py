@@ -43,6 +43,7 @@ NOMINAL = "nominal"
 # --- the setup --------------------------------------------------------------------------------------
 def settings(args, problem) -> dict:
     """configs/closedloop.toml with the command line's overrides, all checked (before any solve)."""
+    check_flags(args)
     cfg = C.load_config(problem=problem)
     if args.episodes is not None:
         cfg["episodes"] = C.check_count(args.episodes, "--episodes", C.EPISODES_RANGE)
@@ -64,6 +65,13 @@ def settings(args, problem) -> dict:
     elif C.is_zero(cfg["disturbances"]):
         cfg["episodes"] = 1  # every episode would be the same flight
     return cfg
+
+
+def check_flags(args) -> None:
+    """A flag that does not apply to the run is refused, not ignored."""
+    if args.nominal and (args.episodes is not None or args.seed is not None):
+        raise ConfigError("--nominal flies one episode with every disturbance zero: --episodes and --seed do not "
+                          "apply to it")
 
 
 def draw_folder(cfg: dict) -> str:
@@ -122,8 +130,11 @@ def parse(path: Path, method: str, solver: str, index: int) -> dict:
     claims(rec, {"method": method, "solver": solver, "index": index})
     fields(rec, EPISODE_SPEC)
     fingerprint(rec)
-    if rec["status"] == "flown" and rec.get("position_error") is None:
-        raise BadFile("a flown episode without its 'position_error'")
+    if rec["status"] == "flown":
+        if rec.get("position_error") is None or not isinstance((rec.get("flight") or {}).get("pieces"), list):
+            raise BadFile("a flown episode without its 'position_error' or its flown pieces")
+        if not isinstance(rec.get("first_plan"), dict) or rec["first_plan"].get("U") is None:
+            raise BadFile("a flown episode without its first plan")
     return rec
 
 
@@ -310,6 +321,7 @@ def commands(records: dict, cfg: dict, where: list) -> dict:
 
 def check_configs(args) -> set:
     """The CLI's pre-check: this command's configs, validated before any solve; the solvers it uses."""
+    check_flags(args)
     problem = load_problem(args.problem)
     cfg = in_file("closedloop.toml", lambda: settings(args, problem))
     validate.load_validation()

@@ -73,6 +73,8 @@ def rows(records: dict, judge: dict, ol_tol: float, results: Path, objective: st
             **{f"{q}_{key}": _q(col(key), p) for key in ("position_error", "velocity_error", "attitude_error_deg",
                                                           "rate_error", "max_path_violation")
                for q, p in (("median", 50), ("p90", 90), ("max", 100))},
+            "path_violation_max": {c: max(r["path_violation"][c] for r in flown) for c in flown[0]["path_violation"]}
+            if flown else {},
             "median_fuel": _q(col("fuel"), 50), "median_fuel_ratio": _q(ratio, 50), "max_fuel_ratio": _q(ratio, 100),
             "replans": replans, "failed": sum(r.get("failed", 0) for r in rs), "late": sum(r.get("late", 0) for r in rs),
             "refused": sum(1 for r in rs for p in r.get("replans", []) if str(p.get("status")).startswith("refused")),
@@ -138,12 +140,12 @@ def nominal_findings(rs: list, ol_tol: float) -> list:
         out.append(f"- {_label(s)}: {len(land_ok)} of the {len(ok)} schemes that pass OL in Table I land within "
                    f"ol_tol = {ol_tol:g} in closed loop" + (
                        "." if len(land_ok) == len(ok) else
-                       f"; not: {', '.join(x['name'] for x in ok if x not in land_ok)}."))
+                       f"; not: {', '.join(style.name(x['method']) for x in ok if x not in land_ok)}."))
         if bad:
             fixed = [x for x in bad if x["landed"] == x["episodes"]]
             out.append(f"- {_label(s)}: of the {len(bad)} schemes that fail OL in Table I, {len(fixed)} land within "
-                       f"ol_tol in closed loop ({', '.join(x['name'] for x in fixed) or 'none'})"
-                       + (f"; still outside: {', '.join(x['name'] + ' ' + fmt.sci(x['median_position_error']) for x in bad if x not in fixed)}"
+                       f"ol_tol in closed loop ({', '.join(style.name(x['method']) for x in fixed) or 'none'})"
+                       + (f"; still outside: {', '.join(style.name(x['method']) + ' ' + fmt.sci(x['median_position_error']) for x in bad if x not in fixed)}"
                           if len(fixed) < len(bad) else "")
                        + ". Each re-plan restarts the scheme's discretization error from the true state, so the miss "
                        "is what the last plan, flown open loop for its time to go, accumulates.")
@@ -158,8 +160,8 @@ def ranking_findings(rs: list) -> list:
                 and x["median_position_error"] is not None]
         if len(mine) < 2:
             continue
-        ol = [x["name"] for x in sorted(mine, key=lambda x: x["table1_eps_ol"])]
-        cl = [x["name"] for x in sorted(mine, key=lambda x: x["median_position_error"])]
+        ol = [style.name(x["method"]) for x in sorted(mine, key=lambda x: x["table1_eps_ol"])]
+        cl = [style.name(x["method"]) for x in sorted(mine, key=lambda x: x["median_position_error"])]
         out.append(f"- {_label(s)}, Δ = {d:g}: open loop (eps_OL, Table I) {' < '.join(ol)}; closed loop (median "
                    f"touchdown error) {' < '.join(cl)}: {'the same order' if ol == cl else 'a different order'}.")
     return out
@@ -172,9 +174,28 @@ def period_findings(rs: list) -> list:
         mine = sorted((x for x in rs if (x["solver"], x["method"]) == (s, m)), key=lambda x: x["period"])
         if len(mine) < 2:
             continue
-        out.append(f"- {mine[0]['name']}, {_label(s)}: " + "; ".join(
+        out.append(f"- {style.name(mine[0]['method'])}, {_label(s)}: " + "; ".join(
             f"Δ = {x['period']:g}: median touchdown error {fmt.sci(x['median_position_error'])}, landed "
             f"{_pct(x['landed'], x['episodes'])}, {x['late']} late of {x['replans']} re-plans" for x in mine) + ".")
+    return out
+
+
+def contrast_findings(rs: list) -> list:
+    """Per solver and Delta with two schemes or more: do the schemes' landed rates differ by more than their
+    95 % intervals allow (the intervals of the best and the worst do not overlap)?"""
+    out = []
+    for (s, d) in dict.fromkeys((x["solver"], x["period"]) for x in rs):
+        mine = [x for x in rs if (x["solver"], x["period"]) == (s, d) and x["episodes"]]
+        if len(mine) < 2:
+            continue
+        best = max(mine, key=lambda x: x["landed_rate"])
+        worst = min(mine, key=lambda x: x["landed_rate"])
+        apart = worst["landed_ci95"][1] < best["landed_ci95"][0]
+        out.append(f"- {_label(s)}, Δ = {d:g}: landed from {_pct(worst['landed'], worst['episodes'])} "
+                   f"({style.name(worst['method'])}) to {_pct(best['landed'], best['episodes'])} ({style.name(best['method'])}); "
+                   + ("the intervals do not overlap: the schemes differ." if apart else
+                      "the 95 % intervals overlap: no difference between the schemes is measurable with these "
+                      "episodes."))
     return out
 
 
@@ -210,9 +231,11 @@ def markdown(meta: dict, nominal: list, campaign: list) -> str:
     if campaign:
         lines += ["Disturbances (configs/closedloop.toml, seed " f"{meta['seed']}; each episode drawn from "
                   "default_rng([seed, index])): " + meta["disturbance_text"], "", *_campaign_table(campaign), ""]
-        rank, per = ranking_findings(campaign), period_findings(campaign)
+        rank, per, contrast = ranking_findings(campaign), period_findings(campaign), contrast_findings(campaign)
         if rank:
             lines += ["Open-loop against closed-loop order:", "", *rank, ""]
+        if contrast:
+            lines += ["Between the schemes:", "", *contrast, ""]
         if per:
             lines += ["Against the re-planning period Δ:", "", *per, ""]
     else:
