@@ -40,3 +40,18 @@ def min_fuel_refs(tmp_path_factory):
     refs = ensure_references(load_problem(), "ipopt", out, ("min-fuel",), options=_small_options(),
                              progress=lambda *_: None)
     return out, refs
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """run_cli(argv) -> (exit status, stdout, stderr) of `python -m compare` run in this process."""
+    def run(argv):
+        import compare.cli as cli
+
+        try:
+            rc = cli.main([str(a) for a in argv])
+        except SystemExit as exc:
+            rc = exc.code
+        out, err = capsys.readouterr()
+        return rc, out, err
+    return run

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import compare.cli as cli
 import nlp
 from compare.judge.replay import open_loop
 from compare.judge.validate import load_validation
@@ -127,15 +126,6 @@ def test_a_disturbance_changes_the_flight_the_same_way_for_a_seed(small, cfg):
 
 
 # --- the command ---------------------------------------------------------------------------------------
-def _run(argv, capsys):
-    try:
-        rc = cli.main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
 def _configs(folder: Path, edits: dict) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     for f in CONFIG_DIR.glob("*.toml"):
@@ -158,17 +148,17 @@ def _configs(folder: Path, edits: dict) -> Path:
     ("cp_offset = [-0.02, 0.02]", "cp_offset = [-0.02, 0.02]\ncp_ofset = 1", "vehicle.cp_ofset"),
     ("check_late = true", 'check_late = "yes"', "timing.check_late"),
 ])
-def test_bad_closedloop_config_is_one_line(tmp_path, capsys, old, new, must):
+def test_bad_closedloop_config_is_one_line(tmp_path, run_cli, old, new, must):
     d = _configs(tmp_path / "cfg", {("closedloop.toml", old): new})
-    rc, _, err = _run(["--configs", d, "closedloop", "--workers", "0", "--out", tmp_path / "out"], capsys)
+    rc, _, err = run_cli(["--configs", d, "closedloop", "--workers", "0", "--out", tmp_path / "out"])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err and "closedloop.toml" in err, err
     assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("argv, must", [(["--periods", "0.5,x"], "--periods"), (["--episodes", "0"], "--episodes"),
                                         (["--nominal", "--seed", "3"], "--nominal")])
-def test_bad_closedloop_argument_is_one_line(tmp_path, capsys, argv, must):
-    rc, _, err = _run(["closedloop", *argv, "--workers", "0", "--out", tmp_path / "out"], capsys)
+def test_bad_closedloop_argument_is_one_line(tmp_path, run_cli, argv, must):
+    rc, _, err = run_cli(["closedloop", *argv, "--workers", "0", "--out", tmp_path / "out"])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err, err
 
 
@@ -182,12 +172,12 @@ def _reduced(tmp_path) -> list:
             "--periods", "1.5", "--out", tmp_path / "out"]
 
 
-def test_reduced_campaign_writes_episodes_and_report_and_a_rerun_reuses_them(tmp_path, capsys):
+def test_reduced_campaign_writes_episodes_and_report_and_a_rerun_reuses_them(tmp_path, run_cli):
     base = _reduced(tmp_path)
     out = tmp_path / "out"
-    rc, text, err = _run(base + ["--nominal", "--workers", "0"], capsys)
+    rc, text, err = run_cli(base + ["--nominal", "--workers", "0"])
     assert rc == 0, err
-    rc, text, err = _run(base + ["--episodes", "2", "--workers", "0"], capsys)
+    rc, text, err = run_cli(base + ["--episodes", "2", "--workers", "0"])
     assert rc == 0 and "(2 flown, 0 reused)" in text, err
     files = sorted((out / "cases" / "seed0" / "ipopt").glob("*.json"))
     assert [f.name for f in files] == ["rk4_d1.5_0000.json", "rk4_d1.5_0001.json"]
@@ -204,17 +194,17 @@ def test_reduced_campaign_writes_episodes_and_report_and_a_rerun_reuses_them(tmp
     assert "Reduced campaign" in md and "--episodes 2 --seed 0 --solver ipopt --methods rk4 --periods 1.5" in md
     for png in ("touchdown.png", "solve_time.png", "fuel.png", "trajectory.png"):
         assert (out / png).stat().st_size > 0
-    rc, text, err = _run(base + ["--episodes", "3", "--workers", "0"], capsys)  # the first 2 are the same draws
+    rc, text, err = run_cli(base + ["--episodes", "3", "--workers", "0"])  # the first 2 are the same draws
     assert rc == 0 and "(1 flown, 2 reused)" in text, err
 
 
 @pytest.mark.slow
-def test_reduced_campaign_on_a_local_cluster_is_the_serial_one(tmp_path, capsys):
+def test_reduced_campaign_on_a_local_cluster_is_the_serial_one(tmp_path, run_cli):
     base = _reduced(tmp_path)
-    rc, _, err = _run(base + ["--episodes", "2", "--workers", "0"], capsys)
+    rc, _, err = run_cli(base + ["--episodes", "2", "--workers", "0"])
     assert rc == 0, err
     serial = {f.name: json.loads(f.read_text()) for f in (tmp_path / "out" / "cases" / "seed0" / "ipopt").glob("*.json")}
-    rc, text, err = _run(base + ["--episodes", "2", "--workers", "2", "--force"], capsys)
+    rc, text, err = run_cli(base + ["--episodes", "2", "--workers", "2", "--force"])
     assert rc == 0 and "Dask LocalCluster, 2 worker processes" in text and "(2 flown, 0 reused)" in text, err
     for name, rec in serial.items():
         again = json.loads((tmp_path / "out" / "cases" / "seed0" / "ipopt" / name).read_text())

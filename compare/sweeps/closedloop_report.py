@@ -19,7 +19,9 @@ from compare.store.provenance import write_text
 from compare.store.summary import write_summary
 from compare.sweeps.dispersion_report import wilson
 
-FULL_EPISODES = 100  # issue 29's campaign: at least this many episodes per (scheme, solver)
+FULL_EPISODES = 100  # issue 29's campaign: at least this many episodes per (scheme, solver) of FULL_SCHEMES,
+FULL_SCHEMES = ("rk4", "rk6", "gl2", "gl3")
+OTHER_EPISODES = 20  # and this many for every other scheme (under Ipopt)
 
 
 # --- marks and rows -----------------------------------------------------------------------------------
@@ -200,7 +202,8 @@ def contrast_findings(rs: list) -> list:
 
 
 def markdown(meta: dict, nominal: list, campaign: list) -> str:
-    reduced = [x for x in campaign if x["episodes"] < FULL_EPISODES]
+    reduced = [x for x in campaign
+               if x["episodes"] < (FULL_EPISODES if x["method"] in FULL_SCHEMES else OTHER_EPISODES)]
     lines = ["# Closed-loop guidance: does a transcription's open-loop failure survive re-planning?", "",
              f"Made by `{meta['nominal_command']}` (nominal) and `{meta['campaign_command']}` (campaign). "
              "Units are the problem's nondimensional ones (|g| = 1, m_dry = 1; a time of 1 is sqrt(L/g)).", "",
@@ -225,9 +228,11 @@ def markdown(meta: dict, nominal: list, campaign: list) -> str:
         lines += [f"Not flown: run `{meta['nominal_command']}`.", ""]
     lines += ["## Monte-Carlo campaign", ""]
     if reduced:
-        lines += [f"**Reduced campaign**: {min(x['episodes'] for x in reduced)}–{max(x['episodes'] for x in reduced)} "
-                  f"episodes per row where issue 29 asks for at least {FULL_EPISODES}; the intervals say how little "
-                  f"that pins down. The full campaign: `{meta['full_command']}`.", ""]
+        lo, hi = min(x["episodes"] for x in reduced), max(x["episodes"] for x in reduced)
+        lines += [f"**Reduced campaign**: {lo if lo == hi else f'{lo}–{hi}'} episodes per row where issue 29 asks for "
+                  f"at least {FULL_EPISODES} ({OTHER_EPISODES} for the schemes outside {', '.join(map(style.name, FULL_SCHEMES))}); "
+                  "the intervals say how little that pins down. The full campaign, which reuses every episode "
+                  "stored here:", "", *[f"    {c}" for c in meta["full_command"].split(" ; ")], ""]
     if campaign:
         lines += ["Disturbances (configs/closedloop.toml, seed " f"{meta['seed']}; each episode drawn from "
                   "default_rng([seed, index])): " + meta["disturbance_text"], "", *_campaign_table(campaign), ""]
