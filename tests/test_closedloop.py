@@ -210,3 +210,20 @@ def test_reduced_campaign_on_a_local_cluster_is_the_serial_one(tmp_path, run_cli
         again = json.loads((tmp_path / "out" / "cases" / "seed0" / "ipopt" / name).read_text())
         for key in ("r_touchdown", "v_touchdown", "fuel", "replan_count", "failed"):
             assert again[key] == rec[key], (name, key)
+
+
+def test_landed_and_pass_are_marked_from_stored_numbers_under_the_current_tolerances(tmp_path):
+    from compare.sweeps.closedloop_report import marks, rows
+
+    judge = {"velocity_tol": 0.05, "attitude_tol_deg": 5.0, "rate_tol": 0.05, "path_tol": 1e-3}
+    flown = {"status": "flown", "position_error": 5e-3, "velocity_error": 0.01, "attitude_error_deg": 1.0,
+             "rate_error": 0.01, "max_path_violation": 0.0, "fuel": 0.4, "planned_fuel": 0.38, "replans": [],
+             "path_violation": {"speed": -0.1}}
+    assert marks(flown, judge, 1e-2) == {"landed": True, "passed": True}
+    assert marks(flown, judge, 1e-3) == {"landed": False, "passed": False}
+    assert marks({**flown, "velocity_error": 0.2}, judge, 1e-2) == {"landed": True, "passed": False}
+    assert marks({"status": "no first plan"}, judge, 1e-2) == {"landed": False, "passed": False}
+    recs = {("ipopt", "rk4", 0.5, i): ({**flown, "position_error": 0.1} if i == 2 else flown) for i in range(3)}
+    (row,) = rows(recs, judge, 1e-2, tmp_path, "min-fuel")
+    assert (row["episodes"], row["landed"], row["passed"], row["table1_ol"]) == (3, 2, 2, None)
+    assert row["median_fuel_ratio"] == pytest.approx(0.4 / 0.38) and row["max_position_error"] == 0.1

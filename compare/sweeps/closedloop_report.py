@@ -132,25 +132,29 @@ def _campaign_table(rs: list) -> list:
 
 
 def nominal_findings(rs: list, ol_tol: float) -> list:
-    """What the nominal closed loop does to the schemes that pass and fail OL in Table I, from the rows."""
+    """What the nominal closed loop does to the schemes that pass and fail OL in Table I, per solver and
+    Delta, from the rows."""
     out = []
-    for s in dict.fromkeys(x["solver"] for x in rs):
-        mine = [x for x in rs if x["solver"] == s]
+    for (s, d) in dict.fromkeys((x["solver"], x["period"]) for x in rs):
+        mine = [x for x in rs if (x["solver"], x["period"]) == (s, d)]
         ok = [x for x in mine if x["table1_ol"]]
         bad = [x for x in mine if x["table1_ol"] is False]
         land_ok = [x for x in ok if x["landed"] == x["episodes"]]
-        out.append(f"- {_label(s)}: {len(land_ok)} of the {len(ok)} schemes that pass OL in Table I land within "
-                   f"ol_tol = {ol_tol:g} in closed loop" + (
-                       "." if len(land_ok) == len(ok) else
-                       f"; not: {', '.join(style.name(x['method']) for x in ok if x not in land_ok)}."))
+        head = f"- {_label(s)}, Δ = {d:g}: "
+        if ok:
+            out.append(head + f"{len(land_ok)} of the {len(ok)} schemes that pass OL in Table I land within "
+                       f"ol_tol = {ol_tol:g} in closed loop" + (
+                           "." if len(land_ok) == len(ok) else
+                           f"; not: {', '.join(style.name(x['method']) for x in ok if x not in land_ok)}."))
         if bad:
             fixed = [x for x in bad if x["landed"] == x["episodes"]]
-            out.append(f"- {_label(s)}: of the {len(bad)} schemes that fail OL in Table I, {len(fixed)} land within "
-                       f"ol_tol in closed loop ({', '.join(style.name(x['method']) for x in fixed) or 'none'})"
+            out.append(head + f"of the {len(bad)} schemes that fail OL in Table I, {len(fixed)} land within ol_tol "
+                       f"in closed loop ({', '.join(style.name(x['method']) for x in fixed) or 'none'})"
                        + (f"; still outside: {', '.join(style.name(x['method']) + ' ' + fmt.sci(x['median_position_error']) for x in bad if x not in fixed)}"
-                          if len(fixed) < len(bad) else "")
-                       + ". Each re-plan restarts the scheme's discretization error from the true state, so the miss "
-                       "is what the last plan, flown open loop for its time to go, accumulates.")
+                          if len(fixed) < len(bad) else "") + ".")
+    if any(x["table1_ol"] is False for x in rs):
+        out.append("- Each re-plan starts the scheme's discretization error again from the true state, so what is "
+                   "left at touchdown is what the last plan, flown out for its time to go, accumulates.")
     return out
 
 
