@@ -13,6 +13,7 @@ No compiler or a failed build is an `ocp.build_cache.BuildError` (one line); not
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import casadi as ca
 
@@ -43,4 +44,7 @@ def nlpsol(name: str, plugin: str, problem: dict, opts: dict, compiled: bool = F
 def _build_facts(fun) -> dict:
     """What building fun's library took, as the cache recorded it when it was built (once per expression)."""
     info = build_info(fun)
-    return {k: info[k] for k in ("generate_s", "compile_s", "source_bytes") if k in info}
+    facts = {k: info[k] for k in ("generate_s", "compile_s", "source_bytes") if k in info}
+    if info.get("folder"):
+        facts["build"] = Path(info["folder"]).name  # the cache key's digest: one library, however many users
+    return facts

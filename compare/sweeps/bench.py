@@ -155,7 +155,8 @@ def _compiled_build(sol) -> dict:
     funs = {}
     for ph in sol.stats.get("phases") or []:
         for name, facts in (ph.get("compiled") or {}).items():
-            funs[f"{ph.get('phase')}:{name}"] = facts
+            # one library per build (Ipopt's two phases share their constraint Jacobian's)
+            funs.setdefault(facts.get("build", f"{ph.get('phase')}:{name}"), {"function": name, **facts})
     if not funs:
         return {}
     total = sum(f.get("generate_s", 0.0) + f.get("compile_s", 0.0) for f in funs.values())
@@ -211,7 +212,7 @@ def markdown(rows: list) -> str:
         out += ["", "NLP rows: each phase's iterations, wall, function and derivative evaluation, and the rest (linear "
                 "algebra and the solver's own work); medians over the repeats, ms", "",
                 "| method | solver | phases: iterations, wall ms (evaluation ms + rest ms) | compiled functions: "
-                "instructions, build once s |", "|---|---|---|---|"]
+                "instructions, build once s (generate + compile, each library once) |", "|---|---|---|---|"]
         for r in nlp:
             cells = "; ".join(f"{p['phase']} {p['iterations']} it, {1e3 * p['wall_s']:.1f} ({1e3 * p['eval_s']:.1f} + "
                               f"{1e3 * p['rest_s']:.1f})" for p in r["nlp_phases"])
@@ -240,6 +241,8 @@ def _command(args) -> str:
              f"--objective {args.objective}", f"--repeats {args.repeats}"]
     if args.conic:
         parts.append(f"--conic {','.join(args.conic)}")
+    if getattr(args, "compiled", None):
+        parts.append(f"--compiled {','.join(args.compiled)}")
     if args.s_guess != 5.0 or args.lateral_thrust != 0.1:
         parts.append(f"--s-guess {args.s_guess:g} --lateral-thrust {args.lateral_thrust:g}")
     return " ".join(parts + [f"--save {args.save}"])
