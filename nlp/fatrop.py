@@ -38,10 +38,14 @@ _FATROP_RANGES = {  # key -> (lo, hi, integer); Fatrop's own settings, passed as
     "bound_push": (0.0, 1.0, False),
 }
 _OPEN_BELOW = ("tol", "constr_viol_tol", "mu_init", "bound_push")
-_TABLES = {"fatrop": _FATROP_RANGES, "phase1": {"enabled": None}, "phase2": {"mu_init": (0.0, 1e3, False), "bound_push": (0.0, 1.0, False)},
-           "warm": {"mu_init": (0.0, 1e3, False)}, "build": {"compiled_functions": None}}
+# every table of fatrop.toml: key -> its range, or None for a boolean
+_TABLES = {"fatrop": _FATROP_RANGES, "phase1": {"enabled": None},
+           "phase2": {"mu_init": _FATROP_RANGES["mu_init"], "bound_push": _FATROP_RANGES["bound_push"]},
+           "warm": {"mu_init": _FATROP_RANGES["mu_init"]}, "build": {"compiled_functions": None}}
+# the keys a table must set (Fatrop's own mu_init and bound_push may stay at Fatrop's defaults)
 _REQUIRED = {"fatrop": ("tol", "constr_viol_tol", "acceptable_iter", "max_iter", "print_level"),
-             "phase1": ("enabled",), "phase2": ("mu_init", "bound_push"), "warm": ("mu_init",), "build": ("compiled_functions",)}
+             "phase1": ("enabled",), "phase2": ("mu_init", "bound_push"), "warm": ("mu_init",),
+             "build": ("compiled_functions",)}
 # CasADi's evaluation timers for nlpsol: function and derivative evaluation.
 _EVAL_KEYS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
 
