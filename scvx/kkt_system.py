@@ -10,6 +10,8 @@ import scipy.sparse as sps
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
+from .kkt_condense import Condensation
+
 # dual regularization of the KKT matrix: keeps it nonsingular where active rows are dependent
 DUAL_REG = 1e-12
 # a KKT column with more entries than both of these is dense (`kkt_order`)
@@ -59,9 +61,11 @@ class KKTPattern:
     values (the scipy matrices were rebuilt and sliced at every step before, most of a step's cost).
 
     jrow, jcol / hrow, hcol: the patterns of the full Jacobian and Hessian (`sparsity_pattern`); rows, F: the
-    active rows and free columns. Values are passed as the full nonzero vectors."""
+    active rows and free columns. Values are passed as the full nonzero vectors. stages: per interval of a
+    lifted scheme, (its stage vectors' z indices, its stage equations' rows of g); when every block is whole
+    the matrices are factored condensed (`scvx.kkt_condense`), the same system at an explicit scheme's size."""
 
-    def __init__(self, jrow, jcol, hrow, hcol, rows, F, n_g, n_z, W):
+    def __init__(self, jrow, jcol, hrow, hcol, rows, F, n_g, n_z, W, stages=None):
         m, nF = rows.size, F.size
         rpos = np.full(n_g, -1, np.int64)
         rpos[rows] = np.arange(m)
@@ -77,6 +81,11 @@ class KKTPattern:
         # entries in this order: H_FF, the diagonal of the (1,1) block, J_AF, J_AF^T, -reg
         I = np.concatenate([self.hr, diag_F, nF + self.jr, self.jc, diag_A])
         J = np.concatenate([self.hc, diag_F, self.jc, nF + self.jr, diag_A])
+        self.reg = np.full(m, -DUAL_REG)
+        self.zero_h = np.zeros(self.hs.size)
+        self.condensed = self._condensation(I, J, n, cpos, rpos, stages)
+        if self.condensed is not None:
+            return
         pattern = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(n, n))
         self.p = kkt_order(pattern)
         ip = np.empty(n, np.int64)
@@ -88,8 +97,31 @@ class KKTPattern:
         self.indptr, self.indices, self.n, self.nnz = ordered.indptr, ordered.indices, n, ordered.nnz
         keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(ordered.indptr)) * n + ordered.indices
         self.pos = np.searchsorted(keys, J * n + I)
-        self.reg = np.full(m, -DUAL_REG)
-        self.zero_h = np.zeros(self.hs.size)
+
+    def _condensation(self, I, J, n, cpos, rpos, stages):
+        """A `Condensation` of the lifted stages when every interval's stage vectors are free and its stage
+        equations active (so each block is whole), else None (the full matrix is factored)."""
+        if not stages:
+            return None
+        groups = []
+        for ycols, srows in stages:
+            yk, sk = cpos[ycols], rpos[srows]
+            if yk.size != sk.size or np.any(yk < 0) or np.any(sk < 0):
+                return None
+            groups.append((yk, self.nF + sk))
+        if len({g[0].size for g in groups}) != 1:
+            return None
+        full = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(n, n))
+        full.sum_duplicates()
+        full.sort_indices()
+        col = np.repeat(np.arange(n, dtype=np.int64), np.diff(full.indptr))
+        keys = col * n + full.indices
+        self.pos = np.searchsorted(keys, J * n + I)
+        self.nnz, self.n = full.nnz, n
+        try:
+            return Condensation(full.indices.astype(np.int64), col, n, groups, kkt_order, DUAL_REG)
+        except ValueError:  # two blocks coupled: not this structure
+            return None
 
     @classmethod
     def of(cls, H, J, D):
@@ -103,6 +135,8 @@ class KKTPattern:
 
     def _factor(self, h, diag, j):
         data = np.bincount(self.pos, weights=np.concatenate([h, diag, j, j, self.reg]), minlength=self.nnz)
+        if self.condensed is not None:
+            return self.condensed.factor(data)
         K = sps.csc_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
         try:
             return _Factor(spla.splu(K, permc_spec="NATURAL", options={"SymmetricMode": True}), self.p)

@@ -49,6 +49,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ocp.compiled import Buffered, compiled_all
+from ocp.problem import NX
 
 from .kkt_system import KKTPattern, nonzeros, sparsity_pattern
 
@@ -68,6 +69,12 @@ CURVATURE_MIN = 1e-10
 DELTA_MIN, DELTA_MAX, DELTA_GROW, DELTA_DROP = 1e-4, 1e6, 8.0, 3.0
 # the longest step along a direction of negative curvature (scaled inf-norm)
 NEG_STEP = 0.5
+# the fewest lifted unknowns per interval for which the KKT matrices are factored with the stages condensed
+# out: rk4-size matrices after it, for a batched inverse of the blocks and their couplings before. Measured
+# on min-fuel from the default guess (same iterates either way), the polish took 0.67 -> 0.38 s on gl3 and
+# 0.98 -> 0.56 s on Lobatto IIIA (42 per interval), 0.25 -> 0.20 s on gl2 (28), but 0.53 -> 0.61 s on
+# TR-BDF2 (14), where the blocks are too small to pay for it
+CONDENSE_MIN_STAGES = 2 * NX
 
 
 @dataclass
@@ -99,7 +106,7 @@ class PolishResult:
 class NewtonPolish:
     """The NLP's KKT functions of one transcription, built once (`polisher_for` caches them)."""
 
-    def __init__(self, transcription, compiled: bool = False):
+    def __init__(self, transcription, compiled: bool = False, condense: bool = True):
         t = self.t = transcription
         z = t.z
         y = ca.SX.sym("y", t.g.shape[0])
@@ -115,6 +122,9 @@ class NewtonPolish:
         self._parts, self._hess, self._g, self._f = (Buffered(fn) for fn in funs)
         self.n_dyn, self.n_g, self.n_z = t.n_dyn, t.g.shape[0], t.z.shape[0]
         self._pattern = None  # (key, KKTPattern) of the last active set
+        # a lifted scheme's stages, interval by interval: the KKT matrices are factored with them condensed
+        # out (scvx/kkt_condense.py), the same system at an explicit scheme's size
+        self.stages = _stage_blocks(t) if condense else None
 
     def parts(self, z):
         """(g, the Jacobian's nonzeros, grad f, f) at z."""
@@ -149,7 +159,7 @@ class NewtonPolish:
         key = (rows.tobytes(), F.tobytes(), scale[F].tobytes())
         if self._pattern is None or self._pattern[0] != key:
             self._pattern = (key, KKTPattern(self.jrow, self.jcol, self.hrow, self.hcol, rows, F, self.n_g,
-                                             self.n_z, 1.0 / scale[F] ** 2))
+                                             self.n_z, 1.0 / scale[F] ** 2, self.stages))
         return self._pattern[1]
 
     # --- the active set ------------------------------------------------------------------------------
@@ -434,6 +444,23 @@ class NewtonPolish:
 
 
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _stage_blocks(t) -> list | None:
+    """Per interval of a lifted scheme, (its stage vectors' z indices, its stage equations' rows): the
+    leading rows of the interval's block, one per stage unknown (the last NX rows are its defect). None
+    when the scheme lifts fewer than CONDENSE_MIN_STAGES unknowns per interval."""
+    lift = list(t.lift_per_interval)
+    if min(lift, default=0) < CONDENSE_MIN_STAGES:
+        return None
+    out, off = [], t.ix_Y
+    for k, sl in enumerate(t.dyn_slices):
+        n = lift[k]
+        if n == 0 or sl.stop - sl.start != n + NX:
+            return None
+        out.append((np.arange(off, off + n), np.arange(sl.start, sl.start + n)))
+        off += n
+    return out
 
 
 def polisher_for(transcription, options: dict | None = None) -> NewtonPolish:
