@@ -120,11 +120,31 @@ def _answer_scheme(key: str) -> tuple[str, str]:
     return solver, mid
 
 
+def _peak_labels(ax, labels, gap: float = 0.09) -> None:
+    """Name each peak (text, x, y, colour) at its height on a log axis, the names pushed apart to at least
+    `gap` decades (highest first) and kept inside the axes, each joined to its peak by a thin line."""
+    if not labels:
+        return
+    labels = sorted(labels, key=lambda t: -t[2])
+    ys, last = [], None
+    for _text, _x, y, _c in labels:
+        ly = np.log10(y) if last is None else min(np.log10(y), last - gap)
+        ys.append(ly)
+        last = ly
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, max(hi, 10 ** (ys[0] + 0.25)))
+    x_text = ax.get_xlim()[1] + 0.2
+    for (text, x, y, c), ly in zip(labels, ys):
+        ax.annotate(text, (x, y), xytext=(x_text, 10 ** ly), textcoords="data", fontsize=7.5, color=c,
+                    va="center", annotation_clip=False,
+                    arrowprops={"arrowstyle": "-", "color": c, "lw": 0.6, "alpha": 0.7})
+
+
 def stiffness(data: dict, bound: float, path: Path) -> Path:
     """Left: the ratio at every node of the best-known minimizers (black) and of every scheme's own answer
     (grey; an answer whose ratio passes the paper's bound in its scheme's colour, named at its maximum).
     Right: the spectral radius times the physical step. Legends sit below the axes, off the data."""
-    fig, (a, b) = plt.subplots(1, 2, figsize=(14, 6.2))
+    fig, (a, b) = plt.subplots(1, 2, figsize=(15, 6.2), gridspec_kw={"wspace": 0.5})
     dash = {"min-fuel": "--", "max-fuel": "-"}
     above = []
     for obj in ("min-fuel", "max-fuel"):
@@ -143,7 +163,7 @@ def stiffness(data: dict, bound: float, path: Path) -> Path:
                marker="o", color="k", lw=2, label=f"{obj} best-known (Δt = s h = {d['step']:.3f})")
     # an answer above the bound: its scheme's colour, its name and value at its peak; two answers of one
     # scheme and objective (Ipopt and SCvx at the same point) share one label
-    shown = {}
+    shown, labels = {}, []
     for obj, key, rec in sorted(above, key=lambda t: -t[2]["max_ratio"]):
         solver, mid = _answer_scheme(key)
         r = np.array(rec["ratio"])
@@ -152,11 +172,10 @@ def stiffness(data: dict, bound: float, path: Path) -> Path:
                    label=f"{_name(mid)}, {obj}, {'Ipopt' if solver == 'ipopt' else 'SCvx'}: max {rec['max_ratio']:.0f}")
         i = int(np.argmax(r))
         tag = (mid, obj, round(float(r[i])))
-        if tag in shown:
-            continue
-        shown[tag] = True
-        a.annotate(f"{_name(mid)} ({obj}) {r[i]:.0f}", (k[i], r[i]), xytext=(4, 2 + 9 * (len(shown) % 3)),
-                   textcoords="offset points", fontsize=7.5, color=_color(mid))
+        if tag not in shown:
+            shown[tag] = True
+            labels.append((f"{_name(mid)} ({obj}) {r[i]:.0f}", k[i], r[i], _color(mid)))
+    _peak_labels(a, labels)
     a.axhline(bound, color="k", ls=":", lw=1.4, label=f"paper's bound {bound:g}")
     a.set_xlabel("node k")
     a.set_ylabel("stiffness ratio max|λ| / min|λ≠0|  (dimensionless)")
