@@ -12,9 +12,10 @@ multipliers) and to no other interval's block:
 and the dual regularization (reg = 1e-12, `kkt_system.DUAL_REG`) is carried to first order,
 B^-1 = B0^-1 + reg B0^-1 P B0^-1 (P selects the multipliers): exact to O(reg^2), far below round-off.
 Eliminating every block leaves the Schur complement K_RR - sum_k C_k B_k^-1 C_k^T on R alone, an explicit
-scheme's size: SuperLU factors that, and the blocks are solved through G^-1 (one batched inverse of the
+scheme's size: SuperLU factors that, and each block's B^-1 is formed from G^-1 (one batched inverse of the
 intervals' n_y x n_y matrices). It is the same linear system, solved exactly. On gl3's polish (1,624 KKT
-rows, 448 after condensation) SuperLU's factor has 24,215 entries instead of 146,564.
+rows, 448 after condensation) SuperLU's factor has 24,215 entries instead of 146,564; a factorization takes
+1.9 ms instead of 5.4 and a solve 0.09 ms instead of 0.14 (one max-fuel iterate's matrices, timed alone).
 """
 from __future__ import annotations
 
@@ -105,11 +106,16 @@ class Condensation:
             return None
         if not np.all(np.isfinite(Ginv)):
             return None
-        M = Cs @ Ginv.transpose(0, 2, 1)  # C_s G^-T
-        U = Cy @ M.transpose(0, 2, 1)
-        U = U + U.transpose(0, 2, 1) - M @ H @ M.transpose(0, 2, 1)  # C B0^-1 C^T
-        W = (Cy - M @ H) @ Ginv  # (P B0^-1 C^T)^T: the multipliers' part of B0^-1 C^T
-        U += self.reg * W @ W.transpose(0, 2, 1)
+        GinvT = Ginv.transpose(0, 2, 1)
+        N = GinvT @ H @ Ginv
+        # B^-1 = B0^-1 + reg B0^-1 P B0^-1, block by block (y first, then the multipliers)
+        Binv = np.empty((ng, 2 * ny, 2 * ny))
+        Binv[:, :ny, :ny] = self.reg * Ginv @ GinvT
+        Binv[:, :ny, ny:] = Ginv - self.reg * Ginv @ N
+        Binv[:, ny:, :ny] = GinvT - self.reg * N @ GinvT
+        Binv[:, ny:, ny:] = -N + self.reg * N @ N
+        C = np.concatenate([Cy, Cs], axis=2)
+        U = C @ Binv @ C.transpose(0, 2, 1)  # C B^-1 C^T
         data = np.bincount(self.pos, weights=np.concatenate([values[self.e_rr], -U.ravel()[~self.u_pad]]),
                            minlength=self.nnz)
         K = sps.csc_matrix((data, self.indices, self.indptr), shape=(self.R.size, self.R.size))
@@ -117,44 +123,29 @@ class Condensation:
             lu = spla.splu(K, permc_spec="NATURAL", options={"SymmetricMode": True})
         except RuntimeError:  # SuperLU: "Factor is exactly singular"
             return None
-        return CondensedFactor(self, lu, H, Ginv, Cy, Cs)
+        return CondensedFactor(self, lu, Binv, C)
 
 
 class CondensedFactor:
     """Solves K x = b through the reduced factor and the blocks (the interface of the full factor)."""
 
-    def __init__(self, c: Condensation, lu, H, Ginv, Cy, Cs):
-        self.c, self.lu, self.H, self.Ginv, self.Cy, self.Cs = c, lu, H, Ginv, Cy, Cs
-        self.GinvT = Ginv.transpose(0, 2, 1)
-
-    def _blocks0(self, by, bs):
-        """B0^-1 [by; bs], block by block."""
-        ty = np.einsum("kij,kj->ki", self.Ginv, bs)
-        ts = np.einsum("kij,kj->ki", self.GinvT, by - np.einsum("kij,kj->ki", self.H, ty))
-        return ty, ts
-
-    def _blocks(self, by, bs):
-        """B^-1 [by; bs] = B0^-1 b + reg B0^-1 P B0^-1 b."""
-        ty, ts = self._blocks0(by, bs)
-        cy, cs = self._blocks0(np.zeros_like(ts), ts)
-        return ty + self.c.reg * cy, ts + self.c.reg * cs
+    def __init__(self, c: Condensation, lu, Binv, C):
+        self.c, self.lu, self.Binv, self.C = c, lu, Binv, C
+        self.E = np.concatenate([c.Y, c.S], axis=1)  # each block's unknowns: y, then the multipliers
 
     def solve(self, b):
         c = self.c
-        by, bs = b[c.Y], b[c.S]
-        ty, ts = self._blocks(by, bs)
-        push = np.einsum("kij,kj->ki", self.Cy, ty) + np.einsum("kij,kj->ki", self.Cs, ts)
+        bE = b[self.E]
+        t = (self.Binv @ bE[:, :, None])[:, :, 0]
+        push = (self.C @ t[:, :, None])[:, :, 0]
         pad = c.Rk < 0
-        bfull = b.astype(float).copy()
+        bfull = np.array(b, float)
         np.subtract.at(bfull, c.Rk[~pad], push[~pad])
-        bR = bfull[c.R]
         xR = np.empty(c.R.size)
-        xR[c.q] = self.lu.solve(bR[c.q])
+        xR[c.q] = self.lu.solve(bfull[c.R][c.q])
         x = np.zeros(c.n)
         x[c.R] = xR
         xk = np.where(pad, 0.0, x[np.maximum(c.Rk, 0)])
-        ry = by - np.einsum("kji,kj->ki", self.Cy, xk)
-        rs = bs - np.einsum("kji,kj->ki", self.Cs, xk)
-        xy, xs = self._blocks(ry, rs)
-        x[c.Y], x[c.S] = xy, xs
+        rE = bE - (self.C.transpose(0, 2, 1) @ xk[:, :, None])[:, :, 0]
+        x[self.E] = (self.Binv @ rE[:, :, None])[:, :, 0]
         return x

@@ -71,9 +71,9 @@ DELTA_MIN, DELTA_MAX, DELTA_GROW, DELTA_DROP = 1e-4, 1e6, 8.0, 3.0
 NEG_STEP = 0.5
 # the fewest lifted unknowns per interval for which the KKT matrices are factored with the stages condensed
 # out: rk4-size matrices after it, for a batched inverse of the blocks and their couplings before. Measured
-# on min-fuel from the default guess (same iterates either way), the polish took 0.67 -> 0.38 s on gl3 and
-# 0.98 -> 0.56 s on Lobatto IIIA (42 per interval), 0.25 -> 0.20 s on gl2 (28), but 0.53 -> 0.61 s on
-# TR-BDF2 (14), where the blocks are too small to pay for it
+# on min-fuel from the default guess (same iterates either way), the polish took 0.65 -> 0.34 s on gl3 and
+# 0.99 -> 0.52 s on Lobatto IIIA (42 per interval), 0.26 -> 0.17 s on gl2 (28), and 0.55 -> 0.52 s on
+# TR-BDF2 (14), where the blocks are too small for the gain to stand out of the noise
 CONDENSE_MIN_STAGES = 2 * NX
 
 
