@@ -323,7 +323,7 @@ def test_a_file_or_folder_in_the_way_is_refused_before_any_work(tmp_path, capsys
     target = out / where.rstrip("/")
     target.parent.mkdir(parents=True, exist_ok=True)
     target.mkdir() if where.endswith("/") else target.write_text("not a folder")
-    rc, _, err = _run(["--solver", "ipopt,scvx", "--out", out], capsys)
+    rc, _, err = _run(["--solver", "both", "--out", out], capsys)  # both: the side-by-side is table1.md
     _assert_refused(rc, err, str(target))
 
 
