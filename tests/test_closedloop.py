@@ -227,3 +227,15 @@ def test_landed_and_pass_are_marked_from_stored_numbers_under_the_current_tolera
     (row,) = rows(recs, judge, 1e-2, tmp_path, "min-fuel")
     assert (row["episodes"], row["landed"], row["passed"], row["table1_ol"]) == (3, 2, 2, None)
     assert row["median_fuel_ratio"] == pytest.approx(0.4 / 0.38) and row["max_position_error"] == 0.1
+
+
+def test_attitude_error_is_the_rotation_angle_and_keeps_small_angles():
+    import math
+
+    def mul(a, b):  # Hamilton product, scalar last (configs: problem.md)
+        return np.concatenate([a[3] * b[:3] + b[3] * a[:3] + np.cross(a[:3], b[:3]), [a[3] * b[3] - a[:3] @ b[:3]]])
+    ref = np.array([0.0, math.sin(0.2), 0.0, math.cos(0.2)])
+    for deg in (3.0, 1e-6):
+        h = math.radians(deg) / 2
+        assert guidance.attitude_error_deg(mul(ref, np.array([math.sin(h), 0.0, 0.0, math.cos(h)])), ref) \
+            == pytest.approx(deg, rel=1e-6)

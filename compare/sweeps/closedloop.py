@@ -36,7 +36,7 @@ COMMAND = "closedloop"
 HELP = "closed-loop guidance: each scheme x solver re-planning from the true state under disturbances"
 OUT, RESULTS = Path("results/closedloop"), Path("results")
 # Bump when the simulator's flight or measures change (what a stored episode holds): part of every fingerprint.
-CLOSEDLOOP_VERSION = "1"
+CLOSEDLOOP_VERSION = "2"
 NOMINAL = "nominal"
 
 

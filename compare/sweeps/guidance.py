@@ -223,7 +223,6 @@ def measures(problem, x0_true, x_td, t_td: float, flight: dict, replans: list) -
     solve times."""
     X, U = np.array(flight["X"]), np.array(flight["U"])
     q = x_td[IQ] / np.linalg.norm(x_td[IQ])
-    cos_half = min(1.0, abs(float(np.dot(q, problem.q_final))))
     solve = np.array([r["solve_s"] for r in replans if r["success"]])
     path = max_violation(X, U, t_td, problem)
     return {
@@ -231,7 +230,7 @@ def measures(problem, x0_true, x_td, t_td: float, flight: dict, replans: list) -
         "r_touchdown": x_td[IR].tolist(), "v_touchdown": x_td[IV].tolist(),
         "position_error": float(np.linalg.norm(x_td[IR] - np.array(problem.r_final))),
         "velocity_error": float(np.linalg.norm(x_td[IV] - np.array(problem.v_final))),
-        "attitude_error_deg": math.degrees(2.0 * math.acos(cos_half)),
+        "attitude_error_deg": attitude_error_deg(q, problem.q_final),
         "rate_error": float(np.linalg.norm(x_td[IW] - np.array(problem.omega_final))),
         "fuel": float(x0_true[IM] - x_td[IM]), "m_touchdown": float(x_td[IM]),
         "path_violation": path, "max_path_violation": float(max(0.0, *path.values())),
@@ -243,6 +242,15 @@ def measures(problem, x0_true, x_td, t_td: float, flight: dict, replans: list) -
                    "m": X[::2, IM].tolist() + [float(X[-1, IM])],
                    "pieces": flight["pieces"]},
     }
+
+
+def attitude_error_deg(q, q_ref) -> float:
+    """The rotation angle from q_ref to q (scalar-last unit quaternions): 2 atan2(|dq_v|, |dq_4|) of
+    dq = conj(q_ref) (x) q, which keeps its digits for small angles where 2 acos(q . q_ref) rounds to 0."""
+    q, r = np.asarray(q, float), np.asarray(q_ref, float)
+    v = r[3] * q[:3] - q[3] * r[:3] - np.cross(r[:3], q[:3])
+    w = r[3] * q[3] + float(np.dot(r[:3], q[:3]))
+    return math.degrees(2.0 * math.atan2(float(np.linalg.norm(v)), abs(w)))
 
 
 def _finish(rec: dict, t_start: float) -> dict:
