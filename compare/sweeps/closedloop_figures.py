@@ -106,7 +106,7 @@ def touchdown(records: dict, cfg: dict, ol_tol: float, path: Path) -> Path:
 
 def solve_time(records: dict, cfg: dict, path: Path) -> Path:
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = plt.subplots(figsize=(9.0, 4.8))
     pool = {**records["campaign"], **{("nominal",) + k: r for k, r in records["nominal"].items()}}
     series: dict = {}
     for k, r in pool.items():
@@ -131,7 +131,7 @@ def solve_time(records: dict, cfg: dict, path: Path) -> Path:
         ax.set_yscale("log")
         _major_labels_only(ax)
         ax.set_xticks(periods, [f"{d:g}" for d in periods])
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     else:
         _empty(ax, "no re-plans stored yet")
     ax.set_xlabel("re-planning period Δ [nondimensional time]")
@@ -145,32 +145,43 @@ def solve_time(records: dict, cfg: dict, path: Path) -> Path:
 
 
 def fuel(records: dict, path: Path) -> Path:
+    """Per scheme, the fuel burnt in closed loop over the first plan's (the open-loop optimum from the same
+    initial state): campaign episodes as small jittered points, the nominal loop (every Delta) as large ones."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.6, 4.8))
-    lo, hi = np.inf, -np.inf
-    for label, recs, size in (("campaign", records["campaign"], 14), ("nominal", records["nominal"], 60)):
-        for s in _solvers(recs):
-            for m in _methods(recs):
-                pts = np.array([(r["planned_fuel"], r["fuel"]) for k, r in _flown(recs) if k[:2] == (s, m)
-                                and r.get("planned_fuel") is not None])
-                if not pts.size:
+    fig, ax = plt.subplots(figsize=(9.0, 4.6))
+    methods = sorted({k[1] for recs in records.values() for k in recs}, key=M.ALL_IDS.index)
+    rng = np.random.default_rng(0)  # horizontal jitter of the points only
+    seen = set()
+    for j, m in enumerate(methods):
+        for part, size, alpha in (("campaign", 12, 0.6), ("nominal", 50, 1.0)):
+            recs = records[part]
+            for si, s in enumerate(_solvers(recs)):
+                ratio = np.array([r["fuel"] / r["planned_fuel"] for k, r in _flown(recs) if k[:2] == (s, m)
+                                  and r.get("planned_fuel")])
+                if not ratio.size:
                     continue
-                lo, hi = min(lo, pts.min()), max(hi, pts.max())
-                ax.scatter(pts[:, 0], pts[:, 1], s=size, marker=MARKERS.get(s, "o"), color=style.color(m),
-                           alpha=0.75 if label == "campaign" else 1.0, edgecolor="k", linewidth=0.3,
-                           label=f"{style.name(m)}, {solvers.get(s).label}" + (" (nominal)" if label == "nominal" else ""))
-    if np.isfinite(lo):
-        pad = 0.02 * (hi - lo + 1e-3)
-        ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], color="k", lw=0.8, ls="--", label="closed = open loop")
-        handles, names = ax.get_legend_handles_labels()
-        keep = dict(zip(names, handles))
-        ax.legend(keep.values(), keep.keys(), fontsize=6, loc="upper left", ncol=2)
+                shift = (si - 0.5 * (len(_solvers(recs)) - 1)) * 0.25
+                ax.scatter(j + shift + rng.uniform(-0.06, 0.06, ratio.size), ratio, s=size, alpha=alpha,
+                           marker=MARKERS.get(s, "o"), color=style.color(m), edgecolor="k", linewidth=0.3)
+                seen.add((s, part, size))
+    if methods:
+        from matplotlib.lines import Line2D
+
+        # the legend says what marker and size mean; the colour is the scheme's, named on its tick
+        handles = [Line2D([], [], ls="", marker=MARKERS.get(s, "o"), ms=size ** 0.5, color="0.6", mec="k", mew=0.3,
+                          label=f"{solvers.get(s).label}, {part}") for s, part, size in sorted(seen)]
+        handles.append(ax.axhline(1.0, color="k", lw=0.8, ls="--", label="closed loop = open-loop optimum"))
+        ax.set_xticks(range(len(methods)), [style.name(m) for m in methods], rotation=40, ha="right")
+        for tick, m in zip(ax.get_xticklabels(), methods):
+            tick.set_color(style.color(m))
+        ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     else:
         _empty(ax, "no episodes flown yet")
-    ax.set_xlabel("fuel of the first plan (the open-loop optimum) [-]")
-    ax.set_ylabel("fuel burnt in closed loop [-]")
-    ax.set_title("Fuel: closed loop against the open-loop optimum (nondimensional mass)", fontsize=9)
-    ax.grid(alpha=0.2)
+    ax.set_xlabel("scheme")
+    ax.set_ylabel("fuel burnt / first plan's fuel [-]")
+    ax.set_title("Fuel in closed loop against the open-loop optimum from the same initial state "
+                 "(nondimensional mass)", fontsize=9)
+    ax.grid(axis="y", alpha=0.2)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
     plt.close(fig)
