@@ -12,7 +12,10 @@ setup.
 from __future__ import annotations
 
 import itertools
+import os
+import pickle
 import time
+import traceback
 from pathlib import Path
 
 from ocp import load_problem
@@ -110,10 +113,44 @@ def nominal_answer(cfg: dict, results: Path, solver: str, method: str, nodes: in
 
 # --- one case, as a worker runs it -------------------------------------------------------------------
 def run_case(problem, method, solver, options, cfg, dist: dict, period, vcfg, nominal, index) -> dict:
-    rec = run_episode(problem, method, solver, options, cfg, Disturbance.from_dict(dist), period, vcfg, nominal)
+    args = (problem, method, solver, options, cfg, Disturbance.from_dict(dist), period, vcfg, nominal)
+    # A solver that builds the bounds in gets a fresh transcription every re-plan, and the SCvx and Fatrop
+    # build caches keep each one alive (their weak maps' values hold the key: about 0.2 GB a re-plan, 20 GB
+    # after a hundred episodes of one worker). Such an episode runs in a forked child, whose memory goes
+    # with it; Ipopt's one shared build per process stays in the worker.
+    rec = run_episode(*args) if solver in dispersion.SHARED_BUILD else in_child(run_episode, *args)
     rec.update({"index": index, "name": M.get(method).name, "disturbance": dist, "versions": versions(),
                 "guidance": guidance_part(cfg)})
     return provenance.plain(rec)
+
+
+def in_child(fn, *args):
+    """fn(*args) computed in a forked child process (os.fork: a Dask worker may not start multiprocessing
+    children), its value handed back through a pipe; an exception in the child is raised here as a
+    RuntimeError with its message and traceback."""
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: compute, write, leave without running the parent's exit handlers
+        os.close(r)
+        try:
+            data = pickle.dumps(("ok", fn(*args)))
+        except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
+            data = pickle.dumps(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+        with os.fdopen(w, "wb") as out:
+            out.write(data)
+        os._exit(0)
+    os.close(w)
+    try:
+        with os.fdopen(r, "rb") as src:
+            data = src.read()
+    finally:
+        os.waitpid(pid, 0)
+    if not data:
+        raise RuntimeError(f"the episode's child process {pid} ended without an answer")
+    kind, value = pickle.loads(data)
+    if kind == "error":
+        raise RuntimeError(value)
+    return value
 
 
 EPISODE_SPEC = {"status": "str!", "period": "num", "position_error": "num", "velocity_error": "num",
@@ -297,21 +334,23 @@ def commands(records: dict, cfg: dict, where: list) -> dict:
     """The commands that fly what the report covers (one per group of schemes with the same solvers,
     periods and episode count), and issue 29's full campaign."""
     def cmd(recs, nominal):
-        cover: dict = {}
+        episodes: dict = {}
         for (s, m, d, i) in recs:
-            c = cover.setdefault((s, m), {"periods": set(), "episodes": 0})
-            c["periods"].add(d)
-            c["episodes"] = max(c["episodes"], i + 1)
-        groups: dict = {}
-        for (s, m), c in cover.items():
-            groups.setdefault((tuple(sorted(c["periods"])), c["episodes"], m), []).append(s)
-        merged: dict = {}
-        for (periods, episodes, m), ss in groups.items():
-            merged.setdefault((periods, episodes, tuple(sorted(ss, key=list(solvers.names()).index))), []).append(m)
+            episodes[(s, m, d)] = max(episodes.get((s, m, d), 0), i + 1)
+        by_pair: dict = {}  # (solver, method) -> {episodes: [periods]}
+        for (s, m, d), n in episodes.items():
+            by_pair.setdefault((s, m), {}).setdefault(n, []).append(d)
+        solvers_of: dict = {}  # (episodes, periods, method) -> solvers
+        for (s, m), groups in by_pair.items():
+            for n, periods in groups.items():
+                solvers_of.setdefault((n, tuple(sorted(periods)), m), []).append(s)
+        merged: dict = {}  # (episodes, periods, solvers) -> methods
+        for (n, periods, m), ss in solvers_of.items():
+            merged.setdefault((n, periods, tuple(sorted(ss, key=list(solvers.names()).index))), []).append(m)
         out = []
-        for (periods, episodes, ss), ms in sorted(merged.items()):
+        for (n, periods, ss), ms in sorted(merged.items(), key=lambda kv: (-kv[0][0], kv[0][1], kv[0][2])):
             out.append(" ".join(["python -m compare closedloop"] + (["--nominal"] if nominal else
-                                                                     [f"--episodes {episodes}", f"--seed {cfg['seed']}"])
+                                                                     [f"--episodes {n}", f"--seed {cfg['seed']}"])
                                 + [f"--solver {','.join(ss)}", f"--methods {','.join(sorted(ms, key=M.ALL_IDS.index))}",
                                    f"--periods {','.join(f'{d:g}' for d in periods)}"] + where))
         return " ; ".join(out) or ("python -m compare closedloop --nominal" if nominal else "python -m compare closedloop")

@@ -209,7 +209,8 @@ def markdown(meta: dict, nominal: list, campaign: list) -> str:
     reduced = [x for x in campaign
                if x["episodes"] < (FULL_EPISODES if x["method"] in FULL_SCHEMES else OTHER_EPISODES)]
     lines = ["# Closed-loop guidance: does a transcription's open-loop failure survive re-planning?", "",
-             f"Made by `{meta['nominal_command']}` (nominal) and `{meta['campaign_command']}` (campaign). "
+             "Made by these commands (the nominal closed loop, then the campaign; each reuses every episode stored):",
+             "", *[f"    {c}" for c in (meta["nominal_command"] + " ; " + meta["campaign_command"]).split(" ; ")], "",
              "Units are the problem's nondimensional ones (|g| = 1, m_dry = 1; a time of 1 is sqrt(L/g)).", "",
              "Every re-planning period Δ the free-final-time problem (objective "
              f"{meta['objective']}) is solved again from the measured true state, warm-started from the plan in use; "
@@ -228,6 +229,9 @@ def markdown(meta: dict, nominal: list, campaign: list) -> str:
              "", "## Nominal closed loop (no disturbances)", ""]
     if nominal:
         lines += _nominal_table(nominal) + ["", *nominal_findings(nominal, meta["ol_tol"]), ""]
+        per = period_findings(nominal)
+        if per:
+            lines += ["Against the re-planning period Δ (nominal):", "", *per, ""]
     else:
         lines += [f"Not flown: run `{meta['nominal_command']}`.", ""]
     lines += ["## Monte-Carlo campaign", ""]
