@@ -136,7 +136,7 @@ def solve_time(records: dict, cfg: dict, path: Path) -> Path:
         _empty(ax, "no re-plans stored yet")
     ax.set_xlabel("re-planning period Δ [nondimensional time]")
     ax.set_ylabel("solve time per re-plan [s wall clock] (solid p95, dotted max)")
-    ax.set_title("Solve time per re-plan against Δ", fontsize=10)
+    ax.set_title("Solve time per re-plan against Δ (the nominal and the disturbed episodes' re-plans pooled)", fontsize=10)
     ax.grid(which="both", alpha=0.2)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)

@@ -36,6 +36,13 @@ def marks(rec: dict, judge: dict, ol_tol: float) -> dict:
     return {"landed": bool(landed), "passed": passed}
 
 
+def _count(values) -> dict:
+    out: dict = {}
+    for v in values:
+        out[str(v)] = out.get(str(v), 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def _q(v, p):
     v = [x for x in v if x is not None]
     return float(np.percentile(v, p)) if v else None
@@ -82,6 +89,7 @@ def rows(records: dict, judge: dict, ol_tol: float, results: Path, objective: st
             "refused": sum(1 for r in rs for p in r.get("replans", []) if str(p.get("status")).startswith("refused")),
             "solve_s_median": _q(solve, 50), "solve_s_p95": _q(solve, 95), "solve_s_max": _q(solve, 100),
             "statuses": sorted({r.get("status") for r in rs}),
+            "failed_statuses": _count(p.get("status") for r in rs for p in r.get("replans", []) if not p.get("success")),
             **table1_ol(results, s, m, objective)})
     return out
 
@@ -197,6 +205,9 @@ def contrast_findings(rs: list) -> list:
         best = max(mine, key=lambda x: x["landed_rate"])
         worst = min(mine, key=lambda x: x["landed_rate"])
         apart = worst["landed_ci95"][1] < best["landed_ci95"][0]
+        if best["landed_rate"] == worst["landed_rate"]:
+            out.append(f"- {_label(s)}, Δ = {d:g}: every scheme landed {_pct(best['landed'], best['episodes'])}.")
+            continue
         out.append(f"- {_label(s)}, Δ = {d:g}: landed from {_pct(worst['landed'], worst['episodes'])} "
                    f"({style.name(worst['method'])}) to {_pct(best['landed'], best['episodes'])} ({style.name(best['method'])}); "
                    + ("the intervals do not overlap: the schemes differ." if apart else
@@ -244,6 +255,11 @@ def markdown(meta: dict, nominal: list, campaign: list) -> str:
     if campaign:
         lines += ["Disturbances (configs/closedloop.toml, seed " f"{meta['seed']}; each episode drawn from "
                   "default_rng([seed, index])): " + meta["disturbance_text"], "", *_campaign_table(campaign), ""]
+        failed = [x for x in campaign if x["failed_statuses"]]
+        if failed:
+            lines += ["What the failed re-plans ended with:", ""] + [
+                f"- {style.name(x['method'])}, {_label(x['solver'])}, Δ = {x['period']:g}: "
+                + ", ".join(f"{k} {v}" for k, v in x["failed_statuses"].items()) for x in failed] + [""]
         rank, per, contrast = ranking_findings(campaign), period_findings(campaign), contrast_findings(campaign)
         if rank:
             lines += ["Open-loop against closed-loop order:", "", *rank, ""]
