@@ -25,6 +25,8 @@ Fatrop row, so a test can hold the two NLPs to the same values at the same point
 """
 from __future__ import annotations
 
+import weakref
+
 import casadi as ca
 import numpy as np
 
@@ -68,7 +70,7 @@ class FatropNLP:
         reason = refusal(tr.method)
         if reason:
             raise FatropStructureError(reason)
-        self.tr = tr
+        self.tr = weakref.proxy(tr)  # weakly: the stage-wise NLP is cached on the transcription (nlp/fatrop.py)
         p, K = tr.problem, tr.K
         self.K = K
         nxs = NX + 1

@@ -107,7 +107,8 @@ class NewtonPolish:
     """The NLP's KKT functions of one transcription, built once (`polisher_for` caches them)."""
 
     def __init__(self, transcription, compiled: bool = False, condense: bool = True):
-        t = self.t = transcription
+        t = transcription
+        self.t = weakref.proxy(t)  # weakly: this polisher is cached on the transcription (`polisher_for`)
         z = t.z
         y = ca.SX.sym("y", t.g.shape[0])
         jac, hess = ca.jacobian(t.g, z), ca.hessian(t.f + ca.dot(y, t.g), z)[0]

@@ -30,6 +30,8 @@ cone forms still come from `ocp.constraints`) and scatters the Jacobian blocks i
 """
 from __future__ import annotations
 
+import weakref
+
 import time
 import warnings
 
@@ -78,7 +80,9 @@ class Layout:
 
     def __init__(self, transcription, options):
         t = transcription
-        self.t = t
+        # weakly: the layout is cached on the transcription (scvx/build.py), and a strong reference back would
+        # keep every transcription, and its subproblems, alive for the life of the process
+        self.t = weakref.proxy(t)
         self.tr_norm = options.tr_norm
         self.scale = scale_vector(t, options)
         is_fixed = t.lbz == t.ubz
