@@ -24,6 +24,17 @@ import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 
+def scatter_pattern(I, J, n: int):
+    """The CSC pattern (indptr, indices) of the n x n matrix with entries at (I, J), duplicates merged, and
+    for each (I, J) pair the position of its value in that pattern's data: values then scatter with one
+    bincount (the polish's KKT matrices keep one pattern per active set and change values only)."""
+    M = sps.csc_matrix((np.ones(len(I)), (I, J)), shape=(n, n))
+    M.sum_duplicates()
+    M.sort_indices()
+    keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(M.indptr)) * n + M.indices
+    return M.indptr, M.indices, np.searchsorted(keys, np.asarray(J) * n + np.asarray(I))
+
+
 class Condensation:
     """What stays fixed for one active set: where each nonzero of K goes (the reduced matrix K_RR, the
     blocks H_yy and G, the couplings C_y and C_s), the reduced matrix's pattern and its fill-reducing order.
@@ -81,13 +92,8 @@ class Condensation:
         self.q = order(sps.csc_matrix((np.ones(I.size), (I, J)), shape=(nR, nR)))
         iq = np.empty(nR, np.int64)
         iq[self.q] = np.arange(nR)
-        I, J = iq[I], iq[J]
-        red = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(nR, nR))
-        red.sum_duplicates()
-        red.sort_indices()
-        self.indptr, self.indices, self.nnz = red.indptr, red.indices, red.nnz
-        keys = np.repeat(np.arange(nR, dtype=np.int64), np.diff(red.indptr)) * nR + red.indices
-        self.pos = np.searchsorted(keys, J * nR + I)
+        self.indptr, self.indices, self.pos = scatter_pattern(iq[I], iq[J], nR)
+        self.nnz = self.indices.size
 
     def factor(self, values):
         """The condensed factor of K with these entry values, or None where a block's G or the reduced

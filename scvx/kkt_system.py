@@ -10,7 +10,7 @@ import scipy.sparse as sps
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
-from .kkt_condense import Condensation
+from .kkt_condense import Condensation, scatter_pattern
 
 # dual regularization of the KKT matrix: keeps it nonsingular where active rows are dependent
 DUAL_REG = 1e-12
@@ -90,13 +90,8 @@ class KKTPattern:
         self.p = kkt_order(pattern)
         ip = np.empty(n, np.int64)
         ip[self.p] = np.arange(n)
-        I, J = ip[I], ip[J]
-        ordered = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(n, n))
-        ordered.sum_duplicates()
-        ordered.sort_indices()
-        self.indptr, self.indices, self.n, self.nnz = ordered.indptr, ordered.indices, n, ordered.nnz
-        keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(ordered.indptr)) * n + ordered.indices
-        self.pos = np.searchsorted(keys, J * n + I)
+        self.indptr, self.indices, self.pos = scatter_pattern(ip[I], ip[J], n)
+        self.n, self.nnz = n, self.indices.size
 
     def _condensation(self, I, J, n, cpos, rpos, stages):
         """A `Condensation` of the lifted stages when every interval's stage vectors are free and its stage
@@ -111,15 +106,11 @@ class KKTPattern:
             groups.append((yk, self.nF + sk))
         if len({g[0].size for g in groups}) != 1:
             return None
-        full = sps.csc_matrix((np.ones(I.size), (I, J)), shape=(n, n))
-        full.sum_duplicates()
-        full.sort_indices()
-        col = np.repeat(np.arange(n, dtype=np.int64), np.diff(full.indptr))
-        keys = col * n + full.indices
-        self.pos = np.searchsorted(keys, J * n + I)
-        self.nnz, self.n = full.nnz, n
+        indptr, indices, self.pos = scatter_pattern(I, J, n)
+        self.nnz, self.n = indices.size, n
+        col = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
         try:
-            return Condensation(full.indices.astype(np.int64), col, n, groups, kkt_order, DUAL_REG)
+            return Condensation(indices.astype(np.int64), col, n, groups, kkt_order, DUAL_REG)
         except ValueError:  # two blocks coupled: not this structure
             return None
 

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import compare.cli as cli
 import ocp
 from compare.sweeps import dispersion
 from compare.sweeps.dispersion_report import wilson
@@ -18,14 +17,6 @@ ROOT = Path(__file__).resolve().parent.parent
 RANGES = {"m": [-0.1, 0.0], "r_x": [-0.5, 0.5], "r_y": [-0.5, 0.5], "r_z": [-0.5, 0.5],
           "v_x": [-0.25, 0.25], "v_y": [-0.25, 0.25], "v_z": [-0.25, 0.25]}
 
-
-def _run(argv, capsys):
-    try:
-        rc = cli.main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def _configs(folder: Path, replace: dict | None = None) -> Path:
@@ -84,30 +75,30 @@ def test_wilson_interval_on_known_values():
     ('distribution = "uniform"', 'distribution = "normal"', "sampling.distribution"),
     ('mode = "nominal"', 'mode = "nominal"\nwram = 1', "start.wram"),           # unknown key
 ])
-def test_bad_dispersion_config_is_one_line(tmp_path, capsys, old, new, must):
+def test_bad_dispersion_config_is_one_line(tmp_path, run_cli, old, new, must):
     d = _configs(tmp_path / "cfg", {old: new})
-    rc, _, err = _run(["--configs", d, "dispersion", "--workers", "0", "--out", tmp_path / "out"], capsys)
+    rc, _, err = run_cli(["--configs", d, "dispersion", "--workers", "0", "--out", tmp_path / "out"])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err and "dispersion.toml" in err
     assert not (tmp_path / "out").exists()
 
 
-def test_bad_samples_argument_is_one_line(tmp_path, capsys):
-    rc, _, err = _run(["dispersion", "--samples", "0", "--workers", "0", "--out", tmp_path / "out"], capsys)
+def test_bad_samples_argument_is_one_line(tmp_path, run_cli):
+    rc, _, err = run_cli(["dispersion", "--samples", "0", "--workers", "0", "--out", tmp_path / "out"])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "--samples" in err
 
 
-def test_missing_nominal_case_names_the_command(tmp_path, capsys):
-    rc, _, err = _run(["dispersion", "--samples", "1", "--methods", "rk4", "--objectives", "min-fuel",
-                       "--workers", "0", "--results", tmp_path / "none", "--out", tmp_path / "out"], capsys)
+def test_missing_nominal_case_names_the_command(tmp_path, run_cli):
+    rc, _, err = run_cli(["dispersion", "--samples", "1", "--methods", "rk4", "--objectives", "min-fuel",
+                       "--workers", "0", "--results", tmp_path / "none", "--out", tmp_path / "out"])
     assert rc == 2 and len(err.strip().splitlines()) == 1
     assert "python -m compare --solver ipopt --methods rk4 --objectives min-fuel" in err
 
 
-def test_reduced_campaign_end_to_end(tmp_path, capsys):
+def test_reduced_campaign_end_to_end(tmp_path, run_cli):
     out = tmp_path / "disp"
     base = ["dispersion", "--methods", "rk4", "--objectives", "min-fuel", "--seed", "0", "--workers", "0",
             "--results", ROOT / "results", "--out", out]
-    rc, text, _ = _run(base + ["--samples", "3"], capsys)
+    rc, text, _ = run_cli(base + ["--samples", "3"])
     assert rc == 0, text
     files = sorted((out / "cases" / "seed0" / "ipopt").glob("*.json"))
     assert [f.name for f in files] == [f"rk4_min-fuel_{i:04d}.json" for i in range(3)]
@@ -129,13 +120,13 @@ def test_reduced_campaign_end_to_end(tmp_path, capsys):
         assert (out / png).stat().st_size > 0
     stamps = [f.stat().st_mtime_ns for f in files[1:]]
     files[0].write_text('{"index": 0, "method": "rk4"')  # a corrupt case: set aside and solved again
-    rc, text, _ = _run(base + ["--samples", "4"], capsys)  # the first 3 are the same samples: reused
+    rc, text, _ = run_cli(base + ["--samples", "4"])  # the first 3 are the same samples: reused
     assert rc == 0 and "(2 solved, 2 reused)" in text and "set aside" in text
     assert [f.stat().st_mtime_ns for f in files[1:]] == stamps
     assert (files[0].parent / f"{files[0].name}.bad-1").is_file()
     assert json.loads(files[0].read_text())["offsets"] == rec["offsets"]
     assert json.loads((out / "dispersion.json").read_text())["rows"][0]["samples"] == 4
-    rc, text, _ = _run(base + ["--samples", "1", "--force"], capsys)
+    rc, text, _ = run_cli(base + ["--samples", "1", "--force"])
     assert rc == 0 and "(1 solved, 0 reused)" in text
 
 
@@ -167,7 +158,7 @@ def test_shared_build_is_the_fresh_transcription_of_the_sample():
     assert np.allclose(a.X, b.X, atol=1e-10)
 
 
-def test_a_subset_run_writes_the_summary_of_every_stored_case(tmp_path, capsys, monkeypatch):
+def test_a_subset_run_writes_the_summary_of_every_stored_case(tmp_path, run_cli, monkeypatch):
     """The summary is a view of the store (compare.store.view): a run naming a subset of what is stored, from
     committed records, solves nothing and writes the summary of the whole set byte for byte; an unreadable
     case it does not reach is named and left in place, not set aside."""
@@ -185,13 +176,13 @@ def test_a_subset_run_writes_the_summary_of_every_stored_case(tmp_path, capsys, 
     called = []
     monkeypatch.setattr(dispersion, "run_case", lambda *a, **k: called.append(a))
     base = ["dispersion", "--seed", "0", "--workers", "0", "--results", results, "--out", out]
-    rc, text, _ = _run(base + ["--samples", "3", "--methods", "gl3,rk4"], capsys)
+    rc, text, _ = run_cli(base + ["--samples", "3", "--methods", "gl3,rk4"])
     assert rc == 0 and "(0 solved, 12 reused)" in text, text
     whole = {f: (out / f).read_bytes() for f in ("dispersion.json", "dispersion.md")}
     rows = json.loads(whole["dispersion.json"])["rows"]
     assert [(r["method"], r["objective"], r["samples"]) for r in rows] == [
         ("rk4", "min-fuel", 3), ("gl3", "min-fuel", 3), ("rk4", "max-fuel", 3), ("gl3", "max-fuel", 3)]
-    rc, text, _ = _run(base + ["--samples", "2", "--methods", "gl3", "--objectives", "max-fuel"], capsys)
+    rc, text, _ = run_cli(base + ["--samples", "2", "--methods", "gl3", "--objectives", "max-fuel"])
     assert rc == 0 and "(0 solved, 2 reused)" in text and "left out of the dispersion summary" in text
     assert {f: (out / f).read_bytes() for f in whole} == whole and not called
     assert (cases / "rk6_min-fuel_0000.json").is_file()
@@ -202,7 +193,7 @@ def test_a_subset_run_writes_the_summary_of_every_stored_case(tmp_path, capsys, 
     (lambda rec: rec["solution"]["U"][3].__setitem__(1, None), "solution.U"),
     (lambda rec: rec["solution"].update(X=[x[:13] for x in rec["solution"]["X"]]), "solution.X"),
 ])
-def test_a_malformed_nominal_case_is_refused_naming_the_file(tmp_path, capsys, monkeypatch, edit, must):
+def test_a_malformed_nominal_case_is_refused_naming_the_file(tmp_path, run_cli, monkeypatch, edit, must):
     """A nominal answer starts every sample: a malformed one would fail them all and read as a 0 % pass rate
     of the scheme. It is refused before any solve, in one line naming the file."""
     nominal = tmp_path / "results" / "ipopt" / "cases" / "gl2_max-fuel.json"
@@ -212,7 +203,7 @@ def test_a_malformed_nominal_case_is_refused_naming_the_file(tmp_path, capsys, m
     nominal.write_text(json.dumps(rec))
     called = []
     monkeypatch.setattr(dispersion, "run_case", lambda *a, **k: called.append(a))
-    rc, _, err = _run(["dispersion", "--samples", "2", "--methods", "gl2", "--objectives", "max-fuel", "--workers",
-                       "0", "--results", tmp_path / "results", "--out", tmp_path / "disp"], capsys)
+    rc, _, err = run_cli(["dispersion", "--samples", "2", "--methods", "gl2", "--objectives", "max-fuel", "--workers",
+                       "0", "--results", tmp_path / "results", "--out", tmp_path / "disp"])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and str(nominal) in err and must in err, err
     assert not called and not (tmp_path / "disp" / "dispersion.json").exists()

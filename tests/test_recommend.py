@@ -6,18 +6,9 @@ from pathlib import Path
 
 import pytest
 
-import compare.cli as cli
 from ocp import methods as M
 from compare.sweeps.dispersion_report import wilson
 
-
-def _run(argv, capsys):
-    try:
-        rc = cli.main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def _cell(ok=True, ol=True, ref=True, eps=1e-3):
@@ -74,8 +65,8 @@ def n15(tmp_path):
     return tmp_path
 
 
-def test_table1_and_dispersion_alone_at_n15(n15, capsys):
-    rc, out, _ = _run(["recommend", "--results", n15, "--json"], capsys)
+def test_table1_and_dispersion_alone_at_n15(n15, run_cli):
+    rc, out, _ = run_cli(["recommend", "--results", n15, "--json"])
     assert rc == 0
     res = json.loads(out)
     assert res["recommended"] == "gl2" and res["runner_up"] == "gl3"
@@ -85,37 +76,37 @@ def test_table1_and_dispersion_alone_at_n15(n15, capsys):
     gl2 = next(r for r in res["rows"] if r["method"] == "gl2")
     assert gl2["sources"]["marks"].endswith("table1.json") and gl2["sources"]["warm_solve_s"].endswith("dispersion.json")
     assert any("mesh.json not found" in n for n in res["notes"])  # what a mesh sweep would add is said
-    rc, out, _ = _run(["recommend", "--results", n15], capsys)
+    rc, out, _ = run_cli(["recommend", "--results", n15])
     assert rc == 0 and f"**Recommended: {M.get('gl2').name}**" in out and f"Runner-up: {M.get('gl3').name}" in out
 
 
-def test_budget_filter_and_nothing_passing(n15, capsys):
-    rc, out, _ = _run(["recommend", "--results", n15, "--json", "--budget-ms", "150"], capsys)
+def test_budget_filter_and_nothing_passing(n15, run_cli):
+    rc, out, _ = run_cli(["recommend", "--results", n15, "--json", "--budget-ms", "150"])
     res = json.loads(out)
     assert res["recommended"] == "gl2" and res["runner_up"] is None   # gl3 (200 ms) is over the budget
-    rc, out, _ = _run(["recommend", "--results", n15, "--budget-ms", "100"], capsys)
+    rc, out, _ = run_cli(["recommend", "--results", n15, "--budget-ms", "100"])
     assert rc == 1 and "No scheme passes the stress test within the budget" in out
     assert f"Closest: {M.get('gl2').name}" in out
 
 
-def test_mesh_sweep_at_another_n(n15, capsys):
+def test_mesh_sweep_at_another_n(n15, run_cli):
     _mesh(n15, [(20, "rk4", _cell(), 0.030), (20, "rk6", _cell(ref=False), 0.020), (20, "gl2", _cell(), 0.090),
                 (20, "gl3", _cell(), 0.150), (15, "gl2", _cell(), 0.080), (15, "gl3", _cell(), 0.070)])
-    rc, out, _ = _run(["recommend", "--nodes", "20", "--results", n15, "--json"], capsys)
+    rc, out, _ = run_cli(["recommend", "--nodes", "20", "--results", n15, "--json"])
     res = json.loads(out)
     assert rc == 0 and res["recommended"] == "rk4" and res["runner_up"] == "gl2"  # rk6: Ref OL ×
     assert any("no dispersion campaign at N = 20" in n for n in res["notes"])
     # at N = 15 the mesh sweep's marks and times, and the dispersion criterion still applies
-    rc, out, _ = _run(["recommend", "--nodes", "15", "--results", n15, "--json"], capsys)
+    rc, out, _ = run_cli(["recommend", "--nodes", "15", "--results", n15, "--json"])
     res = json.loads(out)
     assert res["recommended"] == "gl3" and res["runner_up"] == "gl2"
     assert next(r for r in res["rows"] if r["method"] == "gl3")["sources"]["warm_solve_s"].endswith("mesh.json")
 
 
-def test_min_fuel_needs_no_ref_ol(tmp_path, capsys):
+def test_min_fuel_needs_no_ref_ol(tmp_path, run_cli):
     _table1(tmp_path, {"rk4": _cell(ref=False), "gl2": _cell()})
     _dispersion(tmp_path, {"rk4": (200, 200, 0.03), "gl2": (200, 200, 0.05)}, objective="min-fuel")
-    rc, out, _ = _run(["recommend", "--results", tmp_path, "--objective", "min-fuel", "--json"], capsys)
+    rc, out, _ = run_cli(["recommend", "--results", tmp_path, "--objective", "min-fuel", "--json"])
     assert json.loads(out)["recommended"] == "rk4"
 
 
@@ -123,13 +114,13 @@ def test_min_fuel_needs_no_ref_ol(tmp_path, capsys):
     (["--nodes", "20"], "python -m compare mesh --nodes 20"),
     (["--nodes", "15"], "python -m compare dispersion"),
 ])
-def test_missing_sweep_names_the_command(tmp_path, capsys, argv, must):
+def test_missing_sweep_names_the_command(tmp_path, run_cli, argv, must):
     _table1(tmp_path, {"gl2": _cell()})
-    rc, out, err = _run(["recommend", "--results", tmp_path, *argv], capsys)
+    rc, out, err = run_cli(["recommend", "--results", tmp_path, *argv])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err and not out
 
 
-def test_bad_arguments_are_one_line(tmp_path, capsys):
+def test_bad_arguments_are_one_line(tmp_path, run_cli):
     for argv, must in ((["--budget-ms", "-5"], "--budget-ms"), (["--nodes", "1"], "--nodes")):
-        rc, _, err = _run(["recommend", "--results", tmp_path, *argv], capsys)
+        rc, _, err = run_cli(["recommend", "--results", tmp_path, *argv])
         assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err
