@@ -13,9 +13,10 @@ and the dual regularization (reg = 1e-12, `kkt_system.DUAL_REG`) is carried to f
 B^-1 = B0^-1 + reg B0^-1 P B0^-1 (P selects the multipliers): exact to O(reg^2), far below round-off.
 Eliminating every block leaves the Schur complement K_RR - sum_k C_k B_k^-1 C_k^T on R alone, an explicit
 scheme's size: SuperLU factors that, and each block's B^-1 is formed from G^-1 (one batched inverse of the
-intervals' n_y x n_y matrices). It is the same linear system, solved exactly. On gl3's polish (1,624 KKT
-rows, 448 after condensation) SuperLU's factor has 24,215 entries instead of 146,564; a factorization takes
-1.9 ms instead of 5.4 and a solve 0.09 ms instead of 0.14 (one max-fuel iterate's matrices, timed alone).
+intervals' n_y x n_y matrices). It is the same linear system, solved exactly. On the last Newton matrix of
+gl3 max-fuel's polish (1,628 rows, 452 after condensation) SuperLU's factor has 21,772 entries instead of
+157,508, a factorization takes 1.9 ms instead of 6.5 and a solve 0.08 ms instead of 0.15
+(`python docs/notes/2026-12-22-polish-condensed.py`, which also compares the iterates).
 """
 from __future__ import annotations
 
