@@ -45,7 +45,7 @@ from compare.sweeps.study import run_study
 # Subcommands defined in their own modules (see the module docstring).
 PLUGINS = ("compare.sweeps.bench", "compare.analyses.analyze", "compare.plot", "compare.sweeps.divert", "compare.sweeps.scp",
            "compare.sweeps.adversarial", "compare.sweeps.mesh", "compare.sweeps.dispersion", "compare.recommend",
-           "compare.claims.command", "compare.sweeps.closedloop")
+           "compare.claims.command", "compare.sweeps.closedloop", "compare.export.command")
 SUBCOMMANDS = ("methods", "reference", "study")
 
 
