@@ -5,6 +5,9 @@ Sources, each number shown with the file it comes from:
 - marks and eps at N: `results/mesh/mesh.json` (the mesh sweep) when it has N, else the Table I study
   `results/<solver>/table1.json` when N is its node count;
 - the dispersion pass rate: `results/dispersion/dispersion.json` when its problem has N nodes;
+- the closed loop: `results/closedloop/closedloop.json` when its problem has N nodes and rows of the solver:
+  whether the nominal closed loop lands at the configured re-planning period, and the disturbed campaign's
+  pass rate there (a criterion only when configs/recommend.toml asks for one);
 - the warm-solve time: mesh.json's `warm_solve_s` (re-solves warm from each case's own answer) when it has
   N, else the dispersion's warm solves from the nominal answer (the solver's calls alone, per sample).
 What "passes" means is in `configs/recommend.toml` (validated before anything is read).
@@ -16,7 +19,7 @@ import math
 from pathlib import Path
 
 from ocp import methods as M
-from ocp.config import check_keys, in_file, load_checked, number
+from ocp.config import check_keys, flag, in_file, load_checked, number
 
 from compare import fmt, solvers
 from compare.judge.validate import CONVERGED_STATUSES
@@ -27,7 +30,8 @@ from compare.store.schema import fields
 COMMAND = "recommend"
 HELP = "the cheapest scheme that passes the stress test at N nodes, from the stored sweeps (no solving)"
 OBJECTIVES = ("min-fuel", "max-fuel")
-KEYS = ("stress.min_pass_ci_low",)
+KEYS = ("stress.min_pass_ci_low", "closedloop.period", "closedloop.nominal_must_land",
+        "closedloop.min_pass_ci_low")
 
 
 class MissingSweep(ValueError):
@@ -40,7 +44,10 @@ def load_config(path: str = "recommend.toml") -> dict:
 
 def _config(d: dict) -> dict:
     check_keys(d, KEYS, "recommend.toml")
-    return {"min_pass_ci_low": number(d, "stress.min_pass_ci_low", 0.0, 1.0)}
+    return {"min_pass_ci_low": number(d, "stress.min_pass_ci_low", 0.0, 1.0),
+            "cl_period": number(d, "closedloop.period", 0.05, 20.0),
+            "cl_nominal_must_land": flag(d, "closedloop.nominal_must_land"),
+            "cl_min_pass_ci_low": number(d, "closedloop.min_pass_ci_low", 0.0, 1.0)}
 
 
 # --- reading the stored sweeps -------------------------------------------------------------------------
@@ -57,8 +64,11 @@ ROWS = {"mesh": {"nodes": "int!", "method": "str!", "solver": "str", "min_fuel":
                        "median_solve_s": "num", "min_solve_s": "num", "max_solve_s": "num",
                        "median_iterations": "num"}}
 TIMING = {"median": "num", "min": "num", "max": "num", "repeats": "int", "iterations": "int"}
+# closedloop.json: its "nominal" and "campaign" lists of (solver, method, period) rows
+CLOSEDLOOP_ROW = {"solver": "str!", "method": "str!", "period": "num!", "episodes": "int!", "landed": "int!",
+                  "passed": "int!", "pass_ci95": "list!", "median_position_error": "num"}
 REMAKE = {"mesh": "python -m compare mesh", "table1": "python -m compare --solver {solver}",
-          "dispersion": "python -m compare dispersion"}
+          "dispersion": "python -m compare dispersion", "closedloop": "python -m compare closedloop"}
 
 
 def _load(path: Path, kind: str, solver: str = "ipopt"):
@@ -76,6 +86,8 @@ def _load(path: Path, kind: str, solver: str = "ipopt"):
 
 def check_summary(data, kind: str) -> None:
     """BadFile unless `data` is a summary of `kind` with the fields recommend reads, of their types."""
+    if kind == "closedloop":
+        return check_closedloop(data)
     if not isinstance(data, dict):
         raise BadFile(f"not a summary (a JSON object with 'rows'); it holds {_kind(data)}")
     fields(data, {"meta": "obj", "rows": "list!"})
@@ -104,6 +116,18 @@ def check_summary(data, kind: str) -> None:
             raise BadFile(f"'{where}.pass_ci95' is not a [low, high] pair of finite numbers")
 
 
+def check_closedloop(data) -> None:
+    """BadFile unless `data` is a closedloop.json with the fields recommend reads."""
+    if not isinstance(data, dict):
+        raise BadFile(f"not a closed-loop summary (a JSON object with 'nominal' and 'campaign'); it holds {_kind(data)}")
+    fields(data, {"meta": "obj", "nominal": "list", "campaign": "list"})
+    for part in ("nominal", "campaign"):
+        for i, row in enumerate(data.get(part) or []):
+            if not isinstance(row, dict):
+                raise BadFile(f"'{part}[{i}]' is not a JSON object (it holds {_kind(row)})")
+            fields(row, CLOSEDLOOP_ROW, f"{part}[{i}].")
+
+
 def _kind(value) -> str:
     return "null" if value is None else {dict: "an object", list: "a list", str: "a string", bool: "true or false"}.get(
         type(value), "a number")
@@ -124,6 +148,30 @@ def dispersion_rows(disp: dict | None, nodes: int, solver: str, objective: str) 
     if not disp or (disp.get("meta", {}).get("problem") or {}).get("nodes") != nodes:
         return {}
     return {r["method"]: r for r in disp.get("rows", []) if r["solver"] == solver and r["objective"] == objective}
+
+
+def closedloop_rows(cl: dict | None, nodes: int, solver: str, period: float) -> tuple[dict, dict]:
+    """(method -> nominal row, method -> campaign row) of the solver at the period, when the closed loop's
+    problem has `nodes` nodes."""
+    if not cl or ((cl.get("meta") or {}).get("problem") or {}).get("nodes") != nodes:
+        return {}, {}
+
+    def pick(part):
+        return {r["method"]: r for r in cl.get(part) or []
+                if r["solver"] == solver and math.isclose(r["period"], period, rel_tol=1e-9)}
+    return pick("nominal"), pick("campaign")
+
+
+def _closedloop_evidence(nom: dict | None, camp: dict | None) -> dict | None:
+    if nom is None and camp is None:
+        return None
+    out = {}
+    if nom is not None:
+        out["nominal_landed"] = nom["landed"] == nom["episodes"] and nom["episodes"] > 0
+        out["nominal_position_error"] = nom.get("median_position_error")
+    if camp is not None:
+        out.update(episodes=camp["episodes"], passed=camp["passed"], pass_ci95=camp["pass_ci95"])
+    return out
 
 
 def _cell_from_table1(row: dict, objective: str) -> dict | None:
@@ -151,8 +199,9 @@ def evidence(nodes: int, objective: str, solver: str, results: Path, cfg: dict) 
     Raises MissingSweep when no stored sweep covers N (or its timing)."""
     results = Path(results)
     paths = {"mesh": results / "mesh" / "mesh.json", "table1": results / solver / "table1.json",
-             "dispersion": results / "dispersion" / "dispersion.json"}
-    mesh, table1, disp = (_load(paths[k], k, solver) for k in ("mesh", "table1", "dispersion"))
+             "dispersion": results / "dispersion" / "dispersion.json",
+             "closedloop": results / "closedloop" / "closedloop.json"}
+    mesh, table1, disp, cl = (_load(paths[k], k, solver) for k in ("mesh", "table1", "dispersion", "closedloop"))
     notes = []
     m_rows = {r["method"]: r for r in mesh_rows(mesh, nodes, solver)}
     if m_rows:
@@ -180,11 +229,18 @@ def evidence(nodes: int, objective: str, solver: str, results: Path, cfg: dict) 
     if not disp_applies:
         notes.append(f"no dispersion campaign at N = {nodes}: the stress test is the nominal marks alone"
                      + ("" if disp else f" (`python -m compare dispersion` makes {paths['dispersion']})"))
+    cl_nom, cl_camp = closedloop_rows(cl, nodes, solver, cfg["cl_period"])
+    cl_nominal = cfg["cl_nominal_must_land"] and bool(cl_nom)
+    cl_campaign = cfg["cl_min_pass_ci_low"] > 0 and bool(cl_camp)
+    if not (cl_nom or cl_camp):
+        notes.append(f"no closed loop of {solver} at N = {nodes}, Delta = {cfg['cl_period']:g} in {paths['closedloop']}"
+                     f" (`python -m compare closedloop --nominal --solver {solver}` makes its nominal rows)")
     out = []
     for m, cell in marks.items():
         if cell is None:
             continue
         d = d_rows.get(m)
+        cle = _closedloop_evidence(cl_nom.get(m), cl_camp.get(m))
         timing = _timing(m_rows.get(m), objective) if timing_src == "mesh" else _dispersion_timing(d)
         fails = []
         if not cell["converged"]:
@@ -198,17 +254,29 @@ def evidence(nodes: int, objective: str, solver: str, results: Path, cfg: dict) 
                 fails.append("not in the dispersion campaign")
             elif d["pass_ci95"][0] < cfg["min_pass_ci_low"]:
                 fails.append(f"dispersion pass CI low {d['pass_ci95'][0]:.3f} < {cfg['min_pass_ci_low']:g}")
+        if cl_nominal:
+            if m not in cl_nom:
+                fails.append("not in the nominal closed loop")
+            elif not cle["nominal_landed"]:
+                fails.append("nominal closed loop does not land")
+        if cl_campaign:
+            if m not in cl_camp:
+                fails.append("not in the closed-loop campaign")
+            elif cl_camp[m]["pass_ci95"][0] < cfg["cl_min_pass_ci_low"]:
+                fails.append(f"closed-loop pass CI low {cl_camp[m]['pass_ci95'][0]:.3f} < {cfg['cl_min_pass_ci_low']:g}")
         if timing is None:
             fails.append("no warm-solve time")
         out.append({"method": m, "name": M.get(m).name if m in M.ALL_IDS else m, **cell,
                     "dispersion": None if d is None else {k: d[k] for k in ("samples", "passed_ol", "converged",
                                                                               "pass_rate", "pass_ci95")},
-                    "warm_solve_s": timing, "passes": not fails, "fails": fails,
+                    "closedloop": cle, "warm_solve_s": timing, "passes": not fails, "fails": fails,
                     "sources": {"marks": str(paths[marks_src]),
                                 "dispersion": str(paths["dispersion"]) if d is not None else None,
+                                "closedloop": str(paths["closedloop"]) if cle is not None else None,
                                 "warm_solve_s": str(paths[timing_src]) if timing is not None else None}})
     return {"nodes": nodes, "objective": objective, "solver": solver, "rows": out, "notes": notes,
-            "criteria": criteria_text(objective, cfg, disp_applies), "sources": {k: str(v) for k, v in paths.items()}}
+            "criteria": criteria_text(objective, cfg, disp_applies, cl_nominal, cl_campaign),
+            "closedloop_period": cfg["cl_period"], "sources": {k: str(v) for k, v in paths.items()}}
 
 
 def _timing(row: dict | None, objective: str) -> dict | None:
@@ -226,10 +294,15 @@ def _dispersion_timing(d: dict | None) -> dict | None:
             "kind": "dispersion warm solve from the nominal answer"}
 
 
-def criteria_text(objective: str, cfg: dict, dispersion: bool) -> str:
+def criteria_text(objective: str, cfg: dict, dispersion: bool, cl_nominal: bool = False,
+                  cl_campaign: bool = False) -> str:
     parts = ["converged", "OL ✓"] + (["Ref OL ✓"] if objective == "max-fuel" else [])
     if dispersion:
         parts.append(f"dispersion pass rate 95 % Wilson interval low end >= {cfg['min_pass_ci_low']:g}")
+    if cl_nominal:
+        parts.append(f"the nominal closed loop (Delta = {cfg['cl_period']:g}) lands")
+    if cl_campaign:
+        parts.append(f"closed-loop pass rate 95 % Wilson interval low end >= {cfg['cl_min_pass_ci_low']:g}")
     return ", ".join(parts)
 
 
@@ -274,8 +347,9 @@ def table(ev: dict, res: dict) -> str:
     ordered = sorted(ev["rows"], key=lambda r: (not r["passes"] or bool(r.get("over_budget")),
                                                (r["warm_solve_s"] or {}).get("median", math.inf)))
     head = ("| scheme | verdict | converged | OL (eps_OL) | Ref OL (eps_RefOL) | dispersion pass (95 % CI) "
-            "| warm solve median / min / max [ms] | sources (marks, dispersion, time) |")
-    lines = [head, "|---|---|---|---|---|---|---|---|"]
+            f"| closed loop, Delta = {ev['closedloop_period']:g}: nominal touchdown error; disturbed pass (95 % CI) "
+            "| warm solve median / min / max [ms] | sources (marks, dispersion, closed loop, time) |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
     for r in ordered:
         d = r["dispersion"]
         dtext = "-" if d is None else (f"{d['passed_ol']}/{d['samples']} = {100 * d['pass_rate']:.1f} % "
@@ -284,13 +358,25 @@ def table(ev: dict, res: dict) -> str:
         verdict = ("recommended" if r is res["recommended"] else "runner-up" if r is res["runner_up"]
                    else "passes, over budget" if r.get("over_budget") else "passes" if r["passes"]
                    else "fails: " + "; ".join(r["fails"]))
-        src = ", ".join(_short_source(r["sources"][k], ev["sources"]) for k in ("marks", "dispersion", "warm_solve_s"))
+        src = ", ".join(_short_source(r["sources"][k], ev["sources"])
+                        for k in ("marks", "dispersion", "closedloop", "warm_solve_s"))
         maxfuel = ev["objective"] == "max-fuel"
         ref = f"{fmt.mark(r['ref_ol'])} ({fmt.sci(r['eps_ref_ol'])})" if maxfuel else "-"
         lines.append(f"| {r['name']} | {verdict} | {fmt.mark(r['converged'])} | {fmt.mark(r['ol'])} ({fmt.sci(r['eps_ol'])}) "
-                     f"| {ref} | {dtext} | {_ms(t.get('median'))} / {_ms(t.get('min'))} / {_ms(t.get('max'))} "
+                     f"| {ref} | {dtext} | {_closedloop_text(r['closedloop'])} "
+                     f"| {_ms(t.get('median'))} / {_ms(t.get('min'))} / {_ms(t.get('max'))} "
                      f"| {src} |")
     return "\n".join(lines)
+
+
+def _closedloop_text(c: dict | None) -> str:
+    if c is None:
+        return "-"
+    nom = (f"{fmt.mark(c['nominal_landed'])} {fmt.sci(c['nominal_position_error'])}"
+           if "nominal_landed" in c else "-")
+    camp = (f"{c['passed']}/{c['episodes']} [{100 * c['pass_ci95'][0]:.0f}, {100 * c['pass_ci95'][1]:.0f}] %"
+            if "episodes" in c else "-")
+    return f"{nom}; {camp}"
 
 
 def report(ev: dict, res: dict, command: str) -> str:

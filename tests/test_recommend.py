@@ -124,3 +124,61 @@ def test_bad_arguments_are_one_line(tmp_path, run_cli):
     for argv, must in ((["--budget-ms", "-5"], "--budget-ms"), (["--nodes", "1"], "--nodes")):
         rc, _, err = run_cli(["recommend", "--results", tmp_path, *argv])
         assert rc == 2 and len(err.strip().splitlines()) == 1 and must in err
+
+
+def _closedloop(folder: Path, nominal: dict, campaign: dict | None = None, nodes=15, period=0.5):
+    """nominal: method -> touchdown error (landed when <= 1e-2); campaign: method -> (passed, episodes)."""
+    def row(m, episodes, landed, passed, err):
+        return {"solver": "ipopt", "method": m, "name": m.upper(), "period": period, "episodes": episodes,
+                "flown": episodes, "landed": landed, "passed": passed, "pass_ci95": wilson(passed, episodes),
+                "median_position_error": err}
+    nom = [row(m, 1, int(err <= 1e-2), int(err <= 1e-2), err) for m, err in nominal.items()]
+    camp = [row(m, n, p, p, 1e-2) for m, (p, n) in (campaign or {}).items()]
+    _write(folder / "closedloop" / "closedloop.json",
+           {"meta": {"problem": {"nodes": nodes}, "objective": "min-fuel"}, "nominal": nom, "campaign": camp})
+
+
+def test_the_nominal_closed_loop_must_land(n15, run_cli):
+    """gl2 passes every open-loop criterion but its nominal closed loop misses: gl3 is recommended; rk6 was
+    not flown in closed loop and fails for that; the campaign is evidence only (min_pass_ci_low = 0)."""
+    _closedloop(n15, {"gl2": 5e-2, "gl3": 1e-9, "rk4": 1e-7, "trapezoidal": 1e-3}, {"gl3": (3, 20)})
+    rc, out, _ = run_cli(["recommend", "--results", n15, "--json"])
+    res = json.loads(out)
+    assert rc == 0 and res["recommended"] == "gl3" and res["runner_up"] is None
+    why = {r["method"]: r["fails"] for r in res["rows"]}
+    assert why["gl2"] == ["nominal closed loop does not land"]
+    assert "not in the nominal closed loop" in why["rk6"]
+    gl3 = next(r for r in res["rows"] if r["method"] == "gl3")
+    assert gl3["closedloop"]["passed"] == 3 and gl3["closedloop"]["nominal_landed"] is True
+    assert gl3["sources"]["closedloop"].endswith("closedloop.json")
+    rc, out, _ = run_cli(["recommend", "--results", n15])
+    assert "the nominal closed loop (Delta = 0.5) lands" in out and "✓ 1.00e-09; 3/20" in out
+
+
+def test_a_closed_loop_at_another_n_or_period_is_not_read(n15, run_cli):
+    for kw in ({"nodes": 20}, {"period": 1.0}):
+        _closedloop(n15, {"gl2": 5e-2, "gl3": 1e-9}, **kw)
+        rc, out, _ = run_cli(["recommend", "--results", n15, "--json"])
+        res = json.loads(out)
+        assert res["recommended"] == "gl2" and all(r["closedloop"] is None for r in res["rows"])
+        assert any("no closed loop of ipopt" in n for n in res["notes"])
+
+
+def test_the_campaign_pass_rate_is_a_criterion_when_configured(n15, run_cli, tmp_path_factory):
+    import shutil
+    configs = tmp_path_factory.mktemp("configs")
+    shutil.copytree(Path(__file__).resolve().parents[1] / "configs", configs, dirs_exist_ok=True)
+    text = (configs / "recommend.toml").read_text().replace("min_pass_ci_low = 0.0", "min_pass_ci_low = 0.5")
+    (configs / "recommend.toml").write_text(text)
+    _closedloop(n15, {"gl2": 1e-8, "gl3": 1e-9}, {"gl2": (5, 20), "gl3": (20, 20)})
+    rc, out, _ = run_cli(["--configs", configs, "recommend", "--results", n15, "--json"])
+    res = json.loads(out)
+    assert rc == 0 and res["recommended"] == "gl3"
+    assert next(r for r in res["rows"] if r["method"] == "gl2")["fails"][0].startswith("closed-loop pass CI low")
+
+
+def test_a_bad_closed_loop_file_is_one_line(n15, run_cli):
+    _write(n15 / "closedloop" / "closedloop.json", {"meta": {"problem": {"nodes": 15}}, "nominal": [{"solver": 3}]})
+    rc, out, err = run_cli(["recommend", "--results", n15])
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "closedloop.json" in err and "nominal[0]" in err
+    assert "python -m compare closedloop" in err
