@@ -239,11 +239,3 @@ def test_attitude_error_is_the_rotation_angle_and_keeps_small_angles():
         h = math.radians(deg) / 2
         assert guidance.attitude_error_deg(mul(ref, np.array([math.sin(h), 0.0, 0.0, math.cos(h)])), ref) \
             == pytest.approx(deg, rel=1e-6)
-
-
-def test_an_episode_in_a_child_process_hands_back_its_value_or_its_error():
-    from compare.sweeps.closedloop import in_child
-
-    assert in_child(sum, [1, 2, 3]) == 6
-    with pytest.raises(RuntimeError, match="ZeroDivisionError"):
-        in_child(divmod, 1, 0)

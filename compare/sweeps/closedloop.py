@@ -12,10 +12,7 @@ setup.
 from __future__ import annotations
 
 import itertools
-import os
-import pickle
 import time
-import traceback
 from pathlib import Path
 
 from ocp import load_problem
@@ -113,44 +110,10 @@ def nominal_answer(cfg: dict, results: Path, solver: str, method: str, nodes: in
 
 # --- one case, as a worker runs it -------------------------------------------------------------------
 def run_case(problem, method, solver, options, cfg, dist: dict, period, vcfg, nominal, index) -> dict:
-    args = (problem, method, solver, options, cfg, Disturbance.from_dict(dist), period, vcfg, nominal)
-    # A solver that builds the bounds in gets a fresh transcription every re-plan, and the SCvx and Fatrop
-    # build caches keep each one alive (their weak maps' values hold the key: about 0.2 GB a re-plan, 20 GB
-    # after a hundred episodes of one worker). Such an episode runs in a forked child, whose memory goes
-    # with it; Ipopt's one shared build per process stays in the worker.
-    rec = run_episode(*args) if solver in dispersion.SHARED_BUILD else in_child(run_episode, *args)
+    rec = run_episode(problem, method, solver, options, cfg, Disturbance.from_dict(dist), period, vcfg, nominal)
     rec.update({"index": index, "name": M.get(method).name, "disturbance": dist, "versions": versions(),
                 "guidance": guidance_part(cfg)})
     return provenance.plain(rec)
-
-
-def in_child(fn, *args):
-    """fn(*args) computed in a forked child process (os.fork: a Dask worker may not start multiprocessing
-    children), its value handed back through a pipe; an exception in the child is raised here as a
-    RuntimeError with its message and traceback."""
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: compute, write, leave without running the parent's exit handlers
-        os.close(r)
-        try:
-            data = pickle.dumps(("ok", fn(*args)))
-        except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent
-            data = pickle.dumps(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
-        with os.fdopen(w, "wb") as out:
-            out.write(data)
-        os._exit(0)
-    os.close(w)
-    try:
-        with os.fdopen(r, "rb") as src:
-            data = src.read()
-    finally:
-        os.waitpid(pid, 0)
-    if not data:
-        raise RuntimeError(f"the episode's child process {pid} ended without an answer")
-    kind, value = pickle.loads(data)
-    if kind == "error":
-        raise RuntimeError(value)
-    return value
 
 
 EPISODE_SPEC = {"status": "str!", "period": "num", "position_error": "num", "velocity_error": "num",
