@@ -70,13 +70,13 @@ DELTA_MIN, DELTA_MAX, DELTA_GROW, DELTA_DROP = 1e-4, 1e6, 8.0, 3.0
 # the longest step along a direction of negative curvature (scaled inf-norm)
 NEG_STEP = 0.5
 # the fewest lifted unknowns per interval for which the KKT matrices are factored with the stages condensed
-# out: rk4-size matrices after it, for a batched inverse of the blocks and their couplings before. Measured
-# by docs/notes/2026-12-22-polish-condensed.py (same iterates either way), the polish on min-fuel from the
-# default guess took 0.64 -> 0.34 s on gl3, 1.00 -> 0.53 s on Lobatto IIIA (42 per interval), 0.26 -> 0.17 s
-# on gl2 (28). TR-BDF2 (14) was left out when condensing it was slower (0.53 -> 0.61 s, before the blocks'
-# inverse was formed once per factorization); the same command now gives 0.51 -> 0.45 s and 2.04 -> 1.59 s
-# on max-fuel, so lowering this to NX is the next step (its test holds TR-BDF2 on the full factor today)
-CONDENSE_MIN_STAGES = 2 * NX
+# out: rk4-size matrices after it, for a batched inverse of the blocks and their couplings before. Every
+# lifted scheme condenses (TR-BDF2 lifts NX per interval, GL2 2 NX, Lobatto IIIA and GL3 3 NX). Measured by
+# docs/notes/2026-12-22-polish-condensed.py (same iterates either way), the polish on min-fuel from the
+# default guess took 0.64 -> 0.34 s on gl3, 1.00 -> 0.53 s on Lobatto IIIA, 0.26 -> 0.17 s on gl2 and
+# 0.51 -> 0.45 s on TR-BDF2 (2.04 -> 1.59 s on max-fuel). TR-BDF2 had been left out at 2 NX while condensing
+# it was slower (0.53 -> 0.61 s, before the blocks' inverse was formed once per factorization).
+CONDENSE_MIN_STAGES = NX
 
 
 @dataclass

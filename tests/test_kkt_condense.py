@@ -40,9 +40,9 @@ def test_condensed_factor_solves_the_same_system(scheme):
         assert np.max(np.abs(xa - xb)) <= 1e-9 * max(1.0, np.max(np.abs(xa)))
 
 
-def test_small_blocks_keep_the_full_factor():
-    # TR-BDF2 lifts one stage (14 unknowns) per interval: below CONDENSE_MIN_STAGES
-    assert P.NewtonPolish(_tr("trbdf2")).stages is None
+def test_every_lifted_scheme_condenses_and_an_explicit_one_has_nothing_to():
+    # TR-BDF2 lifts one stage (NX unknowns) per interval, the fewest of the lifted schemes
+    assert len(P.NewtonPolish(_tr("trbdf2")).stages) == _tr("trbdf2").problem.nodes - 1
     assert P.NewtonPolish(_tr("rk4")).stages is None
 
 

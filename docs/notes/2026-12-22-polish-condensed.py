@@ -3,8 +3,8 @@
 thrust 0.1), min- and max-fuel:
 
 1. per scheme: SCP iterations, the polish tries (iteration, status, Newton iterations), the objective and
-   node differences, and the polish's seconds, full factor -> condensed (TR-BDF2 condensed too here,
-   below CONDENSE_MIN_STAGES, to show why it is left out);
+   node differences, and the polish's seconds, full factor -> condensed (TR-BDF2, one stage per interval,
+   was left on the full factor until 2026-12-24, when this command showed it gaining too);
 2. gl3 max-fuel, the last Newton KKT matrix of the polish: its size, SuperLU's factor entries, and the
    median of 20 factorizations and of 50 solves, full and condensed.
 
