@@ -140,7 +140,7 @@ def _configs(folder: Path, edits: dict) -> Path:
 @pytest.mark.parametrize("old, new, must", [
     ("periods = [0.5]", "periods = [0.01]", "guidance.periods"),
     ("periods = [0.5]", "periods = [0.5, 0.5]", "guidance.periods"),
-    ("min_time_to_go = 1.0", "min_time_to_go = 0.5", "guidance.min_time_to_go"),
+    ("min_time_to_go = 1.0", "min_time_to_go = 50.0", "guidance.min_time_to_go"),
     ("speed = [0.0, 0.2]", "speed = [0.3, 0.2]", "wind.speed"),
     ("gust_count = [0, 2]", "gust_count = [0, 2.5]", "wind.gust_count[1]"),
     ("misalignment_deg = [0.0, 0.5]", "misalignment_deg = [0.0, 9.0]", "thrust.misalignment_deg[1]"),
@@ -239,3 +239,29 @@ def test_attitude_error_is_the_rotation_angle_and_keeps_small_angles():
         h = math.radians(deg) / 2
         assert guidance.attitude_error_deg(mul(ref, np.array([math.sin(h), 0.0, 0.0, math.cos(h)])), ref) \
             == pytest.approx(deg, rel=1e-6)
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "scvx", "fatrop"])
+def test_a_time_to_go_below_s_min_lets_the_replans_ask_for_that_short_a_landing(small, solver):
+    """s_min bounds the landing's duration; a re-plan within min_time_to_go < s_min of touchdown may ask for
+    t_f down to min_time_to_go (the bound of s, in the shared build and in a fresh one), and no lower."""
+    assert guidance.final_time_floor(small, {"min_time_to_go": 0.25}) == 0.25
+    assert guidance.final_time_floor(small, {"min_time_to_go": 3.0}) == small.s_min
+    for floor, want in ((0.25, 0.25), (None, small.s_min)):
+        planner = guidance.Planner(small, "rk4", solver, {}, "min-fuel", floor)
+        tr = planner.transcription(planner.problem_from(np.array(small.x_init)))
+        assert tr.lbz[tr.ix_s] == want and tr.ubz[tr.ix_s] == small.s_max
+        assert np.all(np.delete(tr.lbz, tr.ix_s) == np.delete(planner.transcription(
+            planner.problem_from(np.array(small.x_init))).lbz, tr.ix_s))
+
+
+def test_a_short_final_replan_lands_below_s_min(small, cfg):
+    """Nominal, Delta = 0.5, re-planning down to a time to go of 0.3: the last re-plan is shorter than
+    s_min, and the touchdown error is no worse than flying the last s_min out."""
+    dist = D.nominal()
+    short = _fly(small, cfg, dist, 0.5, min_time_to_go=0.3)
+    long = _fly(small, cfg, dist, 0.5, min_time_to_go=1.0)
+    assert short["status"] == long["status"] == "flown"
+    last = [r for r in short["replans"] if r["used"]][-1]
+    assert last["s"] < small.s_min and len(short["replans"]) > len(long["replans"])
+    assert short["position_error"] <= long["position_error"] * 1.01

@@ -103,12 +103,13 @@ def period_list(val, where: str) -> list:
 
 
 def check_against(problem, cfg: dict) -> None:
-    """What only the problem decides: a re-plan's t_f is at least s_min, so no re-plan below that time to
-    go; and the dispersion box, when one is drawn."""
-    lo, hi = problem.s_min, problem.s_max
-    if not lo <= cfg["min_time_to_go"] <= hi:
+    """What only the problem decides: the time to go a re-plan stops at is at most s_max (below s_min, the
+    re-plans may ask for t_f down to it: guidance.final_time_floor); and the dispersion box, when one is
+    drawn."""
+    hi = problem.s_max
+    if not cfg["min_time_to_go"] <= hi:
         raise ConfigError(f"config key 'guidance.min_time_to_go' = {cfg['min_time_to_go']!r} must lie in "
-                          f"[s_min, s_max] = [{lo:g}, {hi:g}] of rocket.toml")
+                          f"(0, s_max] = (0, {hi:g}] of rocket.toml")
     if cfg["disturbances"]["initial"]["dispersion"]:
         dispersion.load_config(problem=problem)  # its box, checked there (an error names dispersion.toml)
 

@@ -76,9 +76,12 @@ class Plan:
 class Planner:
     """Solves the guidance problem from a measured state with one scheme and solver."""
 
-    def __init__(self, problem, method: str, solver_name: str, options: dict, objective: str):
+    def __init__(self, problem, method: str, solver_name: str, options: dict, objective: str,
+                 s_floor: float | None = None):
         self.problem, self.method, self.solver_name = problem, method, solver_name
         self.solver, self.options, self.objective = solvers.get(solver_name), options, objective
+        # the least t_f a plan may ask: the problem's s_min, or less (`final_time_floor`)
+        self.s_floor = problem.s_min if s_floor is None else min(problem.s_min, s_floor)
 
     def problem_from(self, x_hat):
         """The problem from the measured state. The roll rate has no control authority, so the terminal
@@ -99,9 +102,10 @@ class Planner:
 
     def transcription(self, p):
         if self.solver_name in dispersion.SHARED_BUILD:
-            return dispersion.sample_transcription(self.problem, p, self.method, self.objective, self.solver_name)[0]
-        # a solver that builds the bounds in: a fresh build, its node 0 set before the solve
-        return dispersion.with_initial_state(Transcription(self.problem, self.method, objective=self.objective), p)
+            tr = dispersion.sample_transcription(self.problem, p, self.method, self.objective, self.solver_name)[0]
+        else:  # a solver that builds the bounds in: a fresh build, its node 0 set before the solve
+            tr = dispersion.with_initial_state(Transcription(self.problem, self.method, objective=self.objective), p)
+        return with_final_time_floor(tr, self.s_floor)
 
     def solve(self, x_hat, guess, warm: bool) -> dict:
         """{"status", "success", "solution" (or None), "solve_s", "build_s", "iterations"}; never raises on a
@@ -125,6 +129,23 @@ class Planner:
                 "solve_s": float(sol.stats.get("multistart_wall_s", sol.stats.get("wall_s", 0.0))),
                 "build_s": float(build + sol.stats.get("build_s", 0.0)),
                 "iterations": int(sol.stats.get("iterations", 0)), "start_violation": outside}
+
+
+def final_time_floor(problem, gcfg: dict) -> float:
+    """The least t_f a plan may ask for: min(s_min, min_time_to_go). s_min bounds the landing's duration
+    (the problem's rule for the whole descent); a guidance law re-planning to within min_time_to_go of
+    touchdown must be allowed plans that short, or it flies the last s_min open loop."""
+    return min(problem.s_min, gcfg["min_time_to_go"])
+
+
+def with_final_time_floor(tr, s_floor: float):
+    """`tr` with its t_f lower bound (the bound of s, the problem's only use of s_min) set to s_floor; set,
+    not lowered, because one shared build (dispersion.SHARED_BUILD) serves planners of other floors."""
+    if tr.lbz[tr.ix_s] != s_floor:
+        lbz = tr.lbz.copy()
+        lbz[tr.ix_s] = s_floor
+        tr.lbz = lbz
+    return tr
 
 
 # --- the flight ---------------------------------------------------------------------------------------
@@ -155,7 +176,8 @@ def run_episode(problem, method: str, solver_name: str, options: dict, gcfg: dic
     timing of closedloop_config; `nominal`: the stored answer a "nominal" first plan starts from."""
     t_start = time.perf_counter()
     vehicle = TrueVehicle(problem, dist)
-    planner = Planner(problem, method, solver_name, options, gcfg["objective"])
+    s_floor = final_time_floor(problem, gcfg)
+    planner = Planner(problem, method, solver_name, options, gcfg["objective"], s_floor)
     tol = (vcfg["replay_rtol"], vcfg["replay_atol"])
     x_believed = dispersion.sample_problem(problem, {"offsets": dist.offsets}).x_init
     x = vehicle.initial_state(x_believed)
@@ -192,7 +214,7 @@ def run_episode(problem, method: str, solver_name: str, options: dict, gcfg: dic
             if plan.end - t < gcfg["min_time_to_go"]:
                 continue  # flown out at the top of the loop
             x_hat = vehicle.estimate(x)
-            res = planner.solve(x_hat, plan.moved(t, x_hat, problem.s_min), warm=gcfg["warm"])
+            res = planner.solve(x_hat, plan.moved(t, x_hat, s_floor), warm=gcfg["warm"])
             late = bool(res["success"] and res["solve_s"] > deadline)
             used = bool(res["success"] and not late)
             replans.append(_plan_entry(t, res, used=used, late=late))
