@@ -90,10 +90,10 @@ def test_the_index_maps_are_held_against_the_python_subproblem(small_problem):
 
 
 @pytest.mark.parametrize("argv, says", [
-    (["--method", "bdf4"], "bdf4: not exported, its multistep rows"),
-    (["--method", "gl2"], "gl2: not exported, it lifts stage vectors"),
-    (["--method", "rk5x"], "'rk5x' is not a scheme; allowed: "),
-    (["--objective", "j_r-p2"], "--objective 'j_r-p2': unknown; allowed: min-fuel, max-fuel"),
+    (["--method", "rk5x"], "--method 'rk5x' is not a scheme; allowed: bdf4, bdf6, trapezoidal"),
+    (["--method", "rk4,gl9"], "--method 'gl9' is not a scheme; allowed: "),
+    (["--objective", "j_r-p2"], "--objective 'j_r-p2': not exported (nonlinear"),
+    (["--objective", "min-fuels"], "--objective 'min-fuels': unknown; allowed: min-fuel, max-fuel"),
     (["--objective", "feasibility"], "--objective 'feasibility': not exported"),
     (["--nodes", "2"], "--nodes 2: must be an integer in [3, 200]"),
 ])
@@ -122,3 +122,25 @@ def test_a_build_failure_is_a_one_line_error(exported, tmp_path):
         builder.build(project, root=tmp_path / "cache")
     assert "\n" not in str(exc.value)
     assert not any((tmp_path / "cache" / builder.KIND).glob("*/key.json"))  # nothing half-built is kept
+
+
+def test_the_table_is_written_by_the_command(run_cli, exported, tmp_path):
+    """--table: the checked case's C times beside the same variant in Python, the Python default and Ipopt."""
+    rc, out, err = run_cli(["export", "--nodes", NODES, "--out", tmp_path / "p", "--repeats", 2,
+                            "--table", tmp_path / "results"])
+    assert rc == 0, err
+    data = json.loads((tmp_path / "results" / "export.json").read_text())
+    (row,) = data["rows"]
+    assert row["check"]["same"] and set(row["python"]) == {"ptr", "scvx", "ipopt"}
+    assert row["c"]["total_s"]["median"] > 0 and row["speedup_vs_c_median"]["ipopt"] > 0
+    md = (tmp_path / "results" / "export.md").read_text()
+    assert f"--nodes {NODES}" in md.splitlines()[2] and "| rk4 | min-fuel | 5 |" in md
+
+
+@pytest.mark.slow  # each its own pattern: QOCOGEN takes minutes on gl2's, and each build about one more
+@pytest.mark.parametrize("method, nodes, stages", [("gl2", 5, 2), ("bdf4", 6, 0)])
+def test_lifted_and_multistep_schemes_export_too(tmp_path, method, nodes, stages):
+    problem = dataclasses.replace(load_problem(), nodes=nodes)
+    rec = export_case(problem, method, "min-fuel", tmp_path / method, check=True, repeats=1, say=lambda *_: None)
+    assert rec["manifest"]["sizes"]["n_stages"] == stages
+    assert rec["c"]["status"] == "converged" and rec["comparison"]["same"], rec["comparison"]

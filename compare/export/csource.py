@@ -37,7 +37,7 @@ INT_ARRAYS = ("free", "fixed", "jac_src", "jac_eq", "jac_row", "jac_col", "c_eq"
               "lam_q2", "qf_q", "control_sites", "t_g", "t_site_index", "t_h", "t_hsite_index")
 DOUBLE_ARRAYS = ("fixed_value", "lbz", "ubz", "scale_free", "lbf", "ubf", "grad", "lam0", "H_diag", "P_const",
                  "Aeq_base", "G_base", "beq_base", "h_base", "q_base", "t_A0", "t_DA", "t_b0", "t_Db", "x_init",
-                 "r_final", "v_final")
+                 "r_final", "v_final", "stage_c")
 
 
 def _double(v: float) -> str:
@@ -79,7 +79,8 @@ def data_sources(plan: Plan) -> tuple[str, str]:
     arrays["t_hsite_index"] = _site_index(plan, "t_hsite")
     macros = {
         "PTR_NZ": s["n_z"], "PTR_NFREE": s["n_free"], "PTR_NFIXED": s["n_fixed"], "PTR_NDYN": s["n_dyn"],
-        "PTR_N_NODES": s["N"], "PTR_K": s["K"], "PTR_IX_U": s["ix_U"], "PTR_IX_S": s["ix_s"], "PTR_NX": 14,
+        "PTR_N_NODES": s["N"], "PTR_K": s["K"], "PTR_IX_U": s["ix_U"], "PTR_IX_S": s["ix_s"], "PTR_IX_Y": s["ix_Y"],
+        "PTR_N_STAGES": s["n_stages"], "PTR_NX": 14,
         "PTR_NU": 3, "PTR_QN": s["n"], "PTR_QM": s["m"], "PTR_QP": s["p"], "PTR_QP_1": max(1, s["p"]),
         "PTR_PNNZ": s["Pnnz"], "PTR_AEQ_NNZ": s["Aeq_nnz"], "PTR_AEQ_NNZ_1": max(1, s["Aeq_nnz"]),
         "PTR_G_NNZ": s["G_nnz"], "PTR_JAC_NNZ": s["jac_nnz"], "PTR_NJAC": s["n_jac"], "PTR_NSITES": s["n_sites"],

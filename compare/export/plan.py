@@ -23,6 +23,7 @@ import numpy as np
 from ocp import methods as M
 from ocp.problem import NU, NX
 from ocp.transcription import OBJECTIVES as ALL_OBJECTIVES
+from ocp.transcription import StageKind
 from scvx.backends.base import RowSplit, check_cones
 from scvx.build import subproblem_for
 from scvx.models.ptr import PTR
@@ -41,35 +42,27 @@ class ExportError(ValueError):
 
 
 def exportable_schemes() -> tuple[str, ...]:
-    """The schemes the export takes: one-step maps whose transcription has no lifted variables."""
-    return tuple(m for m in M.ALL_IDS if _refusal(m) is None)
-
-
-def _refusal(method_id: str) -> str | None:
-    m = M.get(method_id)
-    if isinstance(m, M.BDF):
-        return ("its multistep rows couple k+1 nodes and its first intervals use another scheme: a pattern "
-                "and a start-up rule the C loop is not checked on")
-    from ocp.transcription import lifted_per_interval
-
-    if sum(lifted_per_interval(m, 2)):
-        return ("it lifts stage vectors, which the ptr recipe keeps as variables (2-3x the subproblem of an "
-                "explicit scheme, and a stage guess the C side does not mirror)")
-    return None
+    """The schemes the export takes: every one (explicit, lifted implicit, BDF), each on its own pattern."""
+    return tuple(M.ALL_IDS)
 
 
 def check_scheme(method_id: str) -> None:
     if method_id not in M.ALL_IDS:
         raise ExportError(f"--method {method_id!r} is not a scheme; allowed: {', '.join(exportable_schemes())}")
-    why = _refusal(method_id)
-    if why:
-        raise ExportError(f"--method {method_id}: not exported, {why}; allowed: {', '.join(exportable_schemes())}")
 
 
 def check_objective(objective: str) -> None:
-    if objective not in OBJECTIVES:
-        what = "not exported (not linear)" if objective in ALL_OBJECTIVES else "unknown"
-        raise ExportError(f"--objective {objective!r}: {what}; allowed: {', '.join(OBJECTIVES)}")
+    from ocp import adversary
+
+    if objective in OBJECTIVES:
+        return
+    if objective in ALL_OBJECTIVES:
+        what = "not exported (no objective: nothing for the guidance to optimize)"
+    elif adversary.is_objective(objective):
+        what = "not exported (nonlinear, with constraint rows of its own)"
+    else:
+        what = "unknown"
+    raise ExportError(f"--objective {objective!r}: {what}; allowed: {', '.join(OBJECTIVES)}")
 
 
 def export_options(**overrides):
@@ -257,6 +250,14 @@ def make_plan(t, o=None) -> Plan:
         "t_hsite": np.array(t_hsite, np.int64), "t_b0": np.array(t_b0, float),
         "t_Db": np.array(t_Db, float).reshape(-1, NU), "soc": np.array(socs, np.int64),
     }
+    # the lifted stages' guess (Transcription.stage_guess): (1 - c_i) x_k + c_i x_{k+1} per lifted stage
+    if t.project_quaternion:
+        raise ExportError("internal: the export takes the unprojected maps only")
+    sp = t.stage_plan
+    kinds = sp.kind if sp is not None else []  # BDF: no stages
+    arrays["stage_c"] = np.array([sp.c[i] for i, kind in enumerate(kinds) if kind is StageKind.LIFTED], float)
+    if t.n_z - t.ix_Y != t.K * NX * arrays["stage_c"].size:
+        raise ExportError("internal: the lifted variables are not the lifted stages of every interval")
     if not np.array_equal(L.fixed[:NX], np.arange(NX)):
         raise ExportError("internal: the initial state is not the first fixed block of z")
     if not np.array_equal(L.tr_free, np.arange(nf)):
@@ -265,7 +266,7 @@ def make_plan(t, o=None) -> Plan:
     if not g_sp.is_dense():
         raise ExportError("internal: g_dyn has structural zero rows; the export takes dense ones")
     prob = t.problem
-    sizes = {"n_z": t.n_z, "n_free": nf, "n_fixed": L.fixed.size, "n_dyn": nd, "n_blocks": nb, "N": t.N, "K": t.K,
+    sizes = {"n_z": t.n_z, "ix_Y": t.ix_Y, "n_stages": int(arrays["stage_c"].size), "n_free": nf, "n_fixed": L.fixed.size, "n_dyn": nd, "n_blocks": nb, "N": t.N, "K": t.K,
              "ix_U": t.ix_U, "ix_s": t.ix_s, "n": sub.n_var, "m": sub.n_rows - p, "p": p, "l": l, "nsoc": len(socs),
              "Pnnz": sub.P.nnz, "Aeq_nnz": n_eq, "G_nnz": n_g, "jac_nnz": int(rows.size), "n_jac": int(src.size),
              "n_sites": len(L.control_sites), "n_tA": len(t_g), "n_tb": len(t_h)}

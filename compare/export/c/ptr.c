@@ -156,6 +156,15 @@ void ptr_guess(const double* x0, double tf, double* zz) {
         zz[PTR_IX_U + PTR_NU * k + 2] = PTR_TZ_GUESS;
     }
     zz[PTR_IX_S] = tf;
+    /* Transcription.stage_guess: each lifted stage at (1 - c_i) x_k + c_i x_{k+1} */
+    double* y = zz + PTR_IX_Y;
+    for (int k = 0; k < PTR_K; ++k) {
+        const double *xk = zz + PTR_NX * k, *x1 = zz + PTR_NX * (k + 1);
+        for (int s = 0; s < PTR_N_STAGES; ++s) {
+            double c = ptr_stage_c[s];
+            for (int i = 0; i < PTR_NX; ++i) *y++ = (1 - c) * xk[i] + c * x1[i];
+        }
+    }
 }
 
 /* reference_values + quadratic_values: the subproblem's parameters at the reference, then QOCO's arrays
