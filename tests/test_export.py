@@ -135,6 +135,11 @@ def test_the_table_is_written_by_the_command(run_cli, exported, tmp_path):
     assert row["c"]["total_s"]["median"] > 0 and row["speedup_vs_c_median"]["ipopt"] > 0
     md = (tmp_path / "results" / "export.md").read_text()
     assert f"--nodes {NODES}" in md.splitlines()[2] and "| rk4 | min-fuel | 5 |" in md
+    # a second run's case joins the table; the first one's row stays, with its command
+    rc, out, err = run_cli(["export", "--nodes", NODES, "--objective", "max-fuel", "--out", tmp_path / "q",
+                            "--repeats", 1, "--table", tmp_path / "results"])
+    rows = json.loads((tmp_path / "results" / "export.json").read_text())["rows"]
+    assert [(r["objective"], r["command"].count("max-fuel")) for r in rows] == [("min-fuel", 0), ("max-fuel", 1)]
 
 
 @pytest.mark.slow  # each its own pattern: QOCOGEN takes minutes on gl2's, and each build about one more

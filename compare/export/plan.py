@@ -86,7 +86,7 @@ class Plan:
     qoco_build: dict = field(default_factory=dict)
 
 
-def _values(L, sub, nf, nd):
+def _values(L, nf, nd):
     """Parameter values of the subproblem, all zero (the base the marks are found against)."""
     return {"J": [np.zeros((b.rows.stop - b.rows.start, b.cols.size)) for b in L.lin.blocks],
             "c": [np.zeros(b.rows.stop - b.rows.start) for b in L.lin.blocks],
@@ -155,12 +155,12 @@ def make_plan(t, o=None) -> Plan:
             raise ExportError(f"internal: a {what} entry is not in a cone row")
         return np.asarray(bpos) - p
 
-    v0 = _values(L, sub, nf, nd)
+    v0 = _values(L, nf, nd)
     sub.set(v0)
     A0, b0, q0, P0 = _data(sub)
 
     # the Jacobian: block entries marked 1, 2, ... in block order, found in A
-    v = _values(L, sub, nf, nd)
+    v = _values(L, nf, nd)
     off = 0
     for J in v["J"]:
         J[:] = off + 1 + np.arange(J.size).reshape(J.shape)
@@ -192,7 +192,7 @@ def make_plan(t, o=None) -> Plan:
 
     def placed(key, n, target, sign=1.0, per=1):
         """Where the entries of parameter `key` (n of them, marked) land in `target` (A, b, q or P)."""
-        vv = _values(L, sub, nf, nd)
+        vv = _values(L, nf, nd)
         marks = 1.0 + np.arange(n)
         if key == "c":
             vv["c"] = [marks[b.rows] for b in L.lin.blocks]
@@ -217,7 +217,7 @@ def make_plan(t, o=None) -> Plan:
 
     # PTR's quadratic part: a constant diagonal (the proximal term), so P is a constant of the build
     diag = np.asarray(PTR().quadratic(L, None, None, o, None)[2], float)
-    vv = _values(L, sub, nf, nd)
+    vv = _values(L, nf, nd)
     vv["H_diag"] = diag
     sub.set(vv)
     P_const = sub.P.data.copy()
@@ -228,7 +228,7 @@ def make_plan(t, o=None) -> Plan:
     for k in L.control_sites:
         cols_e, bs = [], []
         for i in range(NU):
-            vv = _values(L, sub, nf, nd)
+            vv = _values(L, nf, nd)
             vv["thrust_dir"][k][i] = 1.0
             sub.set(vv)
             cols_e.append(sub.A.data - A0)
@@ -339,7 +339,7 @@ def check_assembly(plan: Plan, L, sub, seed: int = 0) -> None:
     c, lam = rng.normal(size=nd), rng.uniform(1, 2, size=nd)
     lo, hi, q_free = rng.normal(size=nf), rng.normal(size=nf), rng.normal(size=nf)
     dirs = thrust_directions(plan, z)
-    v = _values(L, sub, nf, nd)
+    v = _values(L, nf, nd)
     v.update(J=blocks, c=[c[b.rows] for b in L.lin.blocks], thrust_dir=dirs, lam=lam, lo=lo, hi=hi, q_free=q_free,
              H_diag=a["H_diag"], zbar=z[L.free])
     sub.set(v)
