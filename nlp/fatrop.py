@@ -184,12 +184,16 @@ def solve_from(tr, z0, options: dict, label: str = "", warm: bool = False) -> So
     success = bool(st.get("success", False)) and viol <= 10 * options["fatrop"]["constr_viol_tol"]
     eval_s = sum(p.get("eval_s", 0.0) for p in phases)
     solver_s = sum(p.get("wall_s", 0.0) for p in phases)
+    build_total = sum(p.get("build_s", 0.0) for p in phases)
     d = tr.unpack(z)
     return Solution(
         method=tr.method.id, solver="fatrop", objective_name=tr.objective_name, status=status, success=success,
         X=d["X"], U=d["U"], s=d["s"], Y=d["Y"], objective=float(tr.function("f")(z)),
-        stats={"status": status, "iterations": sum(p.get("iterations", 0) for p in phases), "wall_s": wall,
-               "build_s": sum(p.get("build_s", 0.0) for p in phases), "eval_s": eval_s,
+        # wall_s is the solve alone (ocp/solver.py): the stage-wise NLP and Fatrop's nlpsol, built on a
+        # transcription's first solve (about 1.2 s for rk4), are build_s. Counted in wall_s they made every
+        # closed-loop re-plan on a fresh transcription look late.
+        stats={"status": status, "iterations": sum(p.get("iterations", 0) for p in phases),
+               "wall_s": wall - build_total, "solver_wall_s": solver_s, "build_s": build_total, "eval_s": eval_s,
                "other_s": max(solver_s - eval_s, 0.0), "max_violation": viol, "phases": phases,
                "fatrop": {k: (float(v) if isinstance(v, (int, float)) else v) for k, v in st.get("fatrop", {}).items()},
                "structure": nlp.describe()},

@@ -109,7 +109,7 @@ def solve_from(tr, z0, options: dict, label: str = "") -> Solution:
     iters = sum(p.get("iterations", 0) for p in phases)
     eval_s = sum(p.get("eval_s", 0.0) for p in phases)
     solver_s = sum(p.get("wall_s", 0.0) for p in phases)
-    wall = time.perf_counter() - t_start
+    wall = time.perf_counter() - t_start - build_s  # the solve alone (ocp/solver.py): a first call's build is build_s
     final = phases[-1]["status"] if phases else "not_run"
     viol = max_violation(tr, z)
     success = final in _SUCCESS and viol <= options["acceptance"]["max_violation"]

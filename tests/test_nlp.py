@@ -1,5 +1,7 @@
 """The NLP family on real Ipopt solves of reduced cases."""
+import dataclasses
 import math
+import time
 
 import numpy as np
 import pytest
@@ -150,3 +152,23 @@ def test_planar_min_fuel_stationary_point_is_a_saddle(problem):
     dd = tr.unpack(direction)
     out = np.r_[dd["X"][:, [3, 6, 7, 8, 11, 12]].ravel(), dd["U"][:, 2]]
     assert np.linalg.norm(out) > 0.999
+
+
+@pytest.mark.parametrize("family", ["ipopt", "fatrop"])
+def test_wall_time_is_the_solve_alone_and_the_build_is_apart(family):
+    """ocp/solver.py's contract: wall_s is the solve, build_s the solver objects a transcription's first
+    solve builds. Counted in both, the two added up to more than the call took (Fatrop's closed-loop
+    re-plans, each on a fresh transcription, were judged late for their build)."""
+    from compare import solvers
+
+    p = dataclasses.replace(load_problem(), nodes=6)
+    tr = Transcription(p, "rk4", objective="min-fuel")
+    S = solvers.get(family)
+    t0 = time.perf_counter()
+    sol = S.solve(tr, straight_line_guess(p, 5.0, lateral_thrust=0.1), S.load_options())
+    elapsed = time.perf_counter() - t0
+    st = sol.stats
+    assert sol.success and st["build_s"] > 0
+    assert st["solver_wall_s"] <= st["wall_s"] and st["wall_s"] + st["build_s"] <= elapsed
+    again = S.solve(tr, straight_line_guess(p, 5.0, lateral_thrust=0.1), S.load_options())
+    assert again.stats["build_s"] == 0.0
