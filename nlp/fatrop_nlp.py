@@ -158,12 +158,24 @@ class FatropNLP:
         self.ng_stage = ng
         self.f = ca.substitute(tr.f, tr.z, zmap(K))  # m_N only (or zero): the terminal stage's own variables
 
-        # --- bounds ---------------------------------------------------------------------------
-        lbw, ubw = -np.inf * np.ones(n_w), np.inf * np.ones(n_w)
         self._perm = self._z_index()
-        for iw, iz in self._perm.items():
-            lbw[iw], ubw[iw] = tr.lbz[iz], tr.ubz[iz]
-        self.lbw, self.ubw = lbw, ubw
+        w_idx, z_idx = zip(*sorted(self._perm.items()))
+        self._w_idx, self._z_idx = np.array(w_idx), np.array(z_idx)
+
+    # --- bounds: read from the transcription at every call (they are nlpsol arguments), so that one build
+    # serves every initial state a sweep sets into tr.lbz / tr.ubz (compare/sweeps/dispersion.py) --------
+    @property
+    def lbw(self) -> np.ndarray:
+        return self._w_bounds(self.tr.lbz, -np.inf)
+
+    @property
+    def ubw(self) -> np.ndarray:
+        return self._w_bounds(self.tr.ubz, np.inf)
+
+    def _w_bounds(self, zb, free) -> np.ndarray:
+        w = np.full(self.n_w, free)
+        w[self._w_idx] = np.asarray(zb, float)[self._z_idx]
+        return w
 
     def _z_index(self) -> dict:
         """w index -> z index for every w entry that is a z entry (stage 0's s is z's s)."""

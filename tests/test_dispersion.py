@@ -130,30 +130,35 @@ def test_reduced_campaign_end_to_end(tmp_path, run_cli):
     assert rc == 0 and "(1 solved, 0 reused)" in text
 
 
-def test_shared_build_is_the_fresh_transcription_of_the_sample():
-    """The per-process shared Ipopt build (bounds of node 0 set to the sample's initial state) is the
-    sample's own Transcription: same bounds and rows, and the same warm solve."""
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop"])
+def test_shared_build_is_the_fresh_transcription_of_the_sample(solver):
+    """The per-process shared build (bounds of node 0 set to the sample's initial state) is the sample's own
+    Transcription: same bounds and rows, and the same warm solve, after the build has solved another sample
+    (Fatrop's stage-wise NLP reads the bounds at every call, not at its build)."""
     from compare import solvers
     from ocp.transcription import Transcription
 
+    assert solver in dispersion.SHARED_BUILD
     p = ocp.load_problem()
-    smp = dispersion.draw_samples(RANGES, 2, 7)[1]
-    q = dispersion.sample_problem(p, smp)
-    dispersion.sample_transcription(p, dispersion.sample_problem(p, dispersion.draw_samples(RANGES, 1, 7)[0]),
-                                    "rk4", "min-fuel", "ipopt")  # another sample first: the build is reused
-    shared, is_shared = dispersion.sample_transcription(p, q, "rk4", "min-fuel", "ipopt")
+    smp = dispersion.draw_samples(RANGES, 2, 7)
+    q = dispersion.sample_problem(p, smp[1])
+    S = solvers.get(solver)
+    nominal = dispersion.nominal_guess(ROOT / "results", solver, "rk4", "min-fuel")
+    other = dispersion.sample_problem(p, smp[0])
+    first, _ = dispersion.sample_transcription(p, other, "rk4", "min-fuel", solver)
+    assert S.solve(first, dispersion.shifted_guess(nominal, other.x_init), S.load_options(), warm=True).success
+    shared, is_shared = dispersion.sample_transcription(p, q, "rk4", "min-fuel", solver)
     fresh = Transcription(q, "rk4", objective="min-fuel")
-    assert is_shared and shared.problem == q
+    assert is_shared and shared is first and shared.problem == q
     for key in ("lbz", "ubz", "lbg", "ubg"):
         assert np.array_equal(getattr(shared, key), getattr(fresh, key)), key
     z = np.random.default_rng(0).uniform(0.5, 1.5, fresh.n_z)
     assert np.array_equal(shared.function("g")(z).full(), fresh.function("g")(z).full())
-    nominal = dispersion.nominal_guess(ROOT / "results", "ipopt", "rk4", "min-fuel")
     guess = dispersion.shifted_guess(nominal, q.x_init)
-    ipopt = solvers.get("ipopt")
-    a = ipopt.solve(shared, guess, ipopt.load_options(), warm=True)
-    b = ipopt.solve(fresh, guess, ipopt.load_options(), warm=True)
+    a = S.solve(shared, guess, S.load_options(), warm=True)
+    b = S.solve(fresh, guess, S.load_options(), warm=True)
     assert a.success and b.success and a.stats["iterations"] == b.stats["iterations"]
+    assert a.stats["build_s"] == 0.0 and b.stats["build_s"] > 0.0
     assert a.m_final == pytest.approx(b.m_final, abs=1e-12)
     assert np.allclose(a.X, b.X, atol=1e-10)
 

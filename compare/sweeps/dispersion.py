@@ -188,9 +188,10 @@ def _guess_digest(nominal: dict | None):
 
 
 # --- one case ------------------------------------------------------------------------------------------
-# Solvers whose built objects take the variable bounds at every call (Ipopt: lbx/ubx are arguments of the
-# nlpsol call), so one build serves every sample. SCvx and Fatrop bake the bounds into what they build.
-SHARED_BUILD = ("ipopt",)
+# Solvers whose built objects take the variable bounds at every call (lbx/ubx are arguments of the nlpsol
+# call: Ipopt's, and Fatrop's, whose stage-wise NLP reads them from the transcription per call), so one
+# build serves every sample. SCvx bakes the bounds into its subproblem's layout.
+SHARED_BUILD = ("ipopt", "fatrop")
 _BUILT: dict = {}  # per process: (nominal problem, method, objective) -> its Transcription
 
 
