@@ -265,3 +265,24 @@ def test_a_short_final_replan_lands_below_s_min(small, cfg):
     last = [r for r in short["replans"] if r["used"]][-1]
     assert last["s"] < small.s_min and len(short["replans"]) > len(long["replans"])
     assert short["position_error"] <= long["position_error"] * 1.01
+
+
+def test_every_committed_episode_draws_its_disturbance_again_bit_for_bit():
+    """The draw is part of an episode's fingerprint: drawn again it must give the stored bits in any
+    process, or the stored episode is left out as stale (a gust axis normalized through BLAS differed in
+    its last bit between processes)."""
+    from compare.sweeps import closedloop as CL
+
+    p = load_problem()
+    c = C.load_config(problem=p)
+    root = Path(__file__).resolve().parents[1] / "results" / "closedloop" / "cases"
+    files = sorted((root / "seed0").glob("*/*.json"))
+    assert files
+    draws = {}
+    for f in files:
+        rec = json.loads(f.read_text())
+        i = rec["index"]
+        if i not in draws:
+            draws[i] = json.loads(json.dumps(CL.episode_disturbance({**c, "seed": 0}, i).to_dict()))
+        assert draws[i] == rec["disturbance"], f"{f.parent.name}/{f.name}"
+    assert D.norm3(np.array([3.0, 4.0, 12.0])) == 13.0

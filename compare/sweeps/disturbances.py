@@ -73,6 +73,14 @@ class Disturbance:
         return self == nominal()
 
 
+def norm3(v) -> float:
+    """|v| of a 3-vector, summed in order: the same bits in every process. np.linalg.norm (BLAS ddot) gave
+    gust axes that differed in the last bit between processes, so a stored episode's recomputed
+    fingerprint did not match and the episode was left out as stale (2 of 20 RK4 episodes)."""
+    a, b, c = (float(x) for x in v)
+    return math.sqrt(a * a + b * b + c * c)
+
+
 def nominal() -> Disturbance:
     return Disturbance(offsets={a: 0.0 for a, _, _ in AXES})
 
@@ -99,7 +107,7 @@ def draw(dcfg: dict, box: dict | None, seed: int, index: int) -> Disturbance:
     for i in range(MAX_GUSTS):
         amp, dur, onset = value("wind", "gust_amplitude"), value("wind", "gust_duration"), value("wind", "gust_onset")
         axis = rng.standard_normal(3)
-        axis /= max(np.linalg.norm(axis), 1e-300)
+        axis /= max(norm3(axis), 1e-300)
         if i < count and amp > 0.0:
             gusts.append(Gust(onset, dur, tuple(float(v) for v in amp * axis)))
     thrust_error, mis, azimuth = value("thrust", "magnitude_error"), value("thrust", "misalignment_deg"), \
