@@ -105,40 +105,48 @@ def touchdown(records: dict, cfg: dict, ol_tol: float, path: Path) -> Path:
 
 
 def solve_time(records: dict, cfg: dict, path: Path) -> Path:
+    """Per solver family one panel: each scheme's p95 solve time per re-plan against Delta (the nominal and
+    the disturbed episodes' successful re-plans pooled), with the lateness budget; one legend of schemes."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(9.0, 4.8))
     pool = {**records["campaign"], **{("nominal",) + k: r for k, r in records["nominal"].items()}}
     series: dict = {}
     for k, r in pool.items():
         s, m, d = k[-4], k[-3], k[-2]
         series.setdefault((s, m), {}).setdefault(d, []).extend(p["solve_s"] for p in r.get("replans", []) if p.get("success"))
+    fams = sorted({s for s, _ in series}, key=list(solvers.names()).index) or ["-"]
+    fig, axes = plt.subplots(1, len(fams), figsize=(4.2 * len(fams) + 1.0, 4.6), sharey=True, squeeze=False)
+    axes = axes[0]
     periods = sorted({d for v in series.values() for d in v})
-    for (s, m), by in sorted(series.items(), key=lambda kv: (kv[0][0], M.ALL_IDS.index(kv[0][1]))):
-        ds = [d for d in sorted(by) if by[d]]
-        if not ds:
-            continue
-        p95 = [np.percentile(by[d], 95) for d in ds]
-        mx = [max(by[d]) for d in ds]
-        ax.plot(ds, p95, marker=MARKERS.get(s, "o"), color=style.color(m), lw=1.2,
-                label=f"{style.name(m)}, {solvers.get(s).label}: p95")
-        ax.plot(ds, mx, marker=MARKERS.get(s, "o"), color=style.color(m), lw=0.8, ls=":", mfc="none")
-    if periods:
-        t = cfg["timing"]
-        grid = np.array([min(periods) * 0.8, max(periods) * 1.25])
-        ax.plot(grid, t["budget"] * grid * t["time_unit_s"], color="k", ls="--", lw=1,
-                label=f"budget = {t['budget']:g} Δ x {t['time_unit_s']:g} s")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        _major_labels_only(ax)
-        ax.set_xticks(periods, [f"{d:g}" for d in periods])
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    else:
-        _empty(ax, "no re-plans stored yet")
-    ax.set_xlabel("re-planning period Δ [nondimensional time]")
-    ax.set_ylabel("solve time per re-plan [s wall clock] (solid p95, dotted max)")
-    ax.set_title("Solve time per re-plan against Δ (the nominal and the disturbed episodes' re-plans pooled)", fontsize=10)
-    ax.grid(which="both", alpha=0.2)
-    fig.tight_layout()
+    shown = {}
+    for ax, fam in zip(axes, fams):
+        for (s, m), by in sorted(series.items(), key=lambda kv: M.ALL_IDS.index(kv[0][1])):
+            ds = [d for d in sorted(by) if by[d]]
+            if s != fam or not ds:
+                continue
+            line, = ax.plot(ds, [np.percentile(by[d], 95) for d in ds], marker=MARKERS.get(s, "o"),
+                            color=style.color(m), lw=1.2, ms=4)
+            shown.setdefault(style.name(m), line)
+        if periods:
+            t = cfg["timing"]
+            grid = np.array([min(periods) * 0.8, max(periods) * 1.25])
+            budget, = ax.plot(grid, t["budget"] * grid * t["time_unit_s"], color="k", ls="--", lw=1)
+            shown.setdefault(f"budget = {t['budget']:g} Δ x {t['time_unit_s']:g} s", budget)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            _major_labels_only(ax)
+            ax.set_xticks(periods, [f"{d:g}" for d in periods])
+        else:
+            _empty(ax, "no re-plans stored yet")
+        ax.set_title(solvers.get(fam).label if fam != "-" else "", fontsize=10)
+        ax.set_xlabel("re-planning period Δ [nondimensional time]")
+        ax.grid(which="both", alpha=0.2)
+    axes[0].set_ylabel("p95 solve time per re-plan [s wall clock]")
+    fig.suptitle("Solve time per re-plan against Δ (nominal and disturbed re-plans pooled; above the dashed "
+                 "line a re-plan is late)", fontsize=10)
+    if shown:
+        fig.legend(list(shown.values()), list(shown), fontsize=7, loc="lower center", ncol=min(8, len(shown)),
+                   frameon=False)
+    fig.tight_layout(rect=(0, 0.12 if len(shown) > 8 else 0.08, 1, 0.95))
     save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
