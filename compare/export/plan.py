@@ -266,8 +266,9 @@ def make_plan(t, o=None) -> Plan:
     if not g_sp.is_dense():
         raise ExportError("internal: g_dyn has structural zero rows; the export takes dense ones")
     prob = t.problem
-    sizes = {"n_z": t.n_z, "ix_Y": t.ix_Y, "n_stages": int(arrays["stage_c"].size), "n_free": nf, "n_fixed": L.fixed.size, "n_dyn": nd, "n_blocks": nb, "N": t.N, "K": t.K,
-             "ix_U": t.ix_U, "ix_s": t.ix_s, "n": sub.n_var, "m": sub.n_rows - p, "p": p, "l": l, "nsoc": len(socs),
+    sizes = {"n_z": t.n_z, "ix_Y": t.ix_Y, "n_stages": int(arrays["stage_c"].size), "n_free": nf,
+             "n_fixed": L.fixed.size, "n_dyn": nd, "n_blocks": nb, "N": t.N, "K": t.K, "ix_U": t.ix_U,
+             "ix_s": t.ix_s, "n": sub.n_var, "m": sub.n_rows - p, "p": p, "l": l, "nsoc": len(socs),
              "Pnnz": sub.P.nnz, "Aeq_nnz": n_eq, "G_nnz": n_g, "jac_nnz": int(rows.size), "n_jac": int(src.size),
              "n_sites": len(L.control_sites), "n_tA": len(t_g), "n_tb": len(t_h)}
     g_norm = float(np.linalg.norm(prob.g_I))
