@@ -51,10 +51,11 @@ def tools() -> str:
 
 
 def project_digest(project: Path) -> str:
-    """A hash of every file of the project (paths and contents), the build folder left out."""
+    """A hash of every file the build reads (paths and contents): not the build folder, the program or
+    export.json (a description of the project, with facts of the run that wrote it)."""
     h = hashlib.sha256()
     for f in sorted(p for p in Path(project).rglob("*") if p.is_file() and "build" not in p.relative_to(project).parts
-                    and p.name != PROGRAM):
+                    and p.name not in (PROGRAM, "export.json")):
         h.update(str(f.relative_to(project)).encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
 

@@ -105,12 +105,13 @@ def markdown(rows) -> str:
             continue
         med = 1e3 * r["c"]["total_s"]["median"]
         s = r["speedup_vs_c_median"]
-        md.append(f"rk4 min-fuel: C median {med:.1f} ms against the target of at most {TARGET_MS:g} ms "
+        md.append(f"rk4 min-fuel on {r['nodes']} nodes: C median {med:.1f} ms against the target of at most "
+                  f"{TARGET_MS:g} ms "
                   f"({'met' if med <= TARGET_MS else 'not met'}); {s['scvx']:.1f}x the Python default and "
                   f"{s['ipopt']:.1f}x Ipopt against the target of {TARGET_SPEEDUP:g}x "
                   f"({'met' if min(s['scvx'], s['ipopt']) >= TARGET_SPEEDUP else 'not met'}). The C time is "
                   f"{r['c']['solves']} conic solves of the generated solver at "
-                  f"{med / max(1, r['c']['solves']):.1f} ms each (conic share "
+                  f"{1e3 * r['c']['conic_s']['median'] / max(1, r['c']['solves']):.1f} ms each (conic share "
                   f"{r['c']['conic_s']['median'] / r['c']['total_s']['median']:.0%}).")
     return "\n".join(md) + "\n"
 
