@@ -74,13 +74,13 @@ def markdown(rows) -> str:
           "session (`scvx` is the Python default: the second-order model with the Newton polish, on Clarabel).", "",
           "## The answer, checked", "",
           "| scheme | objective | nodes | C status (iterations) | Python status (iterations) | m_N | abs(dm_N)/m_N | "
-          "nodes, controls, t_f max diff | eps_OL |", "|---|---|---|---|---|---|---|---|---|"]
+          "nodes, controls, t_f max diff | same as Python | eps_OL |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         k = r["check"]
         md.append(f"| {r['method']} | {r['objective']} | {r['nodes']} | {k['status_c']} ({k['iterations_c']}) | "
                   f"{k['status_python']} ({k['iterations_python']}) | {r['c']['m_final']:.9f} | "
                   f"{k['m_final_rel_diff']:.1e} | {max(k['nodes_max_diff'], k['controls_max_diff'], k['t_final_diff']):.1e} | "
-                  f"{k['eps_ol']:.2e} |")
+                  f"{'✓' if k['same'] else '× (exit 1)'} | {k['eps_ol']:.2e} |")
     md += ["", "## Solve times (ms)", "",
            "| scheme | objective | C min | C median | C phases (median): derivatives / conic / rest | conic solves "
            "(IPM iterations) | Python ptr median | Python default median | Ipopt median | Python ptr / C | "
