@@ -202,8 +202,7 @@ class FatropNLP:
         """A Transcription point as a Fatrop point: s copied to every stage, e_k = x_(k+1)."""
         tr, z = self.tr, np.asarray(z, float).ravel()
         w = np.zeros(self.n_w)
-        for iw, iz in self._perm.items():
-            w[iw] = z[iz]
+        w[self._w_idx] = z[self._z_idx]
         for k in range(self.K + 1):
             w[self.ix_x[k] + NX] = z[tr.ix_s]
         for k in range(self.K):
@@ -216,8 +215,7 @@ class FatropNLP:
         """A Fatrop point as a Transcription point (s from stage 0)."""
         w = np.asarray(w, float).ravel()
         z = np.zeros(self.tr.n_z)
-        for iw, iz in self._perm.items():
-            z[iz] = w[iw]
+        z[self._z_idx] = w[self._w_idx]
         return z
 
     def describe(self) -> dict:
